@@ -1,0 +1,19 @@
+//! `skin-core`: the practical skin shader (Dudley-Ryder, "Implementing a Practical Renderman Skin
+//! Shader") as plain Rust, shared by the pre-pass and the frame pass.
+//!
+//! - [`model`]: the shading maths (reflection, front and back scatter, composition), pure functions.
+//! - [`scene`]: the TOML scene file (material, lights, camera).
+//! - [`mesh`]: the triangle mesh and its glTF loading.
+//! - [`uv`]: the UV layout: charts, overlaps, fingerprint.
+//! - [`cache`]: the `.skc` UV sample cache, byte for byte as `cache-format.md` specifies.
+//!
+//! No ray tracing and no rasterising happen here: those belong to the two binaries' crates.
+
+pub mod cache;
+mod error;
+pub mod mesh;
+pub mod model;
+pub mod scene;
+pub mod uv;
+
+pub use error::SkinError;

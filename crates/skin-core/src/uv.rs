@@ -1,0 +1,388 @@
+//! The UV layout: charts, their overlaps, and the fingerprint that ties a cache to a layout.
+//!
+//! The cache addresses sample points by (u,v) (paper 4.3, 4.4), so everything that can make a uv
+//! ambiguous or unaddressable is found here, once, from the mesh the pre-pass traces:
+//! - zero-UV-area triangles cannot be addressed by uv at all (their hits are rejected);
+//! - flipped UV triangles and mirrored halves of a face give two surface points the same uv.
+//!
+//! A *chart* is a connected set of skin triangles that share UV edges (both end points equal in
+//! position and uv) and have the same UV orientation. Splitting on orientation separates the two
+//! halves of a mirrored face, which meet along the mirror line with identical uvs, and isolates
+//! flipped triangles. Each cached sample carries its chart, and the frame pass looks a uv up only
+//! among that chart's triangles, so a uv never resolves to the wrong half of a face.
+//!
+//! Chart numbering is deterministic (charts in order of their first triangle), and the cache
+//! stores the triangle-to-chart table, so the frame pass never has to recompute it on a deformed
+//! mesh where welding by position might differ.
+
+use crate::mesh::Mesh;
+use glam::{Vec2, Vec3};
+use std::collections::HashMap;
+
+/// Chart index of a triangle that has none: not skin, or zero UV area.
+pub const NO_CHART: u32 = u32::MAX;
+
+pub const CHART_FLIPPED: u32 = 1;
+pub const CHART_OVERLAPS_OTHER: u32 = 2;
+pub const CHART_SELF_OVERLAP: u32 = 4;
+
+/// Zero-UV-area test: |uv area| below this fraction of the squared UV edge lengths.
+const DEGENERATE_UV: f32 = 1e-7;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chart {
+    pub uv_min: Vec2,
+    pub uv_max: Vec2,
+    pub flags: u32,
+    pub triangle_count: u32,
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LayoutStats {
+    pub skin_triangles: u32,
+    pub zero_area_triangles: u32,
+    pub flipped_triangles: u32,
+    pub charts: u32,
+    pub flipped_charts: u32,
+    pub overlapping_charts: u32,
+    /// Texel centres (of the overlap grid) covered by more than one chart, or folded within one.
+    pub overlap_texels: u32,
+    pub covered_texels: u32,
+}
+
+#[derive(Debug, Clone)]
+pub struct UvLayout {
+    /// Chart per triangle, [`NO_CHART`] for non-skin and zero-area triangles.
+    pub tri_chart: Vec<u32>,
+    pub charts: Vec<Chart>,
+    pub fingerprint: u64,
+    pub stats: LayoutStats,
+}
+
+/// FNV-1a, 64 bit: a stable, documented hash for the file format (std's hasher may change).
+pub struct Fnv64(pub u64);
+
+impl Fnv64 {
+    pub const OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+    pub fn new() -> Self {
+        Fnv64(Self::OFFSET)
+    }
+    pub fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    pub fn write_u32(&mut self, v: u32) {
+        self.write(&v.to_le_bytes());
+    }
+}
+
+impl Default for Fnv64 {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The UV-layout fingerprint (cache-format.md): FNV-1a 64 over the triangle count, then for each
+/// triangle its skin flag and the f32 bits of its three corner uvs. Positions do not enter it:
+/// every deformation of the character shares the fingerprint of its rest pose.
+pub fn layout_fingerprint(mesh: &Mesh) -> u64 {
+    let mut h = Fnv64::new();
+    h.write_u32(mesh.triangles.len() as u32);
+    for t in 0..mesh.triangles.len() {
+        let skin = mesh.is_skin_triangle(t);
+        h.write_u32(skin as u32);
+        if skin {
+            for uv in mesh.triangle_uvs(t) {
+                h.write_u32(uv.x.to_bits());
+                h.write_u32(uv.y.to_bits());
+            }
+        }
+    }
+    h.0
+}
+
+/// Whether triangle `t`'s UV triangle has (numerically) no area.
+pub fn is_degenerate_uv(mesh: &Mesh, t: usize) -> bool {
+    let [a, b, c] = mesh.triangle_uvs(t);
+    let area2 = (b - a).perp_dot(c - a).abs();
+    let scale = (b - a).length_squared() + (c - a).length_squared() + (c - b).length_squared();
+    !(area2 > DEGENERATE_UV * scale) || scale == 0.0
+}
+
+struct UnionFind(Vec<u32>);
+
+impl UnionFind {
+    fn find(&mut self, mut x: u32) -> u32 {
+        while self.0[x as usize] != x {
+            let p = self.0[x as usize];
+            self.0[x as usize] = self.0[p as usize];
+            x = p;
+        }
+        x
+    }
+    fn union(&mut self, a: u32, b: u32) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        // The smaller index becomes the root: keeps numbering independent of union order.
+        if ra < rb {
+            self.0[rb as usize] = ra;
+        } else if rb < ra {
+            self.0[ra as usize] = rb;
+        }
+    }
+}
+
+impl UvLayout {
+    /// Analyse the mesh's layout: charts, flags, fingerprint, and overlaps on a
+    /// `grid x grid` raster of the layout's bounding box.
+    pub fn analyse(mesh: &Mesh, grid: u32) -> UvLayout {
+        let nt = mesh.triangles.len();
+        let mut stats = LayoutStats::default();
+        // Canonical vertex ids: welded by exact position and uv.
+        let mut weld: HashMap<[u32; 5], u32> = HashMap::with_capacity(mesh.positions.len());
+        let canon: Vec<u32> = (0..mesh.positions.len())
+            .map(|v| {
+                let p = mesh.positions[v];
+                let uv = mesh.uvs[v];
+                let key = [p.x.to_bits(), p.y.to_bits(), p.z.to_bits(), uv.x.to_bits(), uv.y.to_bits()];
+                let n = weld.len() as u32;
+                *weld.entry(key).or_insert(n)
+            })
+            .collect();
+        let mut usable = vec![false; nt];
+        let mut orient = vec![false; nt];
+        for t in 0..nt {
+            if !mesh.is_skin_triangle(t) {
+                continue;
+            }
+            stats.skin_triangles += 1;
+            if is_degenerate_uv(mesh, t) {
+                stats.zero_area_triangles += 1;
+                continue;
+            }
+            usable[t] = true;
+            orient[t] = mesh.triangle_uv_area(t) < 0.0;
+            stats.flipped_triangles += orient[t] as u32;
+        }
+        let mut uf = UnionFind((0..nt as u32).collect());
+        let mut edges: HashMap<(u32, u32), u32> = HashMap::with_capacity(nt * 2);
+        for t in 0..nt {
+            if !usable[t] {
+                continue;
+            }
+            let c = mesh.triangles[t].map(|v| canon[v as usize]);
+            for k in 0..3 {
+                let (a, b) = (c[k], c[(k + 1) % 3]);
+                let key = (a.min(b), a.max(b));
+                match edges.get(&key) {
+                    Some(&other) if orient[other as usize] == orient[t] => uf.union(other, t as u32),
+                    Some(_) => {}
+                    None => {
+                        edges.insert(key, t as u32);
+                    }
+                }
+            }
+        }
+        let mut root_chart: HashMap<u32, u32> = HashMap::new();
+        let mut tri_chart = vec![NO_CHART; nt];
+        let mut charts: Vec<Chart> = Vec::new();
+        for t in 0..nt {
+            if !usable[t] {
+                continue;
+            }
+            let r = uf.find(t as u32);
+            let next = charts.len() as u32;
+            let c = *root_chart.entry(r).or_insert_with(|| {
+                charts.push(Chart {
+                    uv_min: Vec2::splat(f32::INFINITY),
+                    uv_max: Vec2::splat(f32::NEG_INFINITY),
+                    flags: if orient[t] { CHART_FLIPPED } else { 0 },
+                    triangle_count: 0,
+                });
+                next
+            });
+            tri_chart[t] = c;
+            let ch = &mut charts[c as usize];
+            for uv in mesh.triangle_uvs(t) {
+                ch.uv_min = ch.uv_min.min(uv);
+                ch.uv_max = ch.uv_max.max(uv);
+            }
+            ch.triangle_count += 1;
+        }
+        stats.charts = charts.len() as u32;
+        stats.flipped_charts = charts.iter().filter(|c| c.flags & CHART_FLIPPED != 0).count() as u32;
+        let mut layout = UvLayout { tri_chart, charts, fingerprint: layout_fingerprint(mesh), stats };
+        layout.find_overlaps(mesh, grid.max(1));
+        layout
+    }
+
+    /// Rasterise every chart's triangles at texel centres; a centre covered by two charts marks both
+    /// as overlapping, one covered twice by the same chart (strictly inside both triangles) marks a
+    /// fold. Overlaps smaller than a texel can go unseen: they are harmless to the frame pass,
+    /// which disambiguates every lookup by chart, and this pass only reports them.
+    fn find_overlaps(&mut self, mesh: &Mesh, grid: u32) {
+        let Some((lo, hi)) = self.bounds() else { return };
+        let size = (hi - lo).max(Vec2::splat(1e-12));
+        let g = grid as usize;
+        // Per texel: chart + 1 of its first cover (0 = none), and the triangle that covered it.
+        let mut owner = vec![(0u32, 0u32); g * g];
+        let mut flags = vec![0u32; self.charts.len()];
+        for t in 0..mesh.triangles.len() {
+            let c = self.tri_chart[t];
+            if c == NO_CHART {
+                continue;
+            }
+            for_each_texel_in_triangle(mesh.triangle_uvs(t), lo, size, grid, |ix, iy, bary| {
+                let cell = &mut owner[iy * g + ix];
+                if cell.0 == 0 {
+                    *cell = (c + 1, t as u32);
+                    self.stats.covered_texels += 1;
+                } else if cell.0 != c + 1 {
+                    flags[c as usize] |= CHART_OVERLAPS_OTHER;
+                    flags[(cell.0 - 1) as usize] |= CHART_OVERLAPS_OTHER;
+                    self.stats.overlap_texels += 1;
+                } else if cell.1 != t as u32 && bary.min_element() > 1e-3 {
+                    flags[c as usize] |= CHART_SELF_OVERLAP;
+                    self.stats.overlap_texels += 1;
+                }
+            });
+        }
+        for (ch, f) in self.charts.iter_mut().zip(flags) {
+            ch.flags |= f;
+        }
+        self.stats.overlapping_charts = self.charts.iter().filter(|c| c.flags & CHART_OVERLAPS_OTHER != 0).count() as u32;
+    }
+
+    /// Bounding box of all charts, or None when there are none.
+    pub fn bounds(&self) -> Option<(Vec2, Vec2)> {
+        let lo = self.charts.iter().fold(Vec2::splat(f32::INFINITY), |a, c| a.min(c.uv_min));
+        let hi = self.charts.iter().fold(Vec2::splat(f32::NEG_INFINITY), |a, c| a.max(c.uv_max));
+        (lo.is_finite() && hi.is_finite()).then_some((lo, hi))
+    }
+}
+
+/// Barycentrics of `p` in the 2-D triangle `uv` (None where it is degenerate).
+pub fn barycentric_2d(uv: [Vec2; 3], p: Vec2) -> Option<Vec3> {
+    let [a, b, c] = uv;
+    let det = (b - a).perp_dot(c - a);
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let l1 = (p - a).perp_dot(c - a) / det;
+    let l2 = (b - a).perp_dot(p - a) / det;
+    Some(Vec3::new(1.0 - l1 - l2, l1, l2))
+}
+
+/// Calls `f(ix, iy, barycentrics)` for every texel centre `lo + (i + 0.5) size / grid` that lies
+/// inside (or on an edge of) the UV triangle.
+pub fn for_each_texel_in_triangle(uv: [Vec2; 3], lo: Vec2, size: Vec2, grid: u32, mut f: impl FnMut(usize, usize, Vec3)) {
+    let g = grid as f32;
+    let to_grid = |p: Vec2| (p - lo) / size * g - Vec2::splat(0.5);
+    let (a, b, c) = (to_grid(uv[0]), to_grid(uv[1]), to_grid(uv[2]));
+    let mn = a.min(b).min(c).ceil().max(Vec2::ZERO);
+    let mx = a.max(b).max(c).floor().min(Vec2::splat(g - 1.0));
+    if mn.x > mx.x || mn.y > mx.y {
+        return;
+    }
+    for iy in mn.y as usize..=mx.y as usize {
+        for ix in mn.x as usize..=mx.x as usize {
+            let p = Vec2::new(ix as f32, iy as f32);
+            if let Some(bary) = barycentric_2d([a, b, c], p) {
+                if bary.min_element() >= -1e-6 {
+                    f(ix, iy, bary.max(Vec3::ZERO) / bary.max(Vec3::ZERO).element_sum());
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::Primitive;
+
+    /// Two quads side by side in 3D whose UVs are mirror images sharing the middle edge, as a
+    /// mirrored face is laid out.
+    fn mirrored_strip() -> Mesh {
+        let positions = vec![
+            Vec3::new(-1.0, 0.0, 0.0),
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(-1.0, 1.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+        ];
+        // u = |x| mirrored about x = 0.
+        let uvs = positions.iter().map(|p| Vec2::new(1.0 - p.x.abs(), p.y)).collect();
+        let triangles = vec![[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4]];
+        let n = positions.len();
+        let mut m = Mesh {
+            positions,
+            normals: vec![Vec3::Z; n],
+            uvs,
+            tangents: vec![Vec3::X; n],
+            tri_primitive: vec![0; 4],
+            triangles,
+            primitives: vec![Primitive {
+                label: "test".into(),
+                mesh_name: "m".into(),
+                material_name: String::new(),
+                is_skin: true,
+                first_vertex: 0,
+                vertex_count: n as u32,
+                first_triangle: 0,
+                triangle_count: 4,
+            }],
+        };
+        m.compute_tangents();
+        m
+    }
+
+    #[test]
+    fn mirrored_halves_are_separate_overlapping_charts() {
+        let m = mirrored_strip();
+        let l = UvLayout::analyse(&m, 64);
+        assert_eq!(l.charts.len(), 2, "{:?}", l.charts);
+        assert_eq!(l.tri_chart[0], l.tri_chart[1]);
+        assert_eq!(l.tri_chart[2], l.tri_chart[3]);
+        assert_ne!(l.tri_chart[0], l.tri_chart[2]);
+        assert_eq!(l.stats.overlapping_charts, 2);
+        assert_eq!(l.stats.flipped_charts, 1);
+        assert!(l.stats.overlap_texels > 0);
+    }
+
+    #[test]
+    fn zero_area_uv_triangles_have_no_chart() {
+        let mut m = mirrored_strip();
+        // Collapse triangle 0's UVs onto a line.
+        m.uvs[0] = Vec2::new(0.5, 0.5);
+        m.uvs[1] = Vec2::new(0.5, 0.5);
+        let l = UvLayout::analyse(&m, 16);
+        assert_eq!(l.tri_chart[0], NO_CHART);
+        assert_eq!(l.stats.zero_area_triangles, 1);
+    }
+
+    #[test]
+    fn fingerprint_ignores_positions_but_not_uvs() {
+        let m = mirrored_strip();
+        let mut moved = m.clone();
+        moved.positions.iter_mut().for_each(|p| *p = *p * 3.0 + Vec3::ONE);
+        assert_eq!(layout_fingerprint(&m), layout_fingerprint(&moved));
+        let mut other = m.clone();
+        other.uvs[2].x += 1e-6;
+        assert_ne!(layout_fingerprint(&m), layout_fingerprint(&other));
+    }
+
+    #[test]
+    fn texel_raster_covers_a_triangle_once() {
+        let uv = [Vec2::ZERO, Vec2::new(1.0, 0.0), Vec2::new(0.0, 1.0)];
+        let mut n = 0;
+        for_each_texel_in_triangle(uv, Vec2::ZERO, Vec2::ONE, 100, |_, _, b| {
+            assert!((b.element_sum() - 1.0).abs() < 1e-5);
+            n += 1;
+        });
+        // Half the 100 x 100 grid, give or take the diagonal.
+        assert!((n as i32 - 5050).abs() <= 100, "{n}");
+    }
+}
