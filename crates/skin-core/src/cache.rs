@@ -234,7 +234,12 @@ impl CacheContents {
         let charts: Vec<ChartRecord> = self
             .charts
             .iter()
-            .map(|c| ChartRecord { uv_min: c.uv_min.into(), uv_max: c.uv_max.into(), flags: c.flags, triangle_count: c.triangle_count })
+            .map(|c| ChartRecord {
+                uv_min: c.uv_min.into(),
+                uv_max: c.uv_max.into(),
+                flags: c.flags,
+                triangle_count: c.triangle_count,
+            })
             .collect();
         if self.quantised && charts.len() >= NO_CHART_16 as usize {
             return Err(SkinError::Cache {
@@ -244,7 +249,11 @@ impl CacheContents {
         }
         let total = self.front.len().max(self.back.len());
         if total > u32::MAX as usize {
-            return Err(SkinError::Cache { path: PathBuf::new(), message: "more than 2^32 samples; split the character or lower --front/--back".into() });
+            return Err(SkinError::Cache {
+                path: PathBuf::new(),
+                message: "more than 2^32 samples; split the character or lower --front/--back"
+                    .into(),
+            });
         }
         // The pdf log scale covers exactly the values present.
         let (mut lmin, mut lmax) = (f32::INFINITY, f32::NEG_INFINITY);
@@ -258,39 +267,82 @@ impl CacheContents {
         }
         let step = ((lmax - lmin) / 65535.0).max(1e-9);
 
-        let (front_bytes, front_size, back_bytes, back_size): (Vec<u8>, u32, Vec<u8>, u32) = if self.quantised {
-            let chart16 = |c: u32| if c == NO_CHART { NO_CHART_16 } else { c as u16 };
-            let q = |s: &Sample| {
-                let f = chart_frac(s.uv, &charts[s.chart as usize]);
-                (quantise_unit(f.x), quantise_unit(f.y), chart16(s.chart))
+        let (front_bytes, front_size, back_bytes, back_size): (Vec<u8>, u32, Vec<u8>, u32) =
+            if self.quantised {
+                let chart16 = |c: u32| if c == NO_CHART { NO_CHART_16 } else { c as u16 };
+                let q = |s: &Sample| {
+                    let f = chart_frac(s.uv, &charts[s.chart as usize]);
+                    (quantise_unit(f.x), quantise_unit(f.y), chart16(s.chart))
+                };
+                let front: Vec<FrontQ> = self
+                    .front
+                    .iter()
+                    .map(|s| {
+                        let (u, v, chart) = q(s);
+                        let p = ((s.pdf_uv.log2() - lmin) / step)
+                            .round()
+                            .clamp(0.0, 65535.0) as u16;
+                        FrontQ {
+                            u,
+                            v,
+                            chart,
+                            pdf: p,
+                        }
+                    })
+                    .collect();
+                let back: Vec<BackQ> = self
+                    .back
+                    .iter()
+                    .map(|s| {
+                        let (u, v, chart) = q(s);
+                        BackQ { u, v, chart }
+                    })
+                    .collect();
+                (
+                    bytemuck::cast_slice(&front).to_vec(),
+                    8,
+                    bytemuck::cast_slice(&back).to_vec(),
+                    6,
+                )
+            } else {
+                let front: Vec<FrontF> = self
+                    .front
+                    .iter()
+                    .map(|s| FrontF {
+                        u: s.uv.x,
+                        v: s.uv.y,
+                        chart: s.chart,
+                        pdf_uv: s.pdf_uv,
+                    })
+                    .collect();
+                let back: Vec<BackF> = self
+                    .back
+                    .iter()
+                    .map(|s| BackF {
+                        u: s.uv.x,
+                        v: s.uv.y,
+                        chart: s.chart,
+                    })
+                    .collect();
+                (
+                    bytemuck::cast_slice(&front).to_vec(),
+                    16,
+                    bytemuck::cast_slice(&back).to_vec(),
+                    12,
+                )
             };
-            let front: Vec<FrontQ> = self
-                .front
-                .iter()
-                .map(|s| {
-                    let (u, v, chart) = q(s);
-                    let p = ((s.pdf_uv.log2() - lmin) / step).round().clamp(0.0, 65535.0) as u16;
-                    FrontQ { u, v, chart, pdf: p }
-                })
-                .collect();
-            let back: Vec<BackQ> = self
-                .back
-                .iter()
-                .map(|s| {
-                    let (u, v, chart) = q(s);
-                    BackQ { u, v, chart }
-                })
-                .collect();
-            (bytemuck::cast_slice(&front).to_vec(), 8, bytemuck::cast_slice(&back).to_vec(), 6)
-        } else {
-            let front: Vec<FrontF> = self.front.iter().map(|s| FrontF { u: s.uv.x, v: s.uv.y, chart: s.chart, pdf_uv: s.pdf_uv }).collect();
-            let back: Vec<BackF> = self.back.iter().map(|s| BackF { u: s.uv.x, v: s.uv.y, chart: s.chart }).collect();
-            (bytemuck::cast_slice(&front).to_vec(), 16, bytemuck::cast_slice(&back).to_vec(), 12)
-        };
 
         let sections: [([u8; 4], u32, &[u8]); 5] = [
-            (TAG_POINTS, std::mem::size_of::<PointRecord>() as u32, bytemuck::cast_slice(&self.points)),
-            (TAG_CHARTS, std::mem::size_of::<ChartRecord>() as u32, bytemuck::cast_slice(&charts)),
+            (
+                TAG_POINTS,
+                std::mem::size_of::<PointRecord>() as u32,
+                bytemuck::cast_slice(&self.points),
+            ),
+            (
+                TAG_CHARTS,
+                std::mem::size_of::<ChartRecord>() as u32,
+                bytemuck::cast_slice(&charts),
+            ),
             (TAG_TRI_CHART, 4, bytemuck::cast_slice(&self.tri_chart)),
             (TAG_FRONT, front_size, &front_bytes),
             (TAG_BACK, back_size, &back_bytes),
@@ -367,13 +419,19 @@ impl CacheContents {
 /// the old bytes; one that opens after the rename sees the new ones; nobody sees a mixture, and a
 /// failure leaves the old file (or nothing) in place, never a truncated one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SkinError> {
-    let io = |e: std::io::Error| SkinError::Io { path: path.to_path_buf(), source: e };
+    let io = |e: std::io::Error| SkinError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    };
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
     let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(".{}.", path.file_name().and_then(|n| n.to_str()).unwrap_or("out")))
+        .prefix(&format!(
+            ".{}.",
+            path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
+        ))
         .suffix(".tmp")
         .tempfile_in(&dir)
         .map_err(io)?;
@@ -412,7 +470,10 @@ impl<Q, F> Records<'_, Q, F> {
 }
 
 fn cache_err(path: &Path, message: impl Into<String>) -> SkinError {
-    SkinError::Cache { path: path.to_path_buf(), message: message.into() }
+    SkinError::Cache {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
 }
 
 impl<'a> CacheView<'a> {
@@ -425,11 +486,16 @@ impl<'a> CacheView<'a> {
             return Err(err(format!("is {} bytes, shorter than the {HEADER_SIZE}-byte header: truncated or not a skin cache; re-run skin-prepass", bytes.len())));
         }
         if bytes[..8] != MAGIC {
-            return Err(err("is not a skin cache (bad magic); pass the .skc file skin-prepass wrote".into()));
+            return Err(err(
+                "is not a skin cache (bad magic); pass the .skc file skin-prepass wrote".into(),
+            ));
         }
         let mut header: Header = bytemuck::pod_read_unaligned(&bytes[..HEADER_SIZE]);
         if header.endian != ENDIAN_MARK {
-            return Err(err(format!("has byte-order mark {:#010x}; only little-endian caches exist", header.endian)));
+            return Err(err(format!(
+                "has byte-order mark {:#010x}; only little-endian caches exist",
+                header.endian
+            )));
         }
         if header.version > VERSION {
             return Err(err(format!(
@@ -443,13 +509,18 @@ impl<'a> CacheView<'a> {
         let want_crc = header.header_crc;
         header.header_crc = 0;
         if crc32fast::hash(bytemuck::bytes_of(&header)) != want_crc {
-            return Err(err("header checksum mismatch: the file is corrupt; re-run skin-prepass".into()));
+            return Err(err(
+                "header checksum mismatch: the file is corrupt; re-run skin-prepass".into(),
+            ));
         }
         header.header_crc = want_crc;
         let n_sections = header.section_count as usize;
         let table_end = HEADER_SIZE + n_sections * std::mem::size_of::<SectionEntry>();
         if n_sections > 64 || bytes.len() < table_end {
-            return Err(err("section table runs past the end of the file: truncated; re-run skin-prepass".into()));
+            return Err(err(
+                "section table runs past the end of the file: truncated; re-run skin-prepass"
+                    .into(),
+            ));
         }
         let entries: Vec<SectionEntry> = (0..n_sections)
             .map(|i| {
@@ -458,31 +529,55 @@ impl<'a> CacheView<'a> {
             })
             .collect();
         let find = |tag: [u8; 4]| -> Result<&'a [u8], SkinError> {
-            let e = entries
-                .iter()
-                .find(|e| e.tag == tag)
-                .ok_or_else(|| err(format!("has no {} section; re-run skin-prepass", String::from_utf8_lossy(&tag))))?;
+            let e = entries.iter().find(|e| e.tag == tag).ok_or_else(|| {
+                err(format!(
+                    "has no {} section; re-run skin-prepass",
+                    String::from_utf8_lossy(&tag)
+                ))
+            })?;
             let name = String::from_utf8_lossy(&tag).into_owned();
-            let end = e.offset.checked_add(e.length).filter(|&end| end <= bytes.len() as u64);
+            let end = e
+                .offset
+                .checked_add(e.length)
+                .filter(|&end| end <= bytes.len() as u64);
             let Some(end) = end else {
                 return Err(err(format!("section {name} ends past the end of the file ({} bytes): truncated; re-run skin-prepass", bytes.len())));
             };
-            if e.offset as usize % SECTION_ALIGN != 0 || e.record_size == 0 || e.length % e.record_size as u64 != 0 {
-                return Err(err(format!("section {name} is misaligned or not a whole number of records: corrupt")));
+            if e.offset as usize % SECTION_ALIGN != 0
+                || e.record_size == 0
+                || e.length % e.record_size as u64 != 0
+            {
+                return Err(err(format!(
+                    "section {name} is misaligned or not a whole number of records: corrupt"
+                )));
             }
             let s = &bytes[e.offset as usize..end as usize];
             if crc32fast::hash(s) != e.crc32 {
-                return Err(err(format!("section {name} checksum mismatch: the file is corrupt; re-run skin-prepass")));
+                return Err(err(format!(
+                    "section {name} checksum mismatch: the file is corrupt; re-run skin-prepass"
+                )));
             }
             Ok(s)
         };
-        let record_size = |tag: [u8; 4]| entries.iter().find(|e| e.tag == tag).map(|e| e.record_size).unwrap_or(0);
+        let record_size = |tag: [u8; 4]| {
+            entries
+                .iter()
+                .find(|e| e.tag == tag)
+                .map(|e| e.record_size)
+                .unwrap_or(0)
+        };
         let cast = |tag: [u8; 4], s: &'a [u8], size: usize| -> Result<(), SkinError> {
             if record_size(tag) as usize != size {
-                return Err(err(format!("section {} has {}-byte records, expected {size}", String::from_utf8_lossy(&tag), record_size(tag))));
+                return Err(err(format!(
+                    "section {} has {}-byte records, expected {size}",
+                    String::from_utf8_lossy(&tag),
+                    record_size(tag)
+                )));
             }
             if (s.as_ptr() as usize) % 4 != 0 {
-                return Err(err("is mapped at an address that is not 4-byte aligned".into()));
+                return Err(err(
+                    "is mapped at an address that is not 4-byte aligned".into()
+                ));
             }
             Ok(())
         };
@@ -498,11 +593,17 @@ impl<'a> CacheView<'a> {
         let (front, back) = if quantised {
             cast(TAG_FRONT, fs, 8)?;
             cast(TAG_BACK, bs, 6)?;
-            (Records::Quantised(bytemuck::cast_slice(fs)), Records::Quantised(bytemuck::cast_slice(bs)))
+            (
+                Records::Quantised(bytemuck::cast_slice(fs)),
+                Records::Quantised(bytemuck::cast_slice(bs)),
+            )
         } else {
             cast(TAG_FRONT, fs, 16)?;
             cast(TAG_BACK, bs, 12)?;
-            (Records::Full(bytemuck::cast_slice(fs)), Records::Full(bytemuck::cast_slice(bs)))
+            (
+                Records::Full(bytemuck::cast_slice(fs)),
+                Records::Full(bytemuck::cast_slice(bs)),
+            )
         };
         let view = CacheView {
             header,
@@ -525,7 +626,9 @@ impl<'a> CacheView<'a> {
             || self.front.len() as u64 != h.front_sample_count
             || self.back.len() as u64 != h.back_sample_count
         {
-            return Err(err("section lengths disagree with the header's counts: corrupt".into()));
+            return Err(err(
+                "section lengths disagree with the header's counts: corrupt".into(),
+            ));
         }
         if SamplerKind::from_u32(h.sampler).is_none() {
             return Err(err(format!("names an unknown sampler {}", h.sampler)));
@@ -534,26 +637,44 @@ impl<'a> CacheView<'a> {
         for (i, p) in self.points.iter().enumerate() {
             let fe = p.front_first as u64 + p.front_count as u64;
             let be = p.back_first as u64 + p.back_count as u64;
-            if fe > self.front.len() as u64 || be > self.back.len() as u64 || (p.chart >= nc && p.chart != NO_CHART) {
-                return Err(err(format!("point {i} refers to samples or a chart that do not exist: corrupt")));
+            if fe > self.front.len() as u64
+                || be > self.back.len() as u64
+                || (p.chart >= nc && p.chart != NO_CHART)
+            {
+                return Err(err(format!(
+                    "point {i} refers to samples or a chart that do not exist: corrupt"
+                )));
             }
         }
         if self.tri_chart.iter().any(|&c| c >= nc && c != NO_CHART) {
-            return Err(err("the triangle chart table names a chart that does not exist: corrupt".into()));
+            return Err(err(
+                "the triangle chart table names a chart that does not exist: corrupt".into(),
+            ));
         }
         let bad_chart = |c: u32| c >= nc;
         for i in 0..self.front.len() {
             if bad_chart(self.front_raw_chart(i)) {
-                return Err(err(format!("front sample {i} names chart {} of {nc}: corrupt", self.front_raw_chart(i))));
+                return Err(err(format!(
+                    "front sample {i} names chart {} of {nc}: corrupt",
+                    self.front_raw_chart(i)
+                )));
             }
         }
         for i in 0..self.back.len() {
             if bad_chart(self.back_raw_chart(i)) {
-                return Err(err(format!("back sample {i} names chart {} of {nc}: corrupt", self.back_raw_chart(i))));
+                return Err(err(format!(
+                    "back sample {i} names chart {} of {nc}: corrupt",
+                    self.back_raw_chart(i)
+                )));
             }
         }
-        if !(h.r_max.is_finite() && h.r_max > 0.0 && h.attenuation.iter().all(|s| s.is_finite() && *s > 0.0)) {
-            return Err(err("has a non-positive r_max or attenuation: corrupt".into()));
+        if !(h.r_max.is_finite()
+            && h.r_max > 0.0
+            && h.attenuation.iter().all(|s| s.is_finite() && *s > 0.0))
+        {
+            return Err(err(
+                "has a non-positive r_max or attenuation: corrupt".into()
+            ));
         }
         Ok(())
     }
@@ -597,11 +718,19 @@ impl<'a> CacheView<'a> {
                 let c = &self.charts[r.chart as usize];
                 let uv = chart_unfrac(Vec2::new(r.u as f32, r.v as f32) / 65535.0, c);
                 let l = self.header.pdf_log2_min + r.pdf as f32 * self.header.pdf_log2_step;
-                Sample { uv, chart: r.chart as u32, pdf_uv: l.exp2() }
+                Sample {
+                    uv,
+                    chart: r.chart as u32,
+                    pdf_uv: l.exp2(),
+                }
             }
             Records::Full(f) => {
                 let r = f[i];
-                Sample { uv: Vec2::new(r.u, r.v), chart: r.chart, pdf_uv: r.pdf_uv }
+                Sample {
+                    uv: Vec2::new(r.u, r.v),
+                    chart: r.chart,
+                    pdf_uv: r.pdf_uv,
+                }
             }
         }
     }
@@ -613,18 +742,34 @@ impl<'a> CacheView<'a> {
             Records::Quantised(q) => {
                 let r = q[i];
                 let c = &self.charts[r.chart as usize];
-                Sample { uv: chart_unfrac(Vec2::new(r.u as f32, r.v as f32) / 65535.0, c), chart: r.chart as u32, pdf_uv: 1.0 }
+                Sample {
+                    uv: chart_unfrac(Vec2::new(r.u as f32, r.v as f32) / 65535.0, c),
+                    chart: r.chart as u32,
+                    pdf_uv: 1.0,
+                }
             }
             Records::Full(f) => {
                 let r = f[i];
-                Sample { uv: Vec2::new(r.u, r.v), chart: r.chart, pdf_uv: 1.0 }
+                Sample {
+                    uv: Vec2::new(r.u, r.v),
+                    chart: r.chart,
+                    pdf_uv: 1.0,
+                }
             }
         }
     }
 
     /// Refuse a mesh whose UV layout is not the one the cache was made for.
-    pub fn check_layout(&self, path: &Path, mesh_path: &Path, fingerprint: u64, triangle_count: usize) -> Result<(), SkinError> {
-        if self.header.uv_fingerprint != fingerprint || self.header.triangle_count as usize != triangle_count {
+    pub fn check_layout(
+        &self,
+        path: &Path,
+        mesh_path: &Path,
+        fingerprint: u64,
+        triangle_count: usize,
+    ) -> Result<(), SkinError> {
+        if self.header.uv_fingerprint != fingerprint
+            || self.header.triangle_count as usize != triangle_count
+        {
             return Err(SkinError::LayoutMismatch {
                 cache: path.to_path_buf(),
                 mesh: mesh_path.to_path_buf(),
@@ -647,12 +792,21 @@ pub struct Cache {
 
 impl Cache {
     pub fn open(path: &Path) -> Result<Cache, SkinError> {
-        let file = std::fs::File::open(path).map_err(|e| SkinError::Io { path: path.to_path_buf(), source: e })?;
+        let file = std::fs::File::open(path).map_err(|e| SkinError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
         // SAFETY: the map is read-only, and skin-prepass never writes a cache in place (it renames
         // a new file over the old one), so the bytes cannot change while mapped. Another program
         // truncating the file in place could still fault the reader; that is outside our contract.
-        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| SkinError::Io { path: path.to_path_buf(), source: e })?;
-        let cache = Cache { path: path.to_path_buf(), map };
+        let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| SkinError::Io {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
+        let cache = Cache {
+            path: path.to_path_buf(),
+            map,
+        };
         cache.view()?;
         Ok(cache)
     }
@@ -670,15 +824,41 @@ mod tests {
 
     fn contents(quantised: bool) -> CacheContents {
         let charts = vec![
-            Chart { uv_min: Vec2::new(0.1, 0.2), uv_max: Vec2::new(0.5, 0.9), flags: 0, triangle_count: 3 },
-            Chart { uv_min: Vec2::new(0.5, 0.0), uv_max: Vec2::new(1.0, 0.4), flags: 1, triangle_count: 2 },
+            Chart {
+                uv_min: Vec2::new(0.1, 0.2),
+                uv_max: Vec2::new(0.5, 0.9),
+                flags: 0,
+                triangle_count: 3,
+            },
+            Chart {
+                uv_min: Vec2::new(0.5, 0.0),
+                uv_max: Vec2::new(1.0, 0.4),
+                flags: 1,
+                triangle_count: 2,
+            },
         ];
         let front = vec![
-            Sample { uv: Vec2::new(0.3, 0.5), chart: 0, pdf_uv: 12.5 },
-            Sample { uv: Vec2::new(0.7, 0.1), chart: 1, pdf_uv: 3.0e4 },
-            Sample { uv: Vec2::new(0.45, 0.85), chart: 0, pdf_uv: 0.02 },
+            Sample {
+                uv: Vec2::new(0.3, 0.5),
+                chart: 0,
+                pdf_uv: 12.5,
+            },
+            Sample {
+                uv: Vec2::new(0.7, 0.1),
+                chart: 1,
+                pdf_uv: 3.0e4,
+            },
+            Sample {
+                uv: Vec2::new(0.45, 0.85),
+                chart: 0,
+                pdf_uv: 0.02,
+            },
         ];
-        let back = vec![Sample { uv: Vec2::new(0.9, 0.3), chart: 1, pdf_uv: 1.0 }];
+        let back = vec![Sample {
+            uv: Vec2::new(0.9, 0.3),
+            chart: 1,
+            pdf_uv: 1.0,
+        }];
         CacheContents {
             quantised,
             sampler: SamplerKind::Mis,
@@ -696,7 +876,16 @@ mod tests {
             back_cone_deg: 90.0,
             front_enabled: true,
             back_enabled: true,
-            points: vec![PointRecord { u: 0.3, v: 0.5, chart: 0, vertex: 0, front_first: 0, front_count: 3, back_first: 0, back_count: 1 }],
+            points: vec![PointRecord {
+                u: 0.3,
+                v: 0.5,
+                chart: 0,
+                vertex: 0,
+                front_first: 0,
+                front_count: 3,
+                back_first: 0,
+                back_count: 1,
+            }],
             charts,
             tri_chart: vec![0, 0, 0, 1, 1],
             front,
@@ -716,18 +905,33 @@ mod tests {
             let c = contents(q);
             let bytes = c.encode().unwrap();
             let buf = aligned(&bytes);
-            let v = CacheView::parse(&bytemuck::cast_slice::<u128, u8>(&buf)[..bytes.len()], Path::new("t.skc")).unwrap();
+            let v = CacheView::parse(
+                &bytemuck::cast_slice::<u128, u8>(&buf)[..bytes.len()],
+                Path::new("t.skc"),
+            )
+            .unwrap();
             assert_eq!(v.quantised(), q);
             assert_eq!(v.points, &c.points[..]);
             for (i, s) in c.front.iter().enumerate() {
                 let d = v.front(i);
                 assert_eq!(d.chart, s.chart);
                 let ch = &c.charts[s.chart as usize];
-                let tol_uv = if q { (ch.uv_max - ch.uv_min).max_element() / 65535.0 } else { 0.0 };
+                let tol_uv = if q {
+                    (ch.uv_max - ch.uv_min).max_element() / 65535.0
+                } else {
+                    0.0
+                };
                 assert!((d.uv - s.uv).abs().max_element() <= tol_uv, "{d:?} {s:?}");
                 // log2 range here is log2(3e4/0.02) = 20.5 octaves: step 3.1e-4, rounding to half of it.
-                let tol_pdf = if q { 2f32.powf(20.6 / 65535.0 / 2.0) - 1.0 + 1e-6 } else { 0.0 };
-                assert!(((d.pdf_uv - s.pdf_uv) / s.pdf_uv).abs() <= tol_pdf, "{d:?} {s:?}");
+                let tol_pdf = if q {
+                    2f32.powf(20.6 / 65535.0 / 2.0) - 1.0 + 1e-6
+                } else {
+                    0.0
+                };
+                assert!(
+                    ((d.pdf_uv - s.pdf_uv) / s.pdf_uv).abs() <= tol_pdf,
+                    "{d:?} {s:?}"
+                );
             }
             assert_eq!(v.back(0).chart, 1);
         }
@@ -740,7 +944,10 @@ mod tests {
             let mut b = bytes.clone();
             b[i] ^= 0x10;
             let buf = aligned(&b);
-            let r = CacheView::parse(&bytemuck::cast_slice::<u128, u8>(&buf)[..b.len()], Path::new("t.skc"));
+            let r = CacheView::parse(
+                &bytemuck::cast_slice::<u128, u8>(&buf)[..b.len()],
+                Path::new("t.skc"),
+            );
             // Flips inside padding bytes between sections are not covered by any checksum and
             // change nothing that is read; everything else must be refused.
             if r.is_ok() {
@@ -777,12 +984,24 @@ mod tests {
         let bytes = contents(false).encode().unwrap();
         for len in [0, 10, HEADER_SIZE, bytes.len() - 16] {
             let buf = aligned(&bytes[..len]);
-            assert!(CacheView::parse(&bytemuck::cast_slice::<u128, u8>(&buf)[..len], Path::new("t.skc")).is_err(), "len {len}");
+            assert!(
+                CacheView::parse(
+                    &bytemuck::cast_slice::<u128, u8>(&buf)[..len],
+                    Path::new("t.skc")
+                )
+                .is_err(),
+                "len {len}"
+            );
         }
         let mut newer = bytes.clone();
         newer[8..12].copy_from_slice(&2u32.to_le_bytes());
         let buf = aligned(&newer);
-        let e = CacheView::parse(&bytemuck::cast_slice::<u128, u8>(&buf)[..newer.len()], Path::new("t.skc")).err().unwrap();
+        let e = CacheView::parse(
+            &bytemuck::cast_slice::<u128, u8>(&buf)[..newer.len()],
+            Path::new("t.skc"),
+        )
+        .err()
+        .unwrap();
         assert!(e.to_string().contains("newer"), "{e}");
     }
 

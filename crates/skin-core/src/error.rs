@@ -6,31 +6,54 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum SkinError {
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("scene file {}: {message}", path.display())]
     Scene { path: PathBuf, message: String },
     #[error("glTF {}: {message}", path.display())]
     Gltf { path: PathBuf, message: String },
     #[error("{primitive}, vertex {vertex}: {what}; fix or remove it in the source mesh")]
-    BadVertex { primitive: String, vertex: usize, what: String },
+    BadVertex {
+        primitive: String,
+        vertex: usize,
+        what: String,
+    },
     #[error("mesh: {0}")]
     Mesh(String),
     #[error("cache {}: {message}", path.display())]
     Cache { path: PathBuf, message: String },
     #[error("cache {} does not fit mesh {}: {detail}; re-run skin-prepass on this character's rest pose", cache.display(), mesh.display())]
-    LayoutMismatch { cache: PathBuf, mesh: PathBuf, detail: String },
+    LayoutMismatch {
+        cache: PathBuf,
+        mesh: PathBuf,
+        detail: String,
+    },
 }
 
 impl SkinError {
     /// Name the file an error without one came from.
     pub fn in_file(self, path: &std::path::Path) -> SkinError {
         match self {
-            SkinError::BadVertex { primitive, vertex, what } => SkinError::Gltf {
+            SkinError::BadVertex {
+                primitive,
+                vertex,
+                what,
+            } => SkinError::Gltf {
                 path: path.to_path_buf(),
-                message: format!("{primitive}, vertex {vertex}: {what}; fix or remove it in the source mesh"),
+                message: format!(
+                    "{primitive}, vertex {vertex}: {what}; fix or remove it in the source mesh"
+                ),
             },
-            SkinError::Mesh(m) => SkinError::Gltf { path: path.to_path_buf(), message: m },
-            SkinError::Cache { path: p, message } if p.as_os_str().is_empty() => SkinError::Cache { path: path.to_path_buf(), message },
+            SkinError::Mesh(m) => SkinError::Gltf {
+                path: path.to_path_buf(),
+                message: m,
+            },
+            SkinError::Cache { path: p, message } if p.as_os_str().is_empty() => SkinError::Cache {
+                path: path.to_path_buf(),
+                message,
+            },
             other => other,
         }
     }

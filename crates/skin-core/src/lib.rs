@@ -5,6 +5,7 @@
 //! - [`scene`]: the TOML scene file (material, lights, camera).
 //! - [`mesh`]: the triangle mesh and its glTF loading.
 //! - [`uv`]: the UV layout: charts, overlaps, fingerprint.
+//! - [`shapes`]: procedural meshes with known answers (tests, fixtures, the demo).
 //! - [`cache`]: the `.skc` UV sample cache, byte for byte as `cache-format.md` specifies.
 //!
 //! No ray tracing and no rasterising happen here: those belong to the two binaries' crates.
@@ -14,6 +15,7 @@ mod error;
 pub mod mesh;
 pub mod model;
 pub mod scene;
+pub mod shapes;
 pub mod uv;
 
 pub use error::SkinError;

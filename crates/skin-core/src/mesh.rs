@@ -51,12 +51,20 @@ pub struct GltfExtras {
 impl Mesh {
     pub fn triangle_positions(&self, t: usize) -> [Vec3; 3] {
         let [a, b, c] = self.triangles[t];
-        [self.positions[a as usize], self.positions[b as usize], self.positions[c as usize]]
+        [
+            self.positions[a as usize],
+            self.positions[b as usize],
+            self.positions[c as usize],
+        ]
     }
 
     pub fn triangle_uvs(&self, t: usize) -> [Vec2; 3] {
         let [a, b, c] = self.triangles[t];
-        [self.uvs[a as usize], self.uvs[b as usize], self.uvs[c as usize]]
+        [
+            self.uvs[a as usize],
+            self.uvs[b as usize],
+            self.uvs[c as usize],
+        ]
     }
 
     /// Area of triangle `t` in scene units^2.
@@ -90,8 +98,11 @@ impl Mesh {
     /// (the geometric normal where the interpolation vanishes).
     pub fn shading_normal(&self, t: usize, b: Vec3) -> Vec3 {
         let [i, j, k] = self.triangles[t];
-        let n = self.normals[i as usize] * b.x + self.normals[j as usize] * b.y + self.normals[k as usize] * b.z;
-        n.try_normalize().unwrap_or_else(|| self.geometric_normal(t))
+        let n = self.normals[i as usize] * b.x
+            + self.normals[j as usize] * b.y
+            + self.normals[k as usize] * b.z;
+        n.try_normalize()
+            .unwrap_or_else(|| self.geometric_normal(t))
     }
 
     pub fn geometric_normal(&self, t: usize) -> Vec3 {
@@ -103,13 +114,21 @@ impl Mesh {
     /// builds a mesh by hand.
     pub fn validate(&self) -> Result<(), SkinError> {
         let nv = self.positions.len();
-        for (name, len) in [("normals", self.normals.len()), ("uvs", self.uvs.len()), ("tangents", self.tangents.len())] {
+        for (name, len) in [
+            ("normals", self.normals.len()),
+            ("uvs", self.uvs.len()),
+            ("tangents", self.tangents.len()),
+        ] {
             if len != nv {
-                return Err(SkinError::Mesh(format!("{name} has {len} entries for {nv} vertices")));
+                return Err(SkinError::Mesh(format!(
+                    "{name} has {len} entries for {nv} vertices"
+                )));
             }
         }
         if self.tri_primitive.len() != self.triangles.len() {
-            return Err(SkinError::Mesh("tri_primitive and triangles differ in length".into()));
+            return Err(SkinError::Mesh(
+                "tri_primitive and triangles differ in length".into(),
+            ));
         }
         for prim in &self.primitives {
             let r = prim.first_vertex as usize..(prim.first_vertex + prim.vertex_count) as usize;
@@ -133,7 +152,9 @@ impl Mesh {
         }
         for (t, tri) in self.triangles.iter().enumerate() {
             if tri.iter().any(|&i| i as usize >= nv) {
-                return Err(SkinError::Mesh(format!("triangle {t} indexes past the {nv} vertices")));
+                return Err(SkinError::Mesh(format!(
+                    "triangle {t} indexes past the {nv} vertices"
+                )));
             }
         }
         Ok(())
@@ -161,7 +182,8 @@ impl Mesh {
             }
         }
         for v in 0..self.positions.len() {
-            let bad = !(self.normals[v].is_finite() && (self.normals[v].length() - 1.0).abs() < 1e-2);
+            let bad =
+                !(self.normals[v].is_finite() && (self.normals[v].length() - 1.0).abs() < 1e-2);
             if !only_invalid || bad {
                 self.normals[v] = acc[group[v] as usize].normalize_or(Vec3::Z);
             } else {
@@ -189,7 +211,8 @@ impl Mesh {
             .zip(&self.normals)
             .map(|(&t, &n)| {
                 let t = t - n * n.dot(t);
-                t.try_normalize().unwrap_or_else(|| n.any_orthonormal_vector())
+                t.try_normalize()
+                    .unwrap_or_else(|| n.any_orthonormal_vector())
             })
             .collect();
     }
@@ -204,15 +227,20 @@ impl Mesh {
         if det.abs() <= f32::EPSILON * (d1.length_squared() + d2.length_squared()) {
             return None;
         }
-        (e1 * d2.y - e2 * d1.y).try_normalize().map(|v| v * det.signum())
+        (e1 * d2.y - e2 * d1.y)
+            .try_normalize()
+            .map(|v| v * det.signum())
     }
 
     /// Unit tangent at barycentrics `b` of triangle `t`, orthogonal to `n`.
     pub fn tangent_at(&self, t: usize, b: Vec3, n: Vec3) -> Vec3 {
         let [i, j, k] = self.triangles[t];
-        let v = self.tangents[i as usize] * b.x + self.tangents[j as usize] * b.y + self.tangents[k as usize] * b.z;
+        let v = self.tangents[i as usize] * b.x
+            + self.tangents[j as usize] * b.y
+            + self.tangents[k as usize] * b.z;
         let v = v - n * n.dot(v);
-        v.try_normalize().unwrap_or_else(|| n.any_orthonormal_vector())
+        v.try_normalize()
+            .unwrap_or_else(|| n.any_orthonormal_vector())
     }
 }
 
@@ -220,15 +248,25 @@ impl Mesh {
 /// with node transforms applied. Skinned meshes are taken in their bind pose (glTF ignores the
 /// node transform of a skinned mesh).
 pub fn load_gltf(path: &Path, selection: &SkinSelection) -> Result<(Mesh, GltfExtras), SkinError> {
-    let bytes = std::fs::read(path).map_err(|e| SkinError::Io { path: path.to_path_buf(), source: e })?;
-    let gltf_err = |e: gltf::Error| SkinError::Gltf { path: path.to_path_buf(), message: e.to_string() };
+    let bytes = std::fs::read(path).map_err(|e| SkinError::Io {
+        path: path.to_path_buf(),
+        source: e,
+    })?;
+    let gltf_err = |e: gltf::Error| SkinError::Gltf {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
     let gltf = gltf::Gltf::from_slice(&bytes).map_err(gltf_err)?;
-    let buffers = gltf::import_buffers(&gltf.document, path.parent(), gltf.blob.clone()).map_err(gltf_err)?;
+    let buffers =
+        gltf::import_buffers(&gltf.document, path.parent(), gltf.blob.clone()).map_err(gltf_err)?;
     let doc = &gltf.document;
     let scene = doc
         .default_scene()
         .or_else(|| doc.scenes().next())
-        .ok_or_else(|| SkinError::Gltf { path: path.to_path_buf(), message: "the file has no scene; export it with a scene holding the character".into() })?;
+        .ok_or_else(|| SkinError::Gltf {
+            path: path.to_path_buf(),
+            message: "the file has no scene; export it with a scene holding the character".into(),
+        })?;
 
     let mut mesh = Mesh::default();
     let mut extras = GltfExtras::default();
@@ -238,7 +276,11 @@ pub fn load_gltf(path: &Path, selection: &SkinSelection) -> Result<(Mesh, GltfEx
     while let Some((node, parent)) = stack.pop() {
         let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
         if let Some(m) = node.mesh() {
-            let xf = if node.skin().is_some() { Mat4::IDENTITY } else { world };
+            let xf = if node.skin().is_some() {
+                Mat4::IDENTITY
+            } else {
+                world
+            };
             for prim in m.primitives() {
                 add_primitive(&mut mesh, path, &m, &prim, xf, &buffers, selection)?;
             }
@@ -250,7 +292,9 @@ pub fn load_gltf(path: &Path, selection: &SkinSelection) -> Result<(Mesh, GltfEx
             if let Some(cam) = node.camera() {
                 if let gltf::camera::Projection::Perspective(p) = cam.projection() {
                     let pos = world.transform_point3(Vec3::ZERO);
-                    let fwd = world.transform_vector3(Vec3::NEG_Z).normalize_or(Vec3::NEG_Z);
+                    let fwd = world
+                        .transform_vector3(Vec3::NEG_Z)
+                        .normalize_or(Vec3::NEG_Z);
                     let up = world.transform_vector3(Vec3::Y).normalize_or(Vec3::Y);
                     let aspect = p.aspect_ratio().unwrap_or(1.0);
                     let height = 512;
@@ -270,12 +314,17 @@ pub fn load_gltf(path: &Path, selection: &SkinSelection) -> Result<(Mesh, GltfEx
         stack.extend(kids);
     }
     if mesh.triangles.is_empty() {
-        return Err(SkinError::Gltf { path: path.to_path_buf(), message: "the default scene holds no triangles".into() });
+        return Err(SkinError::Gltf {
+            path: path.to_path_buf(),
+            message: "the default scene holds no triangles".into(),
+        });
     }
     if !mesh.primitives.iter().any(|p| p.is_skin) {
         return Err(SkinError::Gltf {
             path: path.to_path_buf(),
-            message: "no primitive is selected as skin; check [skin] meshes/materials in the scene file".into(),
+            message:
+                "no primitive is selected as skin; check [skin] meshes/materials in the scene file"
+                    .into(),
         });
     }
     // Normals: computed (welded by position) for primitives that had none, and for any vertex
@@ -296,13 +345,26 @@ fn add_primitive(
     buffers: &[gltf::buffer::Data],
     selection: &SkinSelection,
 ) -> Result<(), SkinError> {
-    let mesh_name = m.name().map(str::to_owned).unwrap_or_else(|| format!("#{}", m.index()));
-    let material_name = prim.material().name().map(str::to_owned).unwrap_or_default();
+    let mesh_name = m
+        .name()
+        .map(str::to_owned)
+        .unwrap_or_else(|| format!("#{}", m.index()));
+    let material_name = prim
+        .material()
+        .name()
+        .map(str::to_owned)
+        .unwrap_or_default();
     let label = format!("mesh '{}' primitive {}", mesh_name, prim.index());
     let is_skin = selection.is_skin(&mesh_name, &material_name);
-    let err = |message: String| SkinError::Gltf { path: path.to_path_buf(), message: format!("{label}: {message}") };
+    let err = |message: String| SkinError::Gltf {
+        path: path.to_path_buf(),
+        message: format!("{label}: {message}"),
+    };
     if prim.mode() != gltf::mesh::Mode::Triangles {
-        return Err(err(format!("mode {:?} is not supported; export triangles", prim.mode())));
+        return Err(err(format!(
+            "mode {:?} is not supported; export triangles",
+            prim.mode()
+        )));
     }
     let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
     let positions: Vec<Vec3> = reader
@@ -319,7 +381,10 @@ fn add_primitive(
         None => vec![Vec2::ZERO; n],
     };
     if uvs.len() != n {
-        return Err(err(format!("TEXCOORD_0 has {} entries for {n} positions", uvs.len())));
+        return Err(err(format!(
+            "TEXCOORD_0 has {} entries for {n} positions",
+            uvs.len()
+        )));
     }
     let normals: Option<Vec<Vec3>> = reader.read_normals().map(|it| it.map(Vec3::from).collect());
     let indices: Vec<u32> = match reader.read_indices() {
@@ -327,31 +392,49 @@ fn add_primitive(
         None => (0..n as u32).collect(),
     };
     if indices.len() % 3 != 0 {
-        return Err(err(format!("{} indices is not a whole number of triangles", indices.len())));
+        return Err(err(format!(
+            "{} indices is not a whole number of triangles",
+            indices.len()
+        )));
     }
     if let Some(bad) = indices.iter().position(|&i| i as usize >= n) {
-        return Err(err(format!("index {} (entry {bad}) is past its {n} vertices", indices[bad])));
+        return Err(err(format!(
+            "index {} (entry {bad}) is past its {n} vertices",
+            indices[bad]
+        )));
     }
     // Reject non-finite input before the transform could hide which vertex it was.
     for (v, p) in positions.iter().enumerate() {
         if !p.is_finite() {
-            return Err(SkinError::BadVertex { primitive: label.clone(), vertex: v, what: format!("position {p} is not finite") }.in_file(path));
+            return Err(SkinError::BadVertex {
+                primitive: label.clone(),
+                vertex: v,
+                what: format!("position {p} is not finite"),
+            }
+            .in_file(path));
         }
     }
     let normal_xf = Mat3::from_mat4(xf).inverse().transpose();
     let flip = Mat3::from_mat4(xf).determinant() < 0.0;
     let base = mesh.positions.len() as u32;
     let first_triangle = mesh.triangles.len() as u32;
-    mesh.positions.extend(positions.iter().map(|p| xf.transform_point3(*p)));
+    mesh.positions
+        .extend(positions.iter().map(|p| xf.transform_point3(*p)));
     match normals {
-        Some(ns) if ns.len() == n => mesh.normals.extend(ns.iter().map(|v| (normal_xf * *v).normalize_or(Vec3::NAN))),
+        Some(ns) if ns.len() == n => mesh
+            .normals
+            .extend(ns.iter().map(|v| (normal_xf * *v).normalize_or(Vec3::NAN))),
         _ => mesh.normals.extend(std::iter::repeat_n(Vec3::NAN, n)),
     }
     mesh.uvs.extend(uvs);
     mesh.tangents.extend(std::iter::repeat_n(Vec3::X, n));
     let prim_index = mesh.primitives.len() as u32;
     for t in indices.chunks_exact(3) {
-        let tri = if flip { [t[0] + base, t[2] + base, t[1] + base] } else { [t[0] + base, t[1] + base, t[2] + base] };
+        let tri = if flip {
+            [t[0] + base, t[2] + base, t[1] + base]
+        } else {
+            [t[0] + base, t[1] + base, t[2] + base]
+        };
         mesh.triangles.push(tri);
         mesh.tri_primitive.push(prim_index);
     }
@@ -371,11 +454,15 @@ fn add_primitive(
 fn convert_light(light: &gltf::khr_lights_punctual::Light, world: Mat4) -> Light {
     use gltf::khr_lights_punctual::Kind;
     let position = world.transform_point3(Vec3::ZERO);
-    let direction = world.transform_vector3(Vec3::NEG_Z).normalize_or(Vec3::NEG_Z);
+    let direction = world
+        .transform_vector3(Vec3::NEG_Z)
+        .normalize_or(Vec3::NEG_Z);
     let (kind, cone_deg) = match light.kind() {
         Kind::Directional => (LightKind::Directional, 30.0),
         Kind::Point => (LightKind::Point, 30.0),
-        Kind::Spot { outer_cone_angle, .. } => (LightKind::Spot, outer_cone_angle.to_degrees()),
+        Kind::Spot {
+            outer_cone_angle, ..
+        } => (LightKind::Spot, outer_cone_angle.to_degrees()),
     };
     Light {
         kind,

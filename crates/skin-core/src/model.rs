@@ -86,7 +86,15 @@ pub fn concave_attenuation(p: Vec3, n: Vec3, x: Vec3, nx: Vec3) -> f32 {
 /// `E(x) R(|P - x|) Ca(P, x) * weight`, where `weight` is the sample's inverse density in the
 /// measure of the surface the frame is shaded on (`dA/dUV / pdf_uv` for a cached uv sample).
 /// Samples with `N.Nx <= 0` are outside the integration domain and give zero.
-pub fn front_scatter_sample(p: Vec3, n: Vec3, x: Vec3, nx: Vec3, e_x: Vec3, s: Vec3, weight: f32) -> Vec3 {
+pub fn front_scatter_sample(
+    p: Vec3,
+    n: Vec3,
+    x: Vec3,
+    nx: Vec3,
+    e_x: Vec3,
+    s: Vec3,
+    weight: f32,
+) -> Vec3 {
     if n.dot(nx) <= 0.0 {
         return Vec3::ZERO;
     }
@@ -128,7 +136,11 @@ pub fn sample_kernel_radius(u: f32, s: f32, r_max: f32) -> f32 {
             lo = y;
         }
         let dg = y * (-y).exp();
-        let mut next = if dg > 1e-300 { y - g / dg } else { 0.5 * (lo + hi) };
+        let mut next = if dg > 1e-300 {
+            y - g / dg
+        } else {
+            0.5 * (lo + hi)
+        };
         if !(next > lo && next < hi) {
             next = 0.5 * (lo + hi);
         }
@@ -202,9 +214,16 @@ mod tests {
         let n = 1.4_f32;
         let normal = ((n - 1.0) / (n + 1.0)).powi(2);
         assert!((fresnel_dielectric(1.0, n) - normal).abs() < 1e-6);
-        for (deg, want) in [(45.0_f32, 0.036_578_52), (60.0, 0.071_976_70), (89.0, 0.900_433_6)] {
+        for (deg, want) in [
+            (45.0_f32, 0.036_578_52),
+            (60.0, 0.071_976_70),
+            (89.0, 0.900_433_6),
+        ] {
             let got = fresnel_dielectric(deg.to_radians().cos(), n);
-            assert!((got - want).abs() < 2e-6 * want.max(1.0), "{deg} deg: {got} vs {want}");
+            assert!(
+                (got - want).abs() < 2e-6 * want.max(1.0),
+                "{deg} deg: {got} vs {want}"
+            );
         }
         assert_eq!(fresnel_dielectric(0.0, n), 1.0);
         assert_eq!(fresnel_dielectric(-0.5, n), 1.0);
@@ -223,8 +242,18 @@ mod tests {
             let mut sum = 0.0;
             for i in 0..=n {
                 let r = i as f64 * h;
-                let k = sc * sc / (2.0 * std::f64::consts::PI) * (-sc * r).exp() * 2.0 * std::f64::consts::PI * r;
-                let w = if i == 0 || i == n { 1.0 } else if i % 2 == 1 { 4.0 } else { 2.0 };
+                let k = sc * sc / (2.0 * std::f64::consts::PI)
+                    * (-sc * r).exp()
+                    * 2.0
+                    * std::f64::consts::PI
+                    * r;
+                let w = if i == 0 || i == n {
+                    1.0
+                } else if i % 2 == 1 {
+                    4.0
+                } else {
+                    2.0
+                };
                 sum += w * k;
             }
             let integral = sum * h / 3.0;
@@ -288,7 +317,10 @@ mod tests {
                 let expect = p * n as f64;
                 let sigma = (expect * (1.0 - p)).sqrt();
                 let err = (count as f64 - expect).abs();
-                assert!(err <= 0.01 * expect + 3.0 * sigma + 1.0, "s {s} bin {b}: {count} vs {expect}");
+                assert!(
+                    err <= 0.01 * expect + 3.0 * sigma + 1.0,
+                    "s {s} bin {b}: {count} vs {expect}"
+                );
             }
         }
     }
@@ -323,7 +355,12 @@ mod tests {
         let axis = Vec3::new(0.3, -0.8, 0.2).normalize();
         let cone = 0.5_f32;
         for i in 0..1000 {
-            let d = sample_cone((i as f32 + 0.5) / 1000.0, (i * 7 % 1000) as f32 / 1000.0, axis, cone);
+            let d = sample_cone(
+                (i as f32 + 0.5) / 1000.0,
+                (i * 7 % 1000) as f32 / 1000.0,
+                axis,
+                cone,
+            );
             assert!(d.dot(axis) >= cone.cos() - 1e-5);
             assert!((d.length() - 1.0).abs() < 1e-5);
         }

@@ -95,7 +95,10 @@ impl Default for Material {
 impl Material {
     /// s per channel in mm^-1: `attenuation` if given, else the preset's.
     pub fn attenuation_mm(&self) -> Vec3 {
-        Vec3::from(self.attenuation.unwrap_or_else(|| self.preset.attenuation_mm()))
+        Vec3::from(
+            self.attenuation
+                .unwrap_or_else(|| self.preset.attenuation_mm()),
+        )
     }
 
     /// s per channel in scene units^-1: a unit is `mm_per_unit` mm, so s_unit = s_mm * mm_per_unit.
@@ -204,7 +207,8 @@ impl SkinSelection {
         if self.meshes.is_empty() && self.materials.is_empty() {
             return true;
         }
-        self.meshes.iter().any(|m| m == mesh_name) || self.materials.iter().any(|m| m == material_name)
+        self.meshes.iter().any(|m| m == mesh_name)
+            || self.materials.iter().any(|m| m == material_name)
     }
 }
 
@@ -278,11 +282,17 @@ impl Scene {
             message: format!("`{key}` {why}"),
         };
         if !(self.mm_per_unit.is_finite() && self.mm_per_unit > 0.0) {
-            return Err(bad("mm_per_unit", "must be a positive number of millimetres per unit"));
+            return Err(bad(
+                "mm_per_unit",
+                "must be a positive number of millimetres per unit",
+            ));
         }
         let s = self.material.attenuation_mm();
         if !(s.is_finite() && s.min_element() > 0.0) {
-            return Err(bad("material.attenuation", "must be three positive numbers (mm^-1)"));
+            return Err(bad(
+                "material.attenuation",
+                "must be three positive numbers (mm^-1)",
+            ));
         }
         let m = &self.material;
         if !(m.ior.is_finite() && m.ior >= 1.0) {
@@ -299,16 +309,27 @@ impl Scene {
         }
         for (i, l) in self.lights.iter().enumerate() {
             if l.kind == LightKind::Spot && !(l.cone_deg > 0.0 && l.cone_deg < 180.0) {
-                return Err(bad(&format!("lights[{i}].cone_deg"), "must be in (0, 180) degrees"));
+                return Err(bad(
+                    &format!("lights[{i}].cone_deg"),
+                    "must be in (0, 180) degrees",
+                ));
             }
-            let all = l.position.iter().chain(&l.direction).chain(&l.color).chain(std::iter::once(&l.intensity));
+            let all = l
+                .position
+                .iter()
+                .chain(&l.direction)
+                .chain(&l.color)
+                .chain(std::iter::once(&l.intensity));
             if all.into_iter().any(|v| !v.is_finite()) {
                 return Err(bad(&format!("lights[{i}]"), "has a non-finite number"));
             }
         }
         if let Some(c) = &self.camera {
             if c.width == 0 || c.height == 0 || c.width > 16384 || c.height > 16384 {
-                return Err(bad("camera.width/height", "must be between 1 and 16384 pixels"));
+                return Err(bad(
+                    "camera.width/height",
+                    "must be between 1 and 16384 pixels",
+                ));
             }
             if !(c.fov_deg > 0.0 && c.fov_deg < 180.0) {
                 return Err(bad("camera.fov_deg", "must be in (0, 180) degrees"));
@@ -349,7 +370,9 @@ mod tests {
     #[test]
     fn unknown_key_names_key_and_line() {
         let text = "mm_per_unit = 18.0\n[material]\nka = 1.0\nalbdo = [1.0, 1.0, 1.0]\n";
-        let e = Scene::from_toml(text, Path::new("head.toml")).unwrap_err().to_string();
+        let e = Scene::from_toml(text, Path::new("head.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("head.toml"), "{e}");
         assert!(e.contains("albdo"), "{e}");
         assert!(e.contains("line 4"), "{e}");
@@ -358,7 +381,9 @@ mod tests {
     #[test]
     fn wrong_type_names_key_and_line() {
         let text = "[material]\nks = \"shiny\"\n";
-        let e = Scene::from_toml(text, Path::new("a.toml")).unwrap_err().to_string();
+        let e = Scene::from_toml(text, Path::new("a.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("line 2") && e.contains("ks"), "{e}");
     }
 

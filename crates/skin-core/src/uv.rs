@@ -145,7 +145,13 @@ impl UvLayout {
             .map(|v| {
                 let p = mesh.positions[v];
                 let uv = mesh.uvs[v];
-                let key = [p.x.to_bits(), p.y.to_bits(), p.z.to_bits(), uv.x.to_bits(), uv.y.to_bits()];
+                let key = [
+                    p.x.to_bits(),
+                    p.y.to_bits(),
+                    p.z.to_bits(),
+                    uv.x.to_bits(),
+                    uv.y.to_bits(),
+                ];
                 let n = weld.len() as u32;
                 *weld.entry(key).or_insert(n)
             })
@@ -176,7 +182,9 @@ impl UvLayout {
                 let (a, b) = (c[k], c[(k + 1) % 3]);
                 let key = (a.min(b), a.max(b));
                 match edges.get(&key) {
-                    Some(&other) if orient[other as usize] == orient[t] => uf.union(other, t as u32),
+                    Some(&other) if orient[other as usize] == orient[t] => {
+                        uf.union(other, t as u32)
+                    }
                     Some(_) => {}
                     None => {
                         edges.insert(key, t as u32);
@@ -211,8 +219,16 @@ impl UvLayout {
             ch.triangle_count += 1;
         }
         stats.charts = charts.len() as u32;
-        stats.flipped_charts = charts.iter().filter(|c| c.flags & CHART_FLIPPED != 0).count() as u32;
-        let mut layout = UvLayout { tri_chart, charts, fingerprint: layout_fingerprint(mesh), stats };
+        stats.flipped_charts = charts
+            .iter()
+            .filter(|c| c.flags & CHART_FLIPPED != 0)
+            .count() as u32;
+        let mut layout = UvLayout {
+            tri_chart,
+            charts,
+            fingerprint: layout_fingerprint(mesh),
+            stats,
+        };
         layout.find_overlaps(mesh, grid.max(1));
         layout
     }
@@ -222,7 +238,9 @@ impl UvLayout {
     /// fold. Overlaps smaller than a texel can go unseen: they are harmless to the frame pass,
     /// which disambiguates every lookup by chart, and this pass only reports them.
     fn find_overlaps(&mut self, mesh: &Mesh, grid: u32) {
-        let Some((lo, hi)) = self.bounds() else { return };
+        let Some((lo, hi)) = self.bounds() else {
+            return;
+        };
         let size = (hi - lo).max(Vec2::splat(1e-12));
         let g = grid as usize;
         // Per texel: chart + 1 of its first cover (0 = none), and the triangle that covered it.
@@ -251,13 +269,23 @@ impl UvLayout {
         for (ch, f) in self.charts.iter_mut().zip(flags) {
             ch.flags |= f;
         }
-        self.stats.overlapping_charts = self.charts.iter().filter(|c| c.flags & CHART_OVERLAPS_OTHER != 0).count() as u32;
+        self.stats.overlapping_charts = self
+            .charts
+            .iter()
+            .filter(|c| c.flags & CHART_OVERLAPS_OTHER != 0)
+            .count() as u32;
     }
 
     /// Bounding box of all charts, or None when there are none.
     pub fn bounds(&self) -> Option<(Vec2, Vec2)> {
-        let lo = self.charts.iter().fold(Vec2::splat(f32::INFINITY), |a, c| a.min(c.uv_min));
-        let hi = self.charts.iter().fold(Vec2::splat(f32::NEG_INFINITY), |a, c| a.max(c.uv_max));
+        let lo = self
+            .charts
+            .iter()
+            .fold(Vec2::splat(f32::INFINITY), |a, c| a.min(c.uv_min));
+        let hi = self
+            .charts
+            .iter()
+            .fold(Vec2::splat(f32::NEG_INFINITY), |a, c| a.max(c.uv_max));
         (lo.is_finite() && hi.is_finite()).then_some((lo, hi))
     }
 }
@@ -276,7 +304,13 @@ pub fn barycentric_2d(uv: [Vec2; 3], p: Vec2) -> Option<Vec3> {
 
 /// Calls `f(ix, iy, barycentrics)` for every texel centre `lo + (i + 0.5) size / grid` that lies
 /// inside (or on an edge of) the UV triangle.
-pub fn for_each_texel_in_triangle(uv: [Vec2; 3], lo: Vec2, size: Vec2, grid: u32, mut f: impl FnMut(usize, usize, Vec3)) {
+pub fn for_each_texel_in_triangle(
+    uv: [Vec2; 3],
+    lo: Vec2,
+    size: Vec2,
+    grid: u32,
+    mut f: impl FnMut(usize, usize, Vec3),
+) {
     let g = grid as f32;
     let to_grid = |p: Vec2| (p - lo) / size * g - Vec2::splat(0.5);
     let (a, b, c) = (to_grid(uv[0]), to_grid(uv[1]), to_grid(uv[2]));
@@ -290,7 +324,11 @@ pub fn for_each_texel_in_triangle(uv: [Vec2; 3], lo: Vec2, size: Vec2, grid: u32
             let p = Vec2::new(ix as f32, iy as f32);
             if let Some(bary) = barycentric_2d([a, b, c], p) {
                 if bary.min_element() >= -1e-6 {
-                    f(ix, iy, bary.max(Vec3::ZERO) / bary.max(Vec3::ZERO).element_sum());
+                    f(
+                        ix,
+                        iy,
+                        bary.max(Vec3::ZERO) / bary.max(Vec3::ZERO).element_sum(),
+                    );
                 }
             }
         }
@@ -314,7 +352,10 @@ mod tests {
             Vec3::new(1.0, 1.0, 0.0),
         ];
         // u = |x| mirrored about x = 0.
-        let uvs = positions.iter().map(|p| Vec2::new(1.0 - p.x.abs(), p.y)).collect();
+        let uvs = positions
+            .iter()
+            .map(|p| Vec2::new(1.0 - p.x.abs(), p.y))
+            .collect();
         let triangles = vec![[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4]];
         let n = positions.len();
         let mut m = Mesh {
@@ -367,7 +408,10 @@ mod tests {
     fn fingerprint_ignores_positions_but_not_uvs() {
         let m = mirrored_strip();
         let mut moved = m.clone();
-        moved.positions.iter_mut().for_each(|p| *p = *p * 3.0 + Vec3::ONE);
+        moved
+            .positions
+            .iter_mut()
+            .for_each(|p| *p = *p * 3.0 + Vec3::ONE);
         assert_eq!(layout_fingerprint(&m), layout_fingerprint(&moved));
         let mut other = m.clone();
         other.uvs[2].x += 1e-6;

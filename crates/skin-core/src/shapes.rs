@@ -1,0 +1,223 @@
+//! Procedural meshes with known answers: a flat grid, a UV sphere, a slab. Tests build their
+//! analytic cases from these, and the fixture generator builds the demo from them, so every
+//! mesh the project ships or checks against is made by its own code.
+
+use crate::mesh::{Mesh, Primitive};
+use glam::{Vec2, Vec3};
+use std::f32::consts::PI;
+
+/// A single skin primitive from raw arrays. Normals are computed (area-weighted, welded by
+/// position) where `normals` is None; tangents always.
+pub fn mesh_from_parts(
+    positions: Vec<Vec3>,
+    uvs: Vec<Vec2>,
+    normals: Option<Vec<Vec3>>,
+    triangles: Vec<[u32; 3]>,
+) -> Mesh {
+    let n = positions.len();
+    let nt = triangles.len();
+    let mut m = Mesh {
+        normals: normals.unwrap_or_else(|| vec![Vec3::NAN; n]),
+        positions,
+        uvs,
+        tangents: vec![Vec3::X; n],
+        tri_primitive: vec![0; nt],
+        triangles,
+        primitives: vec![Primitive {
+            label: "mesh 'procedural' primitive 0".into(),
+            mesh_name: "procedural".into(),
+            material_name: "skin".into(),
+            is_skin: true,
+            first_vertex: 0,
+            vertex_count: n as u32,
+            first_triangle: 0,
+            triangle_count: nt as u32,
+        }],
+    };
+    m.repair_normals(true);
+    m.compute_tangents();
+    m
+}
+
+/// An `n x n` grid of quads spanning [-half, half]^2 on z = 0, normal +Z, uv over [0,1]^2.
+pub fn plane(half: f32, n: u32) -> Mesh {
+    let n = n.max(1) as usize;
+    let mut pos = Vec::new();
+    let mut uvs = Vec::new();
+    for j in 0..=n {
+        for i in 0..=n {
+            let uv = Vec2::new(i as f32 / n as f32, j as f32 / n as f32);
+            pos.push(Vec3::new(
+                (uv.x * 2.0 - 1.0) * half,
+                (uv.y * 2.0 - 1.0) * half,
+                0.0,
+            ));
+            uvs.push(uv);
+        }
+    }
+    let idx = |i: usize, j: usize| (j * (n + 1) + i) as u32;
+    let mut tris = Vec::new();
+    for j in 0..n {
+        for i in 0..n {
+            tris.push([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)]);
+            tris.push([idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]);
+        }
+    }
+    let normals = vec![Vec3::Z; pos.len()];
+    mesh_from_parts(pos, uvs, Some(normals), tris)
+}
+
+/// A UV sphere: `segments` around, `rings` from pole to pole, a seam at u = 0 = 1 (duplicated
+/// vertices) and one vertex per segment at each pole (so no UV triangle is degenerate). Normals
+/// are the exact sphere normals.
+pub fn uv_sphere(radius: f32, segments: u32, rings: u32) -> Mesh {
+    let (seg, rings) = (segments.max(3) as usize, rings.max(2) as usize);
+    let mut pos = Vec::new();
+    let mut uvs = Vec::new();
+    let mut nrm = Vec::new();
+    // Interior rings 1..rings-1 with seg+1 vertices (seam duplicated).
+    for r in 1..rings {
+        let theta = PI * r as f32 / rings as f32;
+        for s in 0..=seg {
+            let phi = 2.0 * PI * s as f32 / seg as f32;
+            let n = Vec3::new(
+                theta.sin() * phi.cos(),
+                theta.cos(),
+                -theta.sin() * phi.sin(),
+            );
+            pos.push(n * radius);
+            nrm.push(n);
+            uvs.push(Vec2::new(
+                s as f32 / seg as f32,
+                1.0 - r as f32 / rings as f32,
+            ));
+        }
+    }
+    let ring = |r: usize, s: usize| ((r - 1) * (seg + 1) + s) as u32;
+    let mut tris = Vec::new();
+    for r in 1..rings - 1 {
+        for s in 0..seg {
+            tris.push([ring(r, s), ring(r + 1, s), ring(r + 1, s + 1)]);
+            tris.push([ring(r, s), ring(r + 1, s + 1), ring(r, s + 1)]);
+        }
+    }
+    // Poles: one vertex per segment, uv at the segment's middle.
+    for (pole_y, r, v) in [(1.0_f32, 1usize, 1.0_f32), (-1.0, rings - 1, 0.0)] {
+        for s in 0..seg {
+            let i = pos.len() as u32;
+            pos.push(Vec3::new(0.0, pole_y * radius, 0.0));
+            nrm.push(Vec3::new(0.0, pole_y, 0.0));
+            uvs.push(Vec2::new((s as f32 + 0.5) / seg as f32, v));
+            if pole_y > 0.0 {
+                tris.push([i, ring(r, s), ring(r, s + 1)]);
+            } else {
+                tris.push([i, ring(r, s + 1), ring(r, s)]);
+            }
+        }
+    }
+    mesh_from_parts(pos, uvs, Some(nrm), tris)
+}
+
+/// A closed box slab `[-half, half]^2 x [0, thickness]`: top face (+Z) and bottom face (-Z) as
+/// `n x n` grids, and four side walls. UV charts: top in u < 0.5, bottom in u > 0.5, walls on a
+/// thin strip, none overlapping.
+pub fn slab(half: f32, thickness: f32, n: u32) -> Mesh {
+    let n = n.max(1) as usize;
+    let mut pos = Vec::new();
+    let mut uvs = Vec::new();
+    let mut nrm = Vec::new();
+    let mut tris = Vec::new();
+    let mut face = |corner: Vec3,
+                    du: Vec3,
+                    dv: Vec3,
+                    normal: Vec3,
+                    uv0: Vec2,
+                    uv_size: Vec2,
+                    nu: usize,
+                    nv: usize| {
+        let base = pos.len() as u32;
+        for j in 0..=nv {
+            for i in 0..=nu {
+                let (a, b) = (i as f32 / nu as f32, j as f32 / nv as f32);
+                pos.push(corner + du * a + dv * b);
+                nrm.push(normal);
+                uvs.push(uv0 + uv_size * Vec2::new(a, b));
+            }
+        }
+        let idx = |i: usize, j: usize| base + (j * (nu + 1) + i) as u32;
+        for j in 0..nv {
+            for i in 0..nu {
+                tris.push([idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)]);
+                tris.push([idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]);
+            }
+        }
+    };
+    let h = half;
+    let t = thickness;
+    let w = 2.0 * h;
+    // Top (+Z): u along +x, v along +y: counter-clockwise seen from +Z.
+    face(
+        Vec3::new(-h, -h, t),
+        Vec3::X * w,
+        Vec3::Y * w,
+        Vec3::Z,
+        Vec2::new(0.0, 0.0),
+        Vec2::new(0.45, 0.9),
+        n,
+        n,
+    );
+    // Bottom (-Z): u along +y, v along +x, so the winding faces -Z.
+    face(
+        Vec3::new(-h, -h, 0.0),
+        Vec3::Y * w,
+        Vec3::X * w,
+        -Vec3::Z,
+        Vec2::new(0.5, 0.0),
+        Vec2::new(0.45, 0.9),
+        n,
+        n,
+    );
+    // Walls.
+    let walls = [
+        (Vec3::new(-h, -h, 0.0), Vec3::X * w, Vec3::Z * t, -Vec3::Y),
+        (Vec3::new(h, -h, 0.0), Vec3::Y * w, Vec3::Z * t, Vec3::X),
+        (Vec3::new(h, h, 0.0), -Vec3::X * w, Vec3::Z * t, Vec3::Y),
+        (Vec3::new(-h, h, 0.0), -Vec3::Y * w, Vec3::Z * t, -Vec3::X),
+    ];
+    for (k, (c, du, dv, nn)) in walls.into_iter().enumerate() {
+        face(
+            c,
+            du,
+            dv,
+            nn,
+            Vec2::new(0.24 * k as f32, 0.92),
+            Vec2::new(0.22, 0.06),
+            n,
+            1,
+        );
+    }
+    mesh_from_parts(pos, uvs, Some(nrm), tris)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::uv::UvLayout;
+
+    #[test]
+    fn shapes_are_valid_and_outward() {
+        for m in [plane(1.0, 4), uv_sphere(1.0, 16, 8), slab(1.0, 0.2, 4)] {
+            m.validate().unwrap();
+            // Winding agrees with the normals (outward).
+            for t in 0..m.triangles.len() {
+                let g = m.geometric_normal(t);
+                let [a, b, c] = m.triangles[t];
+                let n = m.normals[a as usize] + m.normals[b as usize] + m.normals[c as usize];
+                assert!(g.dot(n) > 0.0, "triangle {t}");
+            }
+            let l = UvLayout::analyse(&m, 256);
+            assert_eq!(l.stats.zero_area_triangles, 0);
+            assert_eq!(l.stats.overlapping_charts, 0, "{:?}", l.stats);
+        }
+    }
+}

@@ -1,0 +1,242 @@
+//! `skin-prepass REST.glb -o CACHE.skc`: trace the rest pose once, write the UV sample cache.
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use skin_core::scene::Scene;
+use skin_core::uv::UvLayout;
+use skin_prepass::sampler::FrontSampler;
+use skin_prepass::{PointsMode, PrepassParams};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "skin-prepass",
+    version,
+    about = "Trace a character's rest pose once and cache the (u,v) of every shading point's scatter samples"
+)]
+struct Args {
+    /// The rest-pose mesh (glTF 2.0, .glb or .gltf).
+    rest: PathBuf,
+    /// Where to write the cache (.skc). Written atomically: an existing file is replaced whole.
+    #[arg(short = 'o', long = "output")]
+    output: PathBuf,
+    /// Scene file (TOML): material, lights, camera. Defaults apply where absent.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Shading points: `vertices` (one per mesh vertex) or `texels:N` (covered texels of an N x N grid).
+    #[arg(long, default_value = "vertices")]
+    points: PointsMode,
+    /// Front-scatter probes per shading point (K).
+    #[arg(long, default_value_t = 64)]
+    front: u32,
+    /// Back-scatter rays per shading point (M).
+    #[arg(long, default_value_t = 32)]
+    back: u32,
+    /// Front sampler: `mis` (kernel importance sampling, MIS over axes and channels) or `paper` (3.1.0).
+    #[arg(long, default_value = "mis")]
+    sampler: String,
+    /// With `--sampler paper`: drop hits facing away instead of re-probing along +N (paper 4.1).
+    #[arg(long)]
+    no_reprobe: bool,
+    /// Seed of the sample sequences: same inputs and seed give a byte-identical cache.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (default: all cores). Does not change the output.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Record precision: `quantised` (8-byte front samples) or `full` (16 bytes, exact uv and pdf).
+    #[arg(long, default_value = "quantised")]
+    precision: String,
+    /// Write machine-readable statistics (JSON) here.
+    #[arg(long)]
+    stats_json: Option<PathBuf>,
+}
+
+#[derive(serde::Serialize)]
+struct Stats {
+    rest: String,
+    cache: String,
+    points: usize,
+    triangles: usize,
+    sampler: &'static str,
+    front_probes: u32,
+    back_rays: u32,
+    rays: u64,
+    rays_per_s: f64,
+    trace_seconds: f64,
+    bvh_seconds: f64,
+    wall_seconds: f64,
+    counters: skin_prepass::sampler::Counters,
+    front_samples: usize,
+    back_samples: usize,
+    cache_bytes: usize,
+    front_record_bytes: usize,
+    bytes_per_sample: f64,
+    charts: u32,
+    overlapping_charts: u32,
+    flipped_charts: u32,
+    zero_area_uv_triangles: u32,
+    flipped_uv_triangles: u32,
+    overlap_texels: u32,
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("skin-prepass: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let args = Args::parse();
+    let wall = Instant::now();
+    let scene = match &args.scene {
+        Some(p) => Scene::load(p)?,
+        None => Scene::default(),
+    };
+    let sampler = match args.sampler.as_str() {
+        "mis" => FrontSampler::Mis,
+        "paper" => FrontSampler::Paper {
+            reprobe: !args.no_reprobe,
+        },
+        other => bail!("--sampler `{other}`: expected `mis` or `paper`"),
+    };
+    let quantised = match args.precision.as_str() {
+        "quantised" => true,
+        "full" => false,
+        other => bail!("--precision `{other}`: expected `quantised` or `full`"),
+    };
+    if args.front == 0 && scene.material.front {
+        bail!("--front 0 with front scatter on: give at least one probe, or set `front = false` in [material]");
+    }
+    if args.back == 0 && scene.material.back {
+        bail!("--back 0 with back scatter on: give at least one ray, or set `back = false` in [material]");
+    }
+    if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            bail!(
+                "output directory {} does not exist; create it first",
+                dir.display()
+            );
+        }
+    }
+    let threads = args.threads.unwrap_or(0);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("starting the worker threads")?;
+
+    let (mesh, _extras) = skin_core::mesh::load_gltf(&args.rest, &scene.skin)?;
+    let mut params = PrepassParams::from_scene(&scene);
+    params.points = args.points;
+    params.front_probes = args.front;
+    params.back_rays = args.back;
+    params.sampler = sampler;
+    params.seed = args.seed;
+    params.quantised = quantised;
+
+    let (layout, result, contents) = pool.install(|| {
+        let layout = UvLayout::analyse(&mesh, 1024);
+        let points = skin_prepass::shading_points(&mesh, &layout, params.points).len() as u64;
+        let bar = indicatif::ProgressBar::new(points);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} tracing {pos}/{len} points [{bar:40}] {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+        }
+        let result = skin_prepass::run(&mesh, &layout, &params, &|n| bar.inc(n));
+        bar.finish_and_clear();
+        let contents = skin_prepass::cache_contents(&mesh, &layout, &result, &params);
+        (layout, result, contents)
+    });
+    let bytes = contents.encode().map_err(|e| e.in_file(&args.output))?;
+    skin_core::cache::write_atomic(&args.output, &bytes)?;
+
+    let c = &result.counters;
+    let front_record = if quantised { 8 } else { 16 };
+    let nsamples = contents.front.len() + contents.back.len();
+    let bytes_per_sample = if nsamples > 0 {
+        bytes.len() as f64 / nsamples as f64
+    } else {
+        0.0
+    };
+    let rays_per_s = c.rays as f64 / result.trace_seconds.max(1e-9);
+    let wall_s = wall.elapsed().as_secs_f64();
+    let what = match (params.front_enabled, params.back_enabled) {
+        (true, true) => "front+back",
+        (true, false) => "front only",
+        (false, true) => "back only",
+        (false, false) => "no scatter",
+    };
+    println!(
+        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced, {:.2} M rays/s; front kept {} (rejected: miss {}, other surface {}, concave {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
+        result.points.len(),
+        params.sampler_kind().name(),
+        params.effective_front(),
+        params.effective_back(),
+        c.rays,
+        rays_per_s / 1e6,
+        c.front_kept,
+        c.miss,
+        c.other_surface,
+        c.concave,
+        c.degenerate_uv,
+        c.out_of_range,
+        c.back_kept,
+        c.back_rays,
+        bytes.len(),
+        front_record,
+        bytes_per_sample,
+        wall_s
+    );
+    if c.overflow > 0 {
+        eprintln!(
+            "skin-prepass: warning: {} hits beyond {} per probe segment were dropped",
+            c.overflow,
+            skin_prepass::trace::MAX_SEGMENT_HITS
+        );
+    }
+    let st = &layout.stats;
+    if st.overlapping_charts > 0 || st.zero_area_triangles > 0 {
+        eprintln!(
+            "skin-prepass: UV layout: {} charts, {} overlap another (mirrored or stacked UVs; samples carry their chart), {} zero-area and {} flipped UV triangles",
+            st.charts, st.overlapping_charts, st.zero_area_triangles, st.flipped_triangles
+        );
+    }
+    if let Some(path) = &args.stats_json {
+        let stats = Stats {
+            rest: args.rest.display().to_string(),
+            cache: args.output.display().to_string(),
+            points: result.points.len(),
+            triangles: mesh.triangles.len(),
+            sampler: params.sampler_kind().name(),
+            front_probes: params.effective_front(),
+            back_rays: params.effective_back(),
+            rays: c.rays,
+            rays_per_s,
+            trace_seconds: result.trace_seconds,
+            bvh_seconds: result.bvh_seconds,
+            wall_seconds: wall_s,
+            counters: *c,
+            front_samples: contents.front.len(),
+            back_samples: contents.back.len(),
+            cache_bytes: bytes.len(),
+            front_record_bytes: front_record,
+            bytes_per_sample,
+            charts: st.charts,
+            overlapping_charts: st.overlapping_charts,
+            flipped_charts: st.flipped_charts,
+            zero_area_uv_triangles: st.zero_area_triangles,
+            flipped_uv_triangles: st.flipped_triangles,
+            overlap_texels: st.overlap_texels,
+        };
+        let json = serde_json::to_vec_pretty(&stats)?;
+        skin_core::cache::write_atomic(path, &json)?;
+    }
+    Ok(())
+}

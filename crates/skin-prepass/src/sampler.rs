@@ -1,0 +1,396 @@
+//! Finding the sample points of one shading point: front scatter by probing the surface around P
+//! (paper 3.1.0, or importance sampling of the kernel with MIS), back scatter by a cone of rays
+//! through the object (paper 3.2.0).
+//!
+//! Each kept front sample carries its density in area measure `pdf_area` at the rest-pose hit, so
+//! that `front(P) = 1/K sum f(x)/pdf_area(x)` over the K probes (a probe may keep several hits, or
+//! none). The cache converts it to UV-area measure.
+
+use crate::trace::{HitList, Tracer};
+use glam::Vec3;
+use skin_core::model::{kernel_disk_pdf, sample_cone, sample_kernel_radius};
+use skin_core::uv::NO_CHART;
+use skin_core::{mesh::Mesh, uv::UvLayout};
+use std::f32::consts::PI;
+
+/// Which way of finding front samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrontSampler {
+    /// Paper 3.1.0: uniform points on the tangent disk, probed along -N; `reprobe` fires a second
+    /// ray along +N where the first hit faces away (3.1.0), without it the sample is dropped (4.1).
+    Paper { reprobe: bool },
+    /// Kernel-importance-sampled radius, projection along N, B1 or B2, all hits kept, MIS weights
+    /// over axes and channels (as pbrt-v4's BSSRDF probe and Cycles' disk sampling).
+    Mis,
+}
+
+/// Projection axis probabilities of the MIS sampler: N, B1, B2.
+pub const AXIS_PROB: [f32; 3] = [0.5, 0.25, 0.25];
+
+/// The kernel the radii are sampled for.
+#[derive(Debug, Clone, Copy)]
+pub struct Kernel {
+    /// s per channel, per scene unit.
+    pub s: Vec3,
+    pub r_max: f32,
+    /// Per channel `s^2 / (2 pi F(s r_max))`: the truncated disk density is `norm exp(-s r)`.
+    /// Precomputed because the MIS pdf evaluates it nine times per hit.
+    pub disk_norm: Vec3,
+}
+
+impl Kernel {
+    pub fn new(s: Vec3) -> Kernel {
+        let r_max = skin_core::model::kernel_radius(s);
+        let disk_norm =
+            Vec3::from_array(std::array::from_fn(|c| kernel_disk_pdf(0.0, s[c], r_max)));
+        Kernel {
+            s,
+            r_max,
+            disk_norm,
+        }
+    }
+
+    /// Truncated disk density of channel `c` at in-plane radius `r` (see
+    /// [`skin_core::model::kernel_disk_pdf`], which this equals).
+    #[inline]
+    pub fn disk_pdf(&self, c: usize, r: f32) -> f32 {
+        if r > self.r_max {
+            return 0.0;
+        }
+        self.disk_norm[c] * (-self.s[c] * r).exp()
+    }
+}
+
+/// The local frame at P: the normal and the paper's tangent-plane basis B1 = dPdu, B2 = N x B1.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame {
+    pub p: Vec3,
+    pub n: Vec3,
+    pub b1: Vec3,
+    pub b2: Vec3,
+}
+
+impl Frame {
+    pub fn new(p: Vec3, n: Vec3, dpdu: Vec3) -> Frame {
+        let b1 = (dpdu - n * n.dot(dpdu))
+            .try_normalize()
+            .unwrap_or_else(|| n.any_orthonormal_vector());
+        Frame {
+            p,
+            n,
+            b1,
+            b2: n.cross(b1),
+        }
+    }
+
+    fn axes(&self) -> [Vec3; 3] {
+        [self.n, self.b1, self.b2]
+    }
+}
+
+/// A kept front sample at rest: where it is, and its density.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrontHit {
+    pub tri: u32,
+    pub bary: Vec3,
+    pub pdf_area: f32,
+}
+
+/// A back ray's skin hit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BackHit {
+    pub tri: u32,
+    pub bary: Vec3,
+}
+
+/// Why samples were kept or not, summed over points. Every probe or ray lands in exactly one
+/// bucket per hit it considers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Counters {
+    pub rays: u64,
+    pub front_probes: u64,
+    pub front_kept: u64,
+    pub back_rays: u64,
+    pub back_kept: u64,
+    /// Probes or back rays that hit nothing (back misses still count in the back mean as zero).
+    pub miss: u64,
+    /// Hits on a surface that is not skin (the paper's surface ID test).
+    pub other_surface: u64,
+    /// Front hits with N.Nx <= 0: outside the front-scatter domain (3.1.0's "other side").
+    pub concave: u64,
+    /// Hits on zero-UV-area triangles, which a uv cannot address.
+    pub degenerate_uv: u64,
+    /// Paper-sampler hits farther than r_max from P (outside the integration domain).
+    pub out_of_range: u64,
+    /// Hits beyond the fixed per-segment capacity (dropped; should be 0).
+    pub overflow: u64,
+    /// Second rays along +N fired by the paper sampler's re-probe.
+    pub reprobes: u64,
+}
+
+impl Counters {
+    pub fn add(&mut self, o: &Counters) {
+        self.rays += o.rays;
+        self.front_probes += o.front_probes;
+        self.front_kept += o.front_kept;
+        self.back_rays += o.back_rays;
+        self.back_kept += o.back_kept;
+        self.miss += o.miss;
+        self.other_surface += o.other_surface;
+        self.concave += o.concave;
+        self.degenerate_uv += o.degenerate_uv;
+        self.out_of_range += o.out_of_range;
+        self.overflow += o.overflow;
+        self.reprobes += o.reprobes;
+    }
+}
+
+/// Everything a probe needs to look at, borrowed for the whole pass.
+pub struct Surface<'a> {
+    pub mesh: &'a Mesh,
+    pub layout: &'a UvLayout,
+    pub tracer: &'a Tracer,
+    /// Geometric normal per triangle.
+    pub face_normals: &'a [Vec3],
+}
+
+/// Low-discrepancy numbers: Owen-scrambled Sobol (Burley 2020), one scramble per shading point.
+#[inline]
+fn rng(index: u32, dim: u32, seed: u32) -> f32 {
+    sobol_burley::sample(index, dim, seed)
+}
+
+/// Seed of one shading point: a hash of the run's seed and the point's index (never of the thread).
+pub fn point_seed(seed: u64, point: u32) -> u32 {
+    let mut x = seed ^ ((point as u64) << 32 | point as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    x ^= x >> 30;
+    x = x.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x ^= x >> 27;
+    x = x.wrapping_mul(0x94d0_49bb_1331_11eb);
+    x ^= x >> 31;
+    x as u32
+}
+
+/// Classification of one hit for the front domain: skin, addressable by uv, facing P's side.
+enum Verdict {
+    Keep,
+    OtherSurface,
+    Degenerate,
+    Concave,
+}
+
+impl Surface<'_> {
+    fn classify(&self, fr: &Frame, tri: u32, bary: Vec3) -> Verdict {
+        let t = tri as usize;
+        if !self.mesh.is_skin_triangle(t) {
+            return Verdict::OtherSurface;
+        }
+        if self.layout.tri_chart[t] == NO_CHART {
+            return Verdict::Degenerate;
+        }
+        let nx = self.mesh.shading_normal(t, bary);
+        if fr.n.dot(nx) <= 0.0 {
+            return Verdict::Concave;
+        }
+        Verdict::Keep
+    }
+
+    fn point_on(&self, tri: u32, bary: Vec3) -> Vec3 {
+        let [a, b, c] = self.mesh.triangle_positions(tri as usize);
+        a * bary.x + b * bary.y + c * bary.z
+    }
+}
+
+/// Density in area measure of the MIS sampler producing surface point `x` with geometric normal
+/// `ng`: the one-sample mixture over axes a (probability AXIS_PROB) and channels c (1/3) of
+/// `p_disk,c(r_a(x)) |ng . a|`, with `r_a` the distance from P to x in the plane normal to a.
+/// This is the balance heuristic over all six strategies.
+pub fn mis_pdf(fr: &Frame, kernel: &Kernel, x: Vec3, ng: Vec3) -> f32 {
+    let d = x - fr.p;
+    if d.length_squared() > kernel.r_max * kernel.r_max * (1.0 + 1e-5) {
+        return 0.0;
+    }
+    let mut pdf = 0.0;
+    for (a, pa) in fr.axes().iter().zip(AXIS_PROB) {
+        let along = d.dot(*a);
+        let r = (d - *a * along).length();
+        let mut pc = 0.0;
+        for c in 0..3 {
+            pc += kernel.disk_pdf(c, r);
+        }
+        pdf += pa * (pc / 3.0) * ng.dot(*a).abs();
+    }
+    pdf
+}
+
+/// Front samples of one point, MIS sampler. Appends kept hits to `out`.
+pub fn front_mis(
+    surf: &Surface,
+    fr: &Frame,
+    kernel: &Kernel,
+    k: u32,
+    seed: u32,
+    hits: &mut HitList,
+    out: &mut Vec<FrontHit>,
+    cnt: &mut Counters,
+) {
+    let axes = fr.axes();
+    for i in 0..k {
+        let u_axis = rng(i, 0, seed);
+        let u_r = rng(i, 1, seed);
+        let u_phi = rng(i, 2, seed);
+        let u_ch = rng(i, 3, seed);
+        let axis = if u_axis < AXIS_PROB[0] {
+            0
+        } else if u_axis < AXIS_PROB[0] + AXIS_PROB[1] {
+            1
+        } else {
+            2
+        };
+        let ch = ((u_ch * 3.0) as usize).min(2);
+        let r = sample_kernel_radius(u_r, kernel.s[ch], kernel.r_max);
+        let phi = 2.0 * PI * u_phi;
+        let a = axes[axis];
+        let (t1, t2) = (axes[(axis + 1) % 3], axes[(axis + 2) % 3]);
+        let disk = fr.p + (t1 * phi.cos() + t2 * phi.sin()) * r;
+        // The probe segment is the chord of the r_max ball through the disk point: every point on
+        // it is within r_max of P, and every surface point within r_max projects onto the disk.
+        let h = (kernel.r_max * kernel.r_max - r * r).max(0.0).sqrt();
+        cnt.front_probes += 1;
+        cnt.rays += 1;
+        surf.tracer.all_hits(disk + a * h, -a, 0.0, 2.0 * h, hits);
+        cnt.overflow += hits.overflow as u64;
+        hits.overflow = 0;
+        if hits.len == 0 {
+            cnt.miss += 1;
+            continue;
+        }
+        for hit in hits.as_slice() {
+            match surf.classify(fr, hit.tri, hit.bary) {
+                Verdict::Keep => {
+                    let x = surf.point_on(hit.tri, hit.bary);
+                    let pdf = mis_pdf(fr, kernel, x, surf.face_normals[hit.tri as usize]);
+                    if pdf > 0.0 && pdf.is_finite() {
+                        out.push(FrontHit {
+                            tri: hit.tri,
+                            bary: hit.bary,
+                            pdf_area: pdf,
+                        });
+                        cnt.front_kept += 1;
+                    } else {
+                        // Grazing hit with |ng . a| = 0 for every axis: has no density, cannot be weighted.
+                        cnt.out_of_range += 1;
+                    }
+                }
+                Verdict::OtherSurface => cnt.other_surface += 1,
+                Verdict::Degenerate => cnt.degenerate_uv += 1,
+                Verdict::Concave => cnt.concave += 1,
+            }
+        }
+    }
+}
+
+/// Front samples of one point, the paper's sampler (3.1.0): uniform on the tangent disk of radius
+/// r_max, a probe along -N from just above the plane; with `reprobe`, a hit facing away is
+/// replaced by the first hit of a ray along +N from the disk point.
+///
+/// Density of a kept hit: `|N . ng| / (pi r_max^2)` (the uniform disk density carried onto the
+/// surface). It is exact for surfaces that are single-valued over the tangent plane (flat, convex);
+/// on folds it is the paper's approximation.
+#[allow(clippy::too_many_arguments)]
+pub fn front_paper(
+    surf: &Surface,
+    fr: &Frame,
+    kernel: &Kernel,
+    k: u32,
+    seed: u32,
+    reprobe: bool,
+    out: &mut Vec<FrontHit>,
+    cnt: &mut Counters,
+) {
+    let area = PI * kernel.r_max * kernel.r_max;
+    let lift = surf.tracer.epsilon.max(1e-4 * kernel.r_max);
+    for i in 0..k {
+        let r = kernel.r_max * rng(i, 0, seed).sqrt();
+        let phi = 2.0 * PI * rng(i, 1, seed);
+        let disk = fr.p + (fr.b1 * phi.cos() + fr.b2 * phi.sin()) * r;
+        cnt.front_probes += 1;
+        cnt.rays += 1;
+        let mut hit = surf
+            .tracer
+            .closest(disk + fr.n * lift, -fr.n, 0.0, kernel.r_max + lift);
+        let mut verdict = hit.map(|h| surf.classify(fr, h.tri, h.bary));
+        if reprobe && matches!(verdict, Some(Verdict::Concave) | None) {
+            // 3.1.0: the plane cut into a concave surface; the point it represents lies above.
+            cnt.reprobes += 1;
+            cnt.rays += 1;
+            if let Some(h2) = surf.tracer.closest(disk, fr.n, 0.0, kernel.r_max) {
+                hit = Some(h2);
+                verdict = Some(surf.classify(fr, h2.tri, h2.bary));
+            }
+        }
+        match (hit, verdict) {
+            (Some(h), Some(Verdict::Keep)) => {
+                let x = surf.point_on(h.tri, h.bary);
+                if x.distance_squared(fr.p) > kernel.r_max * kernel.r_max {
+                    cnt.out_of_range += 1;
+                    continue;
+                }
+                let cos = fr.n.dot(surf.face_normals[h.tri as usize]).abs();
+                if cos <= 0.0 {
+                    cnt.out_of_range += 1;
+                    continue;
+                }
+                out.push(FrontHit {
+                    tri: h.tri,
+                    bary: h.bary,
+                    pdf_area: cos / area,
+                });
+                cnt.front_kept += 1;
+            }
+            (_, Some(Verdict::OtherSurface)) => cnt.other_surface += 1,
+            (_, Some(Verdict::Degenerate)) => cnt.degenerate_uv += 1,
+            (_, Some(Verdict::Concave)) => cnt.concave += 1,
+            _ => cnt.miss += 1,
+        }
+    }
+}
+
+/// Back-scatter rays of one point (paper 3.2.0): `m` directions uniform in solid angle in the cone
+/// of half-angle `cone` around -N, from P; the first hit is kept if it is skin and addressable.
+/// Misses and other surfaces are not stored: they count as zero in the mean over all `m` rays.
+#[allow(clippy::too_many_arguments)]
+pub fn back_cone(
+    surf: &Surface,
+    fr: &Frame,
+    cone: f32,
+    m: u32,
+    seed: u32,
+    out: &mut Vec<BackHit>,
+    cnt: &mut Counters,
+) {
+    let eps = surf.tracer.epsilon;
+    for i in 0..m {
+        // Dimensions 8.. keep the back rays independent of the front probes of the same point.
+        let w = sample_cone(rng(i, 8, seed), rng(i, 9, seed), -fr.n, cone);
+        cnt.back_rays += 1;
+        cnt.rays += 1;
+        match surf.tracer.closest(fr.p, w, eps, f32::INFINITY) {
+            None => cnt.miss += 1,
+            Some(h) => {
+                let t = h.tri as usize;
+                if !surf.mesh.is_skin_triangle(t) {
+                    cnt.other_surface += 1;
+                } else if surf.layout.tri_chart[t] == NO_CHART {
+                    cnt.degenerate_uv += 1;
+                } else {
+                    out.push(BackHit {
+                        tri: h.tri,
+                        bary: h.bary,
+                    });
+                    cnt.back_kept += 1;
+                }
+            }
+        }
+    }
+}

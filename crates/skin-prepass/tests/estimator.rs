@@ -1,0 +1,192 @@
+//! The front-scatter estimator against analytic answers, for both samplers.
+//!
+//! - A large flat plane under uniform E: front = E (times the kernel mass inside r_max), at every
+//!   point within 3/sqrt(K) relative.
+//! - Spheres with s*radius = 1, 3, 10: the mean over many points equals the one-dimensional
+//!   quadrature of the definition (front(P) = integral of E R Ca over the cap N.Nx > 0,
+//!   |P - x| <= r_max) within 1% at K = 1024.
+
+use glam::Vec3;
+use skin_core::model::{kernel, kernel_mass_within, kernel_radius};
+use skin_core::shapes;
+use skin_core::uv::UvLayout;
+use skin_prepass::sampler::FrontSampler;
+use skin_prepass::{
+    rest_front, run_points, shading_points, PointsMode, PrepassParams, ShadingPoint,
+};
+
+fn params(s: Vec3, k: u32, sampler: FrontSampler) -> PrepassParams {
+    PrepassParams {
+        points: PointsMode::Vertices,
+        front_probes: k,
+        back_rays: 0,
+        sampler,
+        seed: 1,
+        quantised: false,
+        mm_per_unit: 1.0,
+        attenuation: s,
+        back_cone_deg: 90.0,
+        front_enabled: true,
+        back_enabled: false,
+    }
+}
+
+const SAMPLERS: [FrontSampler; 3] = [
+    FrontSampler::Mis,
+    FrontSampler::Paper { reprobe: true },
+    FrontSampler::Paper { reprobe: false },
+];
+
+fn uniform(_: Vec3, _: Vec3) -> Vec3 {
+    Vec3::ONE
+}
+
+#[test]
+fn flat_plane_under_uniform_light_gives_front_equal_to_e() {
+    let s = Vec3::new(1.0, 2.0, 3.0);
+    let r_max = kernel_radius(s);
+    let mesh = shapes::plane(30.0, 24);
+    let layout = UvLayout::analyse(&mesh, 256);
+    let points: Vec<ShadingPoint> = shading_points(&mesh, &layout, PointsMode::Vertices)
+        .into_iter()
+        .filter(|p| p.p.x.abs() <= 8.0 && p.p.y.abs() <= 8.0)
+        .collect();
+    assert!(points.len() >= 25);
+    // The exact answer: the kernel's mass inside r_max (0.999 for the slowest channel).
+    let want = Vec3::from_array(std::array::from_fn(|c| {
+        kernel_mass_within(r_max, s[c]) as f32
+    }));
+    for sampler in SAMPLERS {
+        for k in [16u32, 64, 256] {
+            let res = run_points(
+                &mesh,
+                &layout,
+                points.clone(),
+                &params(s, k, sampler),
+                &|_| {},
+            );
+            // Relative standard deviation of one probe. MIS samples the kernel itself: at most 1
+            // (the 3/sqrt(K) bound). The paper's uniform disk weights a sample by
+            // pi r_max^2 R(r), whose second moment is pi r_max^2 * s^2/(8 pi) = (s r_max)^2/8, so
+            // its relative variance is (s r_max)^2/8 - 1: large for the fast channels, which is why
+            // the MIS sampler exists.
+            let sigma = Vec3::from_array(std::array::from_fn(|c| match sampler {
+                FrontSampler::Mis => 1.0,
+                FrontSampler::Paper { .. } => ((s[c] * r_max).powi(2) / 8.0 - 1.0).sqrt(),
+            }));
+            let bound = sigma * (3.0 / (k as f32).sqrt());
+            let mut worst = Vec3::ZERO;
+            let mut mean = Vec3::ZERO;
+            for (i, sp) in res.points.iter().enumerate() {
+                let f = rest_front(&mesh, sp, res.front_of(i), k, s, uniform);
+                worst = worst.max(((f - want) / want).abs());
+                mean += f / res.points.len() as f32;
+            }
+            let mean_err = ((mean - want) / want).abs();
+            println!("{sampler:?} K={k}: worst relative error over {} points {worst:.4} (bound {bound:.4}); error of the mean {mean_err:.4}", res.points.len());
+            assert!(
+                worst.cmple(bound).all(),
+                "{sampler:?} K={k}: worst {worst} above {bound}"
+            );
+            // The mean over independent points: bound shrinks with sqrt(points).
+            assert!(
+                mean_err
+                    .cmple(bound / (res.points.len() as f32).sqrt())
+                    .all(),
+                "{sampler:?} K={k}: mean error {mean_err}"
+            );
+        }
+    }
+}
+
+/// front(P) on a sphere of radius rho under E = 1, by Simpson's rule over the polar angle from P:
+/// x at angle t has |P - x| = 2 rho sin(t/2), N.Nx = cos t, N.L = sin(t/2), dA = 2 pi rho^2 sin t dt.
+fn sphere_quadrature(rho: f64, s: f64, r_max: f64) -> f64 {
+    let t_max = if r_max >= 2.0 * rho {
+        std::f64::consts::FRAC_PI_2
+    } else {
+        (2.0 * (r_max / (2.0 * rho)).asin()).min(std::f64::consts::FRAC_PI_2)
+    };
+    let n = 20_000;
+    let h = t_max / n as f64;
+    let f = |t: f64| {
+        let d = 2.0 * rho * (t / 2.0).sin();
+        let r = s * s / (2.0 * std::f64::consts::PI) * (-s * d).exp();
+        let ca = (1.0 - (1.0 - t.cos()) * (1.0 - (t / 2.0).sin()) / 2.0).clamp(0.0, 1.0);
+        r * ca * 2.0 * std::f64::consts::PI * rho * rho * t.sin()
+    };
+    let mut sum = f(0.0) + f(t_max);
+    for i in 1..n {
+        sum += f(i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    sum * h / 3.0
+}
+
+#[test]
+fn sphere_mean_matches_quadrature_at_k_1024() {
+    let rho = 1.0_f32;
+    // A fine sphere: the facets' sagitta (~1e-4 rho) is far below the 1% tolerance.
+    let mesh = shapes::uv_sphere(rho, 256, 128);
+    let layout = UvLayout::analyse(&mesh, 512);
+    let all = shading_points(&mesh, &layout, PointsMode::Vertices);
+    // 96 points spread over the sphere, away from the poles (tested separately as a hard case).
+    let points: Vec<ShadingPoint> = all
+        .iter()
+        .copied()
+        .filter(|p| p.n.y.abs() < 0.9)
+        .step_by(all.len() / 96)
+        .take(96)
+        .collect();
+    let k = 1024;
+    for sr in [1.0_f32, 3.0, 10.0] {
+        for sampler in SAMPLERS {
+            // MIS: three channels, the slowest with s * rho = sr, so channel selection is tested.
+            // The paper's sampler has no notion of channel (its uniform disk has a relative
+            // variance of (s r_max)^2/8 for a channel of s, see the plane test), so it is checked
+            // on one s for all three.
+            let s = match sampler {
+                FrontSampler::Mis => Vec3::new(sr, 2.0 * sr, 4.0 * sr) / rho,
+                FrontSampler::Paper { .. } => Vec3::splat(sr / rho),
+            };
+            let r_max = kernel_radius(s);
+            let want: Vec<f64> = (0..3)
+                .map(|c| sphere_quadrature(rho as f64, s[c] as f64, r_max as f64))
+                .collect();
+            // The paper's disk cannot hold a sphere smaller than r_max efficiently but still
+            // reaches every point of the cap; with s rho = 1, 99% of its probes miss, so its mean
+            // over 96 points is too noisy for 1%: it applies from s rho = 3.
+            if sampler != FrontSampler::Mis && sr < 3.0 {
+                continue;
+            }
+            let res = run_points(
+                &mesh,
+                &layout,
+                points.clone(),
+                &params(s, k, sampler),
+                &|_| {},
+            );
+            let mut mean = Vec3::ZERO;
+            for (i, sp) in res.points.iter().enumerate() {
+                mean += rest_front(&mesh, sp, res.front_of(i), k, s, uniform);
+            }
+            mean /= res.points.len() as f32;
+            for c in 0..3 {
+                let rel = (mean[c] as f64 - want[c]) / want[c];
+                println!("s*rho={sr} {sampler:?} channel {c}: estimate {:.5} quadrature {:.5} rel {rel:+.4}", mean[c], want[c]);
+                assert!(
+                    rel.abs() < 0.01,
+                    "s*rho={sr} {sampler:?} channel {c}: {} vs {}",
+                    mean[c],
+                    want[c]
+                );
+            }
+        }
+    }
+    // The kernel the test integrates is the model's.
+    assert!(
+        (kernel(0.5, Vec3::ONE).x
+            - (0.5f32.mul_add(-1.0, 0.0)).exp() / (2.0 * std::f32::consts::PI))
+            .abs()
+            < 1e-6
+    );
+}
