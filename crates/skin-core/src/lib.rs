@@ -12,6 +12,7 @@
 
 pub mod cache;
 mod error;
+pub mod glb;
 pub mod mesh;
 pub mod model;
 pub mod scene;

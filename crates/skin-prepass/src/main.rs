@@ -89,7 +89,11 @@ fn main() {
 }
 
 fn run() -> Result<()> {
-    let args = Args::parse();
+    // Usage errors exit with status 1 like every other bad input (clap's default is 2).
+    let args = Args::try_parse().unwrap_or_else(|e| {
+        let _ = e.print();
+        std::process::exit(if e.use_stderr() { 1 } else { 0 });
+    });
     let wall = Instant::now();
     let scene = match &args.scene {
         Some(p) => Scene::load(p)?,

@@ -1,0 +1,308 @@
+//! The `skin-prepass` binary end to end: determinism, atomic replacement, bad input, terms the
+//! scene switches off, and the real scanned head from `../shared` where it is present.
+
+use glam::Vec3;
+use skin_core::cache::Cache;
+use skin_core::shapes;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_skin-prepass"))
+}
+
+fn write_mesh(dir: &Path, name: &str, mesh: &skin_core::mesh::Mesh) -> PathBuf {
+    let p = dir.join(name);
+    skin_core::glb::write_glb(mesh, &p).unwrap();
+    p
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let out = bin().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "skin-prepass {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn same_seed_gives_byte_identical_cache_whatever_the_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write_mesh(dir.path(), "s.glb", &shapes::uv_sphere(1.0, 48, 24));
+    let m = mesh.to_str().unwrap();
+    let mut caches = Vec::new();
+    for (threads, seed) in [("1", "5"), ("2", "5"), ("2", "5"), ("1", "6")] {
+        let out = dir
+            .path()
+            .join(format!("c{threads}_{seed}_{}.skc", caches.len()));
+        run_ok(&[
+            m,
+            "-o",
+            out.to_str().unwrap(),
+            "--threads",
+            threads,
+            "--seed",
+            seed,
+            "--front",
+            "16",
+            "--back",
+            "8",
+        ]);
+        caches.push(std::fs::read(&out).unwrap());
+    }
+    assert_eq!(caches[0], caches[1], "1 and 2 threads differ");
+    assert_eq!(caches[1], caches[2], "two runs differ");
+    assert_ne!(caches[0], caches[3], "the seed changes nothing");
+}
+
+/// A reader that opens the cache while the pre-pass replaces it over and over must always see a
+/// whole, valid file: the old one or the new one.
+#[test]
+fn concurrent_reader_never_sees_a_partial_cache() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write_mesh(dir.path(), "s.glb", &shapes::uv_sphere(1.0, 64, 32));
+    let cache = dir.path().join("c.skc");
+    run_ok(&[
+        mesh.to_str().unwrap(),
+        "-o",
+        cache.to_str().unwrap(),
+        "--front",
+        "32",
+    ]);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let reader = {
+        let (cache, stop) = (cache.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let mut reads = 0u32;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let c = Cache::open(&cache).unwrap_or_else(|e| panic!("read {reads}: {e}"));
+                let v = c.view().unwrap();
+                assert!(v.front_len() > 0);
+                reads += 1;
+            }
+            reads
+        })
+    };
+    for seed in 0..8 {
+        let k = if seed % 2 == 0 { "32" } else { "48" };
+        run_ok(&[
+            mesh.to_str().unwrap(),
+            "-o",
+            cache.to_str().unwrap(),
+            "--front",
+            k,
+            "--seed",
+            &seed.to_string(),
+        ]);
+    }
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let reads = reader.join().expect("the reader saw a broken cache");
+    assert!(reads > 8, "the reader only got {reads} reads in");
+    // No temporary files are left behind.
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty());
+}
+
+/// Rewrite a .glb's JSON chunk (test helper for broken inputs).
+fn edit_glb_json(bytes: &[u8], edit: impl Fn(&mut serde_json::Value)) -> Vec<u8> {
+    let jlen = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let mut doc: serde_json::Value = serde_json::from_slice(&bytes[20..20 + jlen]).unwrap();
+    edit(&mut doc);
+    let mut js = serde_json::to_vec(&doc).unwrap();
+    while js.len() % 4 != 0 {
+        js.push(b' ');
+    }
+    let bin = &bytes[20 + jlen..];
+    let mut out = Vec::new();
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&((12 + 8 + js.len() + bin.len()) as u32).to_le_bytes());
+    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&js);
+    out.extend_from_slice(bin);
+    out
+}
+
+fn run_err(args: &[&str]) -> String {
+    let out = bin().args(args).output().unwrap();
+    assert_eq!(out.status.code(), Some(1), "expected exit 1 from {args:?}");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!err.contains("panicked"), "{err}");
+    err
+}
+
+#[test]
+fn bad_input_is_a_clear_error_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.skc");
+    let o = out.to_str().unwrap();
+
+    let e = run_err(&["/nonexistent/head.glb", "-o", o]);
+    assert!(e.contains("/nonexistent/head.glb"), "{e}");
+
+    let good = write_mesh(dir.path(), "good.glb", &shapes::plane(1.0, 4));
+    let bytes = std::fs::read(&good).unwrap();
+    let no_uv = dir.path().join("nouv.glb");
+    std::fs::write(
+        &no_uv,
+        edit_glb_json(&bytes, |d| {
+            d["meshes"][0]["primitives"][0]["attributes"]
+                .as_object_mut()
+                .unwrap()
+                .remove("TEXCOORD_0");
+        }),
+    )
+    .unwrap();
+    let e = run_err(&[no_uv.to_str().unwrap(), "-o", o]);
+    assert!(
+        e.contains("nouv.glb") && e.contains("TEXCOORD_0") && e.contains("primitive 0"),
+        "{e}"
+    );
+
+    let mut nan = shapes::plane(1.0, 4);
+    nan.positions[7] = Vec3::new(f32::NAN, 0.0, 0.0);
+    let nan_path = write_mesh(dir.path(), "nan.glb", &nan);
+    let e = run_err(&[nan_path.to_str().unwrap(), "-o", o]);
+    assert!(e.contains("nan.glb") && e.contains("vertex 7"), "{e}");
+
+    let scene = dir.path().join("bad.toml");
+    std::fs::write(&scene, "[material]\nattenuaton = [1.0, 1.0, 1.0]\n").unwrap();
+    let e = run_err(&[
+        good.to_str().unwrap(),
+        "-o",
+        o,
+        "--scene",
+        scene.to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("bad.toml") && e.contains("attenuaton") && e.contains("line 2"),
+        "{e}"
+    );
+
+    let e = run_err(&[good.to_str().unwrap(), "-o", o, "--points", "texels:abc"]);
+    assert!(e.contains("texels:"), "{e}");
+
+    assert!(!out.exists(), "an output was written for bad input");
+    let stray: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".skc"))
+        .collect();
+    assert!(stray.is_empty(), "left {stray:?}");
+}
+
+/// `back = false`: no back rays traced, none stored; front likewise.
+#[test]
+fn switched_off_terms_cost_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write_mesh(dir.path(), "s.glb", &shapes::uv_sphere(1.0, 32, 16));
+    for (toml, front_on, back_on) in [
+        ("[material]\nback = false\n", true, false),
+        ("[material]\nfront = false\n", false, true),
+    ] {
+        let scene = dir.path().join("s.toml");
+        std::fs::write(&scene, toml).unwrap();
+        let cache = dir.path().join("c.skc");
+        let stats = dir.path().join("st.json");
+        run_ok(&[
+            mesh.to_str().unwrap(),
+            "-o",
+            cache.to_str().unwrap(),
+            "--scene",
+            scene.to_str().unwrap(),
+            "--stats-json",
+            stats.to_str().unwrap(),
+        ]);
+        let st: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+        let c = Cache::open(&cache).unwrap();
+        let v = c.view().unwrap();
+        assert_eq!(st["counters"]["back_rays"].as_u64().unwrap() > 0, back_on);
+        assert_eq!(
+            st["counters"]["front_probes"].as_u64().unwrap() > 0,
+            front_on
+        );
+        assert_eq!(v.back_len() > 0, back_on);
+        assert_eq!(v.front_len() > 0, front_on);
+        assert_eq!(
+            st["rays"].as_u64(),
+            Some(
+                st["counters"]["back_rays"].as_u64().unwrap()
+                    + st["counters"]["front_probes"].as_u64().unwrap()
+            )
+        );
+    }
+}
+
+fn shared_fixture(rel: &str) -> Option<PathBuf> {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/fixtures")
+        .join(rel);
+    if p.exists() {
+        Some(p)
+    } else {
+        println!(
+            "SKIPPED: {} is absent (a fresh clone has no ../shared); nothing checked",
+            p.display()
+        );
+        None
+    }
+}
+
+/// LeePerrySmith (a real scan with zero-area, flipped and overlapping UVs): the pre-pass runs and
+/// more than 90% of the front hits that lie in the front-scatter domain (skin, N.Nx > 0) are kept,
+/// i.e. addressable by uv. Misses off the open edge of the scan and hits on the far side of thin
+/// features (N.Nx <= 0) are outside the domain by definition and are reported, not counted.
+#[test]
+fn lee_perry_smith_runs_and_keeps_its_front_samples() {
+    let Some(head) = shared_fixture("LeePerrySmith/LeePerrySmith.glb") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("head.toml");
+    std::fs::write(&scene, "mm_per_unit = 18.0\n").unwrap();
+    let cache = dir.path().join("head.skc");
+    let stats = dir.path().join("head.json");
+    let line = run_ok(&[
+        head.to_str().unwrap(),
+        "-o",
+        cache.to_str().unwrap(),
+        "--scene",
+        scene.to_str().unwrap(),
+        "--stats-json",
+        stats.to_str().unwrap(),
+    ]);
+    println!("{line}");
+    let st: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    let c = &st["counters"];
+    let kept = c["front_kept"].as_f64().unwrap();
+    let in_domain = kept
+        + c["degenerate_uv"].as_f64().unwrap()
+        + c["other_surface"].as_f64().unwrap()
+        + c["out_of_range"].as_f64().unwrap();
+    println!(
+        "kept {kept} of {in_domain} in-domain front hits ({:.3}%)",
+        100.0 * kept / in_domain
+    );
+    assert!(kept / in_domain > 0.9);
+    assert_eq!(st["points"].as_u64(), Some(9279));
+    assert!(
+        st["zero_area_uv_triangles"].as_u64().unwrap() > 0,
+        "the scan's zero-area UV triangles went unseen"
+    );
+    assert!(
+        st["overlapping_charts"].as_u64().unwrap() > 0,
+        "the scan's overlapping UVs went unseen"
+    );
+    let cache = Cache::open(&cache).unwrap();
+    let v = cache.view().unwrap();
+    assert_eq!(v.front_len() as f64, kept);
+    assert!(st["bytes_per_sample"].as_f64().unwrap() <= 8.0);
+}
