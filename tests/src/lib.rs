@@ -1,1 +1,1 @@
-//! End-to-end tests across the crates live beside this crate's Cargo.toml.
+//! Nothing here: this crate only holds the cross-crate tests beside it (`tests/*.rs`).

@@ -223,7 +223,7 @@ fn chart_unfrac(q: Vec2, c: &ChartRecord) -> Vec2 {
 }
 
 fn pad_to(buf: &mut Vec<u8>, align: usize) {
-    while buf.len() % align != 0 {
+    while !buf.len().is_multiple_of(align) {
         buf.push(0);
     }
 }
@@ -543,7 +543,7 @@ impl<'a> CacheView<'a> {
             let Some(end) = end else {
                 return Err(err(format!("section {name} ends past the end of the file ({} bytes): truncated; re-run skin-prepass", bytes.len())));
             };
-            if e.offset as usize % SECTION_ALIGN != 0
+            if !(e.offset as usize).is_multiple_of(SECTION_ALIGN)
                 || e.record_size == 0
                 || e.length % e.record_size as u64 != 0
             {
@@ -574,7 +574,7 @@ impl<'a> CacheView<'a> {
                     record_size(tag)
                 )));
             }
-            if (s.as_ptr() as usize) % 4 != 0 {
+            if !(s.as_ptr() as usize).is_multiple_of(4) {
                 return Err(err(
                     "is mapped at an address that is not 4-byte aligned".into()
                 ));
@@ -951,9 +951,6 @@ mod tests {
             // Flips inside padding bytes between sections are not covered by any checksum and
             // change nothing that is read; everything else must be refused.
             if r.is_ok() {
-                let v = r.unwrap();
-                let covered = v.points.len(); // keep the view alive
-                let _ = covered;
                 assert!(is_padding(&bytes, i), "flip at byte {i} went unnoticed");
             }
         }

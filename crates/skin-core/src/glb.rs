@@ -23,7 +23,7 @@ pub fn encode_glb(mesh: &Mesh) -> Vec<u8> {
     let mut materials = Vec::new();
     let mut view = |bin: &mut Vec<u8>, start: usize, target: u32| {
         let v = json!({"buffer": 0, "byteOffset": start, "byteLength": bin.len() - start, "target": target});
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
         views.push(v);
@@ -94,7 +94,7 @@ pub fn encode_glb(mesh: &Mesh) -> Vec<u8> {
         "buffers": [{"byteLength": bin.len()}],
     });
     let mut js = serde_json::to_vec(&doc).unwrap_or_default();
-    while js.len() % 4 != 0 {
+    while !js.len().is_multiple_of(4) {
         js.push(b' ');
     }
     let total = 12 + 8 + js.len() + 8 + bin.len();

@@ -216,7 +216,7 @@ mod tests {
         assert!((fresnel_dielectric(1.0, n) - normal).abs() < 1e-6);
         for (deg, want) in [
             (45.0_f32, 0.036_578_52),
-            (60.0, 0.071_976_70),
+            (60.0, 0.071_976_7),
             (89.0, 0.900_433_6),
         ] {
             let got = fresnel_dielectric(deg.to_radians().cos(), n);

@@ -199,6 +199,32 @@ pub fn slab(half: f32, thickness: f32, n: u32) -> Mesh {
     mesh_from_parts(pos, uvs, Some(nrm), tris)
 }
 
+/// The exact front(P) of a sphere of radius `rho` under uniform illumination E = 1, for one
+/// channel of attenuation `s` and kernel radius `r_max`, by Simpson's rule over the polar angle t
+/// from P: x at angle t has |P - x| = 2 rho sin(t/2), N.Nx = cos t, N.L = sin(t/2), and
+/// dA = 2 pi rho^2 sin t dt; the domain is N.Nx > 0 (t < pi/2) and |P - x| <= r_max.
+pub fn sphere_front_reference(rho: f64, s: f64, r_max: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let t_max = if r_max >= 2.0 * rho {
+        FRAC_PI_2
+    } else {
+        (2.0 * (r_max / (2.0 * rho)).asin()).min(FRAC_PI_2)
+    };
+    let n = 20_000;
+    let h = t_max / n as f64;
+    let f = |t: f64| {
+        let d = 2.0 * rho * (t / 2.0).sin();
+        let r = s * s / (2.0 * PI) * (-s * d).exp();
+        let ca = (1.0 - (1.0 - t.cos()) * (1.0 - (t / 2.0).sin()) / 2.0).clamp(0.0, 1.0);
+        r * ca * 2.0 * PI * rho * rho * t.sin()
+    };
+    let mut sum = f(0.0) + f(t_max);
+    for i in 1..n {
+        sum += f(i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    sum * h / 3.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -219,5 +245,15 @@ mod tests {
             assert_eq!(l.stats.zero_area_triangles, 0);
             assert_eq!(l.stats.overlapping_charts, 0, "{:?}", l.stats);
         }
+    }
+
+    /// Limits the reference must reach: a huge sphere is a plane (front -> mass within r_max of a
+    /// plane, 0.999 at s r_max = 9.2335); the quadrature converges.
+    #[test]
+    fn sphere_reference_tends_to_the_plane() {
+        let got = sphere_front_reference(1e4, 1.0, 9.2335);
+        assert!((got - 0.999).abs() < 1e-3, "{got}");
+        let a = sphere_front_reference(1.0, 3.0, 3.0);
+        assert!(a > 0.5 && a < 1.0);
     }
 }

@@ -108,7 +108,7 @@ pub fn is_degenerate_uv(mesh: &Mesh, t: usize) -> bool {
     let [a, b, c] = mesh.triangle_uvs(t);
     let area2 = (b - a).perp_dot(c - a).abs();
     let scale = (b - a).length_squared() + (c - a).length_squared() + (c - b).length_squared();
-    !(area2 > DEGENERATE_UV * scale) || scale == 0.0
+    area2.is_nan() || area2 <= DEGENERATE_UV * scale || scale == 0.0
 }
 
 struct UnionFind(Vec<u32>);
@@ -421,12 +421,12 @@ mod tests {
     #[test]
     fn texel_raster_covers_a_triangle_once() {
         let uv = [Vec2::ZERO, Vec2::new(1.0, 0.0), Vec2::new(0.0, 1.0)];
-        let mut n = 0;
+        let mut n = 0_i32;
         for_each_texel_in_triangle(uv, Vec2::ZERO, Vec2::ONE, 100, |_, _, b| {
             assert!((b.element_sum() - 1.0).abs() < 1e-5);
             n += 1;
         });
         // Half the 100 x 100 grid, give or take the diagonal.
-        assert!((n as i32 - 5050).abs() <= 100, "{n}");
+        assert!((n - 5050_i32).abs() <= 100, "{n}");
     }
 }

@@ -224,6 +224,7 @@ pub fn mis_pdf(fr: &Frame, kernel: &Kernel, x: Vec3, ng: Vec3) -> f32 {
 }
 
 /// Front samples of one point, MIS sampler. Appends kept hits to `out`.
+#[allow(clippy::too_many_arguments)]
 pub fn front_mis(
     surf: &Surface,
     fr: &Frame,

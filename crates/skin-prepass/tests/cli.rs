@@ -115,7 +115,7 @@ fn edit_glb_json(bytes: &[u8], edit: impl Fn(&mut serde_json::Value)) -> Vec<u8>
     let mut doc: serde_json::Value = serde_json::from_slice(&bytes[20..20 + jlen]).unwrap();
     edit(&mut doc);
     let mut js = serde_json::to_vec(&doc).unwrap();
-    while js.len() % 4 != 0 {
+    while !js.len().is_multiple_of(4) {
         js.push(b' ');
     }
     let bin = &bytes[20 + jlen..];

@@ -99,29 +99,6 @@ fn flat_plane_under_uniform_light_gives_front_equal_to_e() {
     }
 }
 
-/// front(P) on a sphere of radius rho under E = 1, by Simpson's rule over the polar angle from P:
-/// x at angle t has |P - x| = 2 rho sin(t/2), N.Nx = cos t, N.L = sin(t/2), dA = 2 pi rho^2 sin t dt.
-fn sphere_quadrature(rho: f64, s: f64, r_max: f64) -> f64 {
-    let t_max = if r_max >= 2.0 * rho {
-        std::f64::consts::FRAC_PI_2
-    } else {
-        (2.0 * (r_max / (2.0 * rho)).asin()).min(std::f64::consts::FRAC_PI_2)
-    };
-    let n = 20_000;
-    let h = t_max / n as f64;
-    let f = |t: f64| {
-        let d = 2.0 * rho * (t / 2.0).sin();
-        let r = s * s / (2.0 * std::f64::consts::PI) * (-s * d).exp();
-        let ca = (1.0 - (1.0 - t.cos()) * (1.0 - (t / 2.0).sin()) / 2.0).clamp(0.0, 1.0);
-        r * ca * 2.0 * std::f64::consts::PI * rho * rho * t.sin()
-    };
-    let mut sum = f(0.0) + f(t_max);
-    for i in 1..n {
-        sum += f(i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
-    }
-    sum * h / 3.0
-}
-
 #[test]
 fn sphere_mean_matches_quadrature_at_k_1024() {
     let rho = 1.0_f32;
@@ -150,7 +127,7 @@ fn sphere_mean_matches_quadrature_at_k_1024() {
             };
             let r_max = kernel_radius(s);
             let want: Vec<f64> = (0..3)
-                .map(|c| sphere_quadrature(rho as f64, s[c] as f64, r_max as f64))
+                .map(|c| shapes::sphere_front_reference(rho as f64, s[c] as f64, r_max as f64))
                 .collect();
             // The paper's disk cannot hold a sphere smaller than r_max efficiently but still
             // reaches every point of the cap; with s rho = 1, 99% of its probes miss, so its mean

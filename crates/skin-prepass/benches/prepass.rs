@@ -1,0 +1,115 @@
+//! Pre-pass throughput on the scanned head: `cargo bench -p skin-prepass --bench prepass`.
+//!
+//! Runs the whole pass (BVH build excluded from rays/s, included in wall time) on
+//! `../shared/fixtures/LeePerrySmith` at --front 64 --back 32 with mm_per_unit = 18, several times
+//! in one process, and prints medians. Beside the speed it prints the accuracy the same sampler
+//! reaches on an analytic sphere at the same K (relative error of the mean over 96 points against
+//! the 1-D quadrature), so a speed-up that costs accuracy shows.
+
+use glam::Vec3;
+use skin_core::scene::Scene;
+use skin_core::shapes;
+use skin_core::uv::UvLayout;
+use skin_prepass::sampler::FrontSampler;
+use skin_prepass::{
+    cache_contents, rest_front, run, run_points, shading_points, PointsMode, PrepassParams,
+};
+use std::path::Path;
+use std::time::Instant;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Relative error of the mean front over 96 points of a sphere (s rho = 3 in the slowest channel,
+/// channels 3, 6, 12) against the quadrature, at K probes: the accuracy beside the speed.
+fn sphere_error(sampler: FrontSampler, k: u32) -> f64 {
+    let mesh = shapes::uv_sphere(1.0, 256, 128);
+    let layout = UvLayout::analyse(&mesh, 512);
+    let all = shading_points(&mesh, &layout, PointsMode::Vertices);
+    let pts: Vec<_> = all
+        .iter()
+        .copied()
+        .filter(|p| p.n.y.abs() < 0.9)
+        .step_by(all.len() / 96)
+        .take(96)
+        .collect();
+    let mut p = PrepassParams::from_scene(&Scene::default());
+    p.attenuation = Vec3::new(3.0, 6.0, 12.0);
+    p.front_probes = k;
+    p.back_enabled = false;
+    p.sampler = sampler;
+    let r = run_points(&mesh, &layout, pts, &p, &|_| {});
+    let r_max = p.kernel().r_max as f64;
+    let mut worst: f64 = 0.0;
+    for c in 0..3 {
+        let want = shapes::sphere_front_reference(1.0, p.attenuation[c] as f64, r_max);
+        let mean: f64 = (0..r.points.len())
+            .map(|i| {
+                rest_front(
+                    &mesh,
+                    &r.points[i],
+                    r.front_of(i),
+                    k,
+                    p.attenuation,
+                    |_, _| Vec3::ONE,
+                )[c] as f64
+            })
+            .sum::<f64>()
+            / r.points.len() as f64;
+        worst = worst.max(((mean - want) / want).abs());
+    }
+    worst
+}
+
+fn main() {
+    let head = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/fixtures/LeePerrySmith/LeePerrySmith.glb");
+    if !head.exists() {
+        println!(
+            "SKIPPED: {} is absent; the benchmark needs the scanned head",
+            head.display()
+        );
+        return;
+    }
+    let scene = Scene {
+        mm_per_unit: 18.0,
+        ..Scene::default()
+    };
+    let (mesh, _) = skin_core::mesh::load_gltf(&head, &scene.skin).expect("loading the head");
+    let layout = UvLayout::analyse(&mesh, 1024);
+    let runs = 7;
+    for sampler in [FrontSampler::Mis, FrontSampler::Paper { reprobe: true }] {
+        let mut p = PrepassParams::from_scene(&scene);
+        p.sampler = sampler;
+        let (mut rps, mut trace, mut wall) = (Vec::new(), Vec::new(), Vec::new());
+        let mut last = None;
+        for _ in 0..runs {
+            let t = Instant::now();
+            let r = run(&mesh, &layout, &p, &|_| {});
+            let c = cache_contents(&mesh, &layout, &r, &p);
+            let bytes = c.encode().expect("encode");
+            wall.push(t.elapsed().as_secs_f64());
+            rps.push(r.counters.rays as f64 / r.trace_seconds);
+            trace.push(r.trace_seconds);
+            last = Some((r, c, bytes.len()));
+        }
+        let (r, c, nbytes) = last.expect("at least one run");
+        let samples = c.front.len() + c.back.len();
+        println!(
+            "LeePerrySmith {:?} K=64 M=32, {} threads: median {:.2} M rays/s ({} rays, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
+            sampler,
+            rayon::current_num_threads(),
+            median(rps) / 1e6,
+            r.counters.rays,
+            median(trace),
+            median(wall),
+            c.front.len(),
+            c.back.len(),
+            nbytes as f64 / samples as f64,
+            if p.quantised { 8 } else { 16 }
+        );
+        println!("  accuracy at the same K=64: sphere (s rho = 3, 6, 12) mean-over-96-points relative error {:.4} (worst channel)", sphere_error(sampler, 64));
+    }
+}
