@@ -1,0 +1,121 @@
+//! Files a frame writes, each atomically (temporary file, fsync, rename): the image (EXR linear
+//! float or PNG sRGB, by extension), the scatter map over the UV layout (texel points) and the
+//! per-point CSV dump for other tools.
+
+use crate::scatter::PointScatter;
+use crate::shade::Image;
+use glam::Vec3;
+use skin_core::cache::write_atomic;
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+#[error("output {}: {message}", path.display())]
+pub struct OutputError {
+    pub path: std::path::PathBuf,
+    pub message: String,
+}
+
+fn err(path: &Path, message: impl Into<String>) -> OutputError {
+    OutputError {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+fn linear_to_srgb(c: f32) -> f32 {
+    let c = c.clamp(0.0, 1.0);
+    if c <= 0.003_130_8 {
+        c * 12.92
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// Which format a path asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Exr,
+    Png,
+}
+
+pub fn format_of(path: &Path) -> Result<Format, OutputError> {
+    match path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .as_deref()
+    {
+        Some("exr") => Ok(Format::Exr),
+        Some("png") => Ok(Format::Png),
+        _ => Err(err(
+            path,
+            "unknown image format; name the file .exr (linear float) or .png (sRGB 8-bit)",
+        )),
+    }
+}
+
+/// Encode an image in the format its path names.
+pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>, OutputError> {
+    let (w, h) = (img.width as usize, img.height as usize);
+    match format_of(path)? {
+        Format::Exr => {
+            use exr::prelude::*;
+            let px = &img.pixels;
+            let channels = SpecificChannels::rgb(|Vec2(x, y)| {
+                let c: Vec3 = px[y * w + x];
+                (c.x, c.y, c.z)
+            });
+            let mut buf = std::io::Cursor::new(Vec::new());
+            exr::image::Image::from_channels((w, h), channels)
+                .write()
+                .to_buffered(&mut buf)
+                .map_err(|e| err(path, e.to_string()))?;
+            Ok(buf.into_inner())
+        }
+        Format::Png => {
+            let mut rgb = image::RgbImage::new(img.width, img.height);
+            for (p, c) in rgb.pixels_mut().zip(&img.pixels) {
+                *p = image::Rgb([c.x, c.y, c.z].map(|v| (linear_to_srgb(v) * 255.0 + 0.5) as u8));
+            }
+            let mut buf = std::io::Cursor::new(Vec::new());
+            rgb.write_to(&mut buf, image::ImageFormat::Png)
+                .map_err(|e| err(path, e.to_string()))?;
+            Ok(buf.into_inner())
+        }
+    }
+}
+
+pub fn write_image(img: &Image, path: &Path) -> Result<(), OutputError> {
+    let bytes = encode_image(img, path)?;
+    write_atomic(path, &bytes).map_err(|e| err(path, e.to_string()))
+}
+
+/// The CSV dump: exactly `u,v,x,y,z,front_r,front_g,front_b,back_r,back_g,back_b`, one row per
+/// shading point in cache order (front and back before tints and mix, back including Kb).
+pub fn encode_points_csv(points: &[PointScatter]) -> Vec<u8> {
+    use std::fmt::Write;
+    let mut s = String::with_capacity(points.len() * 120 + 64);
+    s.push_str("u,v,x,y,z,front_r,front_g,front_b,back_r,back_g,back_b\n");
+    for p in points {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            p.uv.x,
+            p.uv.y,
+            p.p.x,
+            p.p.y,
+            p.p.z,
+            p.front.x,
+            p.front.y,
+            p.front.z,
+            p.back.x,
+            p.back.y,
+            p.back.z
+        );
+    }
+    s.into_bytes()
+}
+
+pub fn write_points_csv(points: &[PointScatter], path: &Path) -> Result<(), OutputError> {
+    write_atomic(path, &encode_points_csv(points)).map_err(|e| err(path, e.to_string()))
+}

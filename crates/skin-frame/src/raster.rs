@@ -1,0 +1,363 @@
+//! Triangle rasterisation, shared by the camera image and the shadow maps: clip against the near
+//! plane, edge functions over each triangle's pixel box, perspective-correct barycentrics of the
+//! *original* triangle. Two-sided (no culling), inclusive edges (no cracks between neighbours;
+//! the depth test settles the doubly covered pixels).
+//!
+//! The frame is split into horizontal bands rasterised in parallel; each band owns its rows of
+//! every buffer, so no two threads ever write the same pixel.
+
+use glam::{Mat4, Vec2, Vec3, Vec4};
+use rayon::prelude::*;
+
+/// A visible-surface buffer: per pixel the nearest triangle, its barycentrics and a depth.
+pub struct GBuffer {
+    pub width: u32,
+    pub height: u32,
+    /// Triangle per pixel, u32::MAX where nothing was drawn.
+    pub tri: Vec<u32>,
+    pub bary: Vec<[f32; 2]>,
+    /// Linear depth along the view direction (what `depth` gave per vertex, interpolated).
+    pub depth: Vec<f32>,
+}
+
+/// One clipped, projected triangle ready to scan.
+#[derive(Clone, Copy)]
+struct Setup {
+    /// Screen positions (pixels, y down).
+    s: [Vec2; 3],
+    /// 1/w at each corner.
+    inv_w: [f32; 3],
+    /// Barycentrics of the original triangle at each corner.
+    b: [Vec3; 3],
+    /// Linear depth at each corner.
+    d: [f32; 3],
+    tri: u32,
+    y0: i32,
+    y1: i32,
+}
+
+#[derive(Clone, Copy)]
+struct ClipVert {
+    c: Vec4,
+    b: Vec3,
+    d: f32,
+}
+
+fn lerp(a: ClipVert, b: ClipVert, t: f32) -> ClipVert {
+    ClipVert {
+        c: a.c.lerp(b.c, t),
+        b: a.b.lerp(b.b, t),
+        d: a.d + (b.d - a.d) * t,
+    }
+}
+
+/// Clip a triangle to the half-space z_clip >= 0 (the near plane of glam's `_rh` projections,
+/// which map depth to [0, 1]); returns up to 4 vertices of a convex polygon.
+fn clip_near(v: [ClipVert; 3], out: &mut [ClipVert; 4]) -> usize {
+    let mut n = 0;
+    for i in 0..3 {
+        let (a, b) = (v[i], v[(i + 1) % 3]);
+        let (da, db) = (a.c.z, b.c.z);
+        if da >= 0.0 {
+            out[n] = a;
+            n += 1;
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            let t = da / (da - db);
+            out[n] = lerp(a, b, t);
+            n += 1;
+        }
+    }
+    n
+}
+
+fn setups(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32) -> Vec<Setup> {
+    let (w, h) = (width as f32, height as f32);
+    clip.par_iter()
+        .zip(depth.par_iter())
+        .enumerate()
+        .flat_map_iter(|(t, (c, d))| {
+            let verts = [
+                ClipVert {
+                    c: c[0],
+                    b: Vec3::X,
+                    d: d[0],
+                },
+                ClipVert {
+                    c: c[1],
+                    b: Vec3::Y,
+                    d: d[1],
+                },
+                ClipVert {
+                    c: c[2],
+                    b: Vec3::Z,
+                    d: d[2],
+                },
+            ];
+            let mut poly = [verts[0]; 4];
+            let n = clip_near(verts, &mut poly);
+            let mut out = [None, None];
+            if n >= 3 {
+                for (k, slot) in out.iter_mut().enumerate().take(n - 2) {
+                    let tri = [poly[0], poly[k + 1], poly[k + 2]];
+                    let mut s = [Vec2::ZERO; 3];
+                    let mut inv_w = [0.0; 3];
+                    let mut ok = true;
+                    for j in 0..3 {
+                        let cw = tri[j].c.w;
+                        if cw <= 1e-12 || !tri[j].c.is_finite() {
+                            ok = false;
+                            break;
+                        }
+                        inv_w[j] = 1.0 / cw;
+                        let ndc = tri[j].c.truncate() * inv_w[j];
+                        s[j] = Vec2::new((ndc.x * 0.5 + 0.5) * w, (0.5 - ndc.y * 0.5) * h);
+                    }
+                    if !ok {
+                        continue;
+                    }
+                    let ymin = s[0].y.min(s[1].y).min(s[2].y);
+                    let ymax = s[0].y.max(s[1].y).max(s[2].y);
+                    let y0 = (ymin - 0.5).ceil().max(0.0) as i32;
+                    let y1 = (ymax - 0.5).floor().min(h - 1.0) as i32;
+                    if y1 < y0 {
+                        continue;
+                    }
+                    *slot = Some(Setup {
+                        s,
+                        inv_w,
+                        b: [tri[0].b, tri[1].b, tri[2].b],
+                        d: [tri[0].d, tri[1].d, tri[2].d],
+                        tri: t as u32,
+                        y0,
+                        y1,
+                    });
+                }
+            }
+            out.into_iter().flatten()
+        })
+        .collect()
+}
+
+/// Rasterise triangles given in clip space (`clip[t]`, e.g. `proj * view * p`) with a linear
+/// depth per corner, keeping the nearest per pixel centre.
+pub fn rasterize(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32) -> GBuffer {
+    let setups = setups(clip, depth, width, height);
+    let n = (width * height) as usize;
+    let mut g = GBuffer {
+        width,
+        height,
+        tri: vec![u32::MAX; n],
+        bary: vec![[0.0; 2]; n],
+        depth: vec![f32::INFINITY; n],
+    };
+    const BAND: usize = 16;
+    let wpx = width as usize;
+    g.tri
+        .par_chunks_mut(BAND * wpx)
+        .zip(g.bary.par_chunks_mut(BAND * wpx))
+        .zip(g.depth.par_chunks_mut(BAND * wpx))
+        .enumerate()
+        .for_each(|(band, ((tri, bary), dep))| {
+            let by0 = (band * BAND) as i32;
+            let by1 = by0 + (tri.len() / wpx) as i32 - 1;
+            for st in &setups {
+                if st.y1 < by0 || st.y0 > by1 {
+                    continue;
+                }
+                scan(st, by0.max(st.y0), by1.min(st.y1), width, |x, y, b, d| {
+                    let i = (y - by0) as usize * wpx + x as usize;
+                    if d < dep[i] {
+                        dep[i] = d;
+                        tri[i] = st.tri;
+                        bary[i] = [b.y, b.z];
+                    }
+                });
+            }
+        });
+    g
+}
+
+#[inline(always)]
+fn edge(a: Vec2, b: Vec2, p: Vec2) -> f32 {
+    (b - a).perp_dot(p - a)
+}
+
+fn scan(st: &Setup, y0: i32, y1: i32, width: u32, mut f: impl FnMut(u32, i32, Vec3, f32)) {
+    let [a, b, c] = st.s;
+    let area = edge(a, b, c);
+    if area == 0.0 || !area.is_finite() {
+        return;
+    }
+    let inv_area = 1.0 / area;
+    let xmin = a.x.min(b.x).min(c.x);
+    let xmax = a.x.max(b.x).max(c.x);
+    let x0 = (xmin - 0.5).ceil().max(0.0) as i32;
+    let x1 = (xmax - 0.5).floor().min(width as f32 - 1.0) as i32;
+    for y in y0..=y1 {
+        let py = y as f32 + 0.5;
+        for x in x0..=x1 {
+            let p = Vec2::new(x as f32 + 0.5, py);
+            let l0 = edge(b, c, p) * inv_area;
+            let l1 = edge(c, a, p) * inv_area;
+            let l2 = edge(a, b, p) * inv_area;
+            if l0 < 0.0 || l1 < 0.0 || l2 < 0.0 {
+                continue;
+            }
+            // Perspective-correct: interpolate attribute/w and 1/w linearly in screen space.
+            let q = Vec3::new(l0 * st.inv_w[0], l1 * st.inv_w[1], l2 * st.inv_w[2]);
+            let qs = q.x + q.y + q.z;
+            if qs <= 0.0 {
+                continue;
+            }
+            let q = q / qs;
+            let bary = st.b[0] * q.x + st.b[1] * q.y + st.b[2] * q.z;
+            let d = st.d[0] * q.x + st.d[1] * q.y + st.d[2] * q.z;
+            f(x as u32, y, bary, d);
+        }
+    }
+}
+
+/// Right-handed view matrix (looking down -Z, Y up), as glam's `camera::rh::view`.
+pub fn look_at(eye: Vec3, target: Vec3, up: Vec3) -> Mat4 {
+    glam::camera::rh::view::look_at_mat4(eye, target, up)
+}
+
+/// Perspective projection with depth in [0, 1] (near to far) and NDC y up.
+pub fn perspective(fov_y: f32, aspect: f32, near: f32, far: f32) -> Mat4 {
+    glam::camera::rh::proj::directx::perspective(fov_y, aspect, near, far)
+}
+
+/// Orthographic projection with depth in [0, 1] and NDC y up.
+pub fn orthographic(left: f32, right: f32, bottom: f32, top: f32, near: f32, far: f32) -> Mat4 {
+    glam::camera::rh::proj::directx::orthographic(left, right, bottom, top, near, far)
+}
+
+/// A pinhole or orthographic view: `view` maps world to view space (looking down -Z).
+#[derive(Debug, Clone, Copy)]
+pub struct View {
+    pub view: Mat4,
+    pub proj: Mat4,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl View {
+    pub fn view_proj(&self) -> Mat4 {
+        self.proj * self.view
+    }
+
+    /// Clip-space corners and linear view depths of every triangle of `positions`.
+    pub fn project(
+        &self,
+        positions: &[Vec3],
+        triangles: &[[u32; 3]],
+    ) -> (Vec<[Vec4; 3]>, Vec<[f32; 3]>) {
+        let vp = self.view_proj();
+        let clip: Vec<Vec4> = positions.par_iter().map(|p| vp * p.extend(1.0)).collect();
+        let depth: Vec<f32> = positions
+            .par_iter()
+            .map(|p| -(self.view.transform_point3(*p)).z)
+            .collect();
+        let c = triangles
+            .par_iter()
+            .map(|t| t.map(|i| clip[i as usize]))
+            .collect();
+        let d = triangles
+            .par_iter()
+            .map(|t| t.map(|i| depth[i as usize]))
+            .collect();
+        (c, d)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn two_triangles_of_a_quad_cover_it_without_gaps() {
+        let view = View {
+            view: Mat4::IDENTITY,
+            proj: orthographic(-1.0, 1.0, -1.0, 1.0, -1.0, 1.0),
+            width: 64,
+            height: 64,
+        };
+        let pos = [
+            Vec3::new(-0.5, -0.5, 0.0),
+            Vec3::new(0.5, -0.5, 0.0),
+            Vec3::new(0.5, 0.5, 0.0),
+            Vec3::new(-0.5, 0.5, 0.0),
+        ];
+        let tris = [[0, 1, 2], [0, 2, 3]];
+        let (c, d) = view.project(&pos, &tris);
+        let g = rasterize(&c, &d, 64, 64);
+        let covered = g.tri.iter().filter(|&&t| t != u32::MAX).count();
+        assert_eq!(covered, 32 * 32);
+    }
+
+    #[test]
+    fn perspective_barycentrics_are_correct() {
+        // A plane tilted away from the camera: the uv midpoint of a far triangle is not the
+        // screen midpoint, and the recovered world point must lie on the plane.
+        let view = View {
+            view: look_at(Vec3::new(0.0, 0.0, 3.0), Vec3::ZERO, Vec3::Y),
+            proj: perspective(1.0, 1.0, 0.1, 10.0),
+            width: 128,
+            height: 128,
+        };
+        let pos = [
+            Vec3::new(-1.0, -1.0, 1.0),
+            Vec3::new(1.0, -1.0, 1.0),
+            Vec3::new(0.0, 1.0, -4.0),
+        ];
+        let (c, d) = view.project(&pos, &[[0, 1, 2]]);
+        let g = rasterize(&c, &d, 128, 128);
+        let mut checked = 0;
+        for y in 0..128 {
+            for x in 0..128 {
+                let i = y * 128 + x;
+                if g.tri[i] == u32::MAX {
+                    continue;
+                }
+                let b = Vec3::new(
+                    1.0 - g.bary[i][0] - g.bary[i][1],
+                    g.bary[i][0],
+                    g.bary[i][1],
+                );
+                let p = pos[0] * b.x + pos[1] * b.y + pos[2] * b.z;
+                // Reproject p: it must land on this pixel's centre.
+                let q = view.view_proj().project_point3(p);
+                let sx = (q.x * 0.5 + 0.5) * 128.0;
+                let sy = (0.5 - q.y * 0.5) * 128.0;
+                assert!(
+                    (sx - (x as f32 + 0.5)).abs() < 1e-2 && (sy - (y as f32 + 0.5)).abs() < 1e-2
+                );
+                // And the linear depth is the view-space depth of p.
+                assert!((g.depth[i] - (3.0 - p.z)).abs() < 1e-3);
+                checked += 1;
+            }
+        }
+        assert!(checked > 500);
+    }
+
+    #[test]
+    fn triangles_through_the_near_plane_are_clipped_not_dropped() {
+        let view = View {
+            view: look_at(Vec3::ZERO, Vec3::NEG_Z, Vec3::Y),
+            proj: perspective(1.5, 1.0, 0.1, 100.0),
+            width: 32,
+            height: 32,
+        };
+        // A floor that starts behind the camera and runs ahead.
+        let pos = [
+            Vec3::new(-5.0, -1.0, 5.0),
+            Vec3::new(5.0, -1.0, 5.0),
+            Vec3::new(0.0, -1.0, -50.0),
+        ];
+        let (c, d) = view.project(&pos, &[[0, 1, 2]]);
+        let g = rasterize(&c, &d, 32, 32);
+        assert!(g.tri.iter().filter(|&&t| t == 0).count() > 100);
+        assert!(g.depth.iter().all(|d| d.is_finite() || *d == f32::INFINITY));
+    }
+}

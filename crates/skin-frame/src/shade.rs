@@ -1,0 +1,273 @@
+//! The camera image: rasterise the deformed mesh (z-buffer, perspective-correct attributes,
+//! optional supersampling), then shade every pixel with the reflection terms (paper 2.1) and the
+//! scatter S interpolated from the shading points (paper 3.1.1, 3.2.1):
+//! `C = mix(D, albedo S, front_mix) + Is (1 + Fr)` on skin, `C = D + Is (1 + Fr)` elsewhere.
+//!
+//! S comes from the shading points: barycentrically from the three vertices' points for vertex
+//! points; for texel points by a bilinear lookup in the texel grid, among the texels of the
+//! pixel's own chart (so mirrored halves do not bleed into each other).
+
+use crate::lighting::Lighting;
+use crate::raster::{look_at, perspective, rasterize, View};
+use crate::scatter::PointScatter;
+use crate::texture::Texture;
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+use skin_core::cache::CacheView;
+use skin_core::mesh::Mesh;
+use skin_core::model::{blinn, fresnel_dielectric};
+use skin_core::scene::{Camera, Material};
+
+/// A linear RGB image, row-major, y down.
+#[derive(Clone)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<Vec3>,
+}
+
+/// The camera as a raster view, with near and far planes fitted to the mesh.
+pub fn camera_view(cam: &Camera, mesh: &Mesh, spp: u32) -> View {
+    let eye = Vec3::from(cam.position);
+    let target = Vec3::from(cam.target);
+    let up = Vec3::from(cam.up).normalize_or(Vec3::Y);
+    let (lo, hi) = mesh.bounds();
+    let radius = (hi - lo).length() * 0.5;
+    let dist = eye.distance((lo + hi) * 0.5);
+    let far = (dist + radius) * 1.01 + 1e-6;
+    let near = (dist - radius).max(far * 1e-5);
+    View {
+        view: look_at(eye, target, up),
+        proj: perspective(
+            cam.fov_deg.to_radians(),
+            cam.width as f32 / cam.height as f32,
+            near,
+            far,
+        ),
+        width: cam.width * spp,
+        height: cam.height * spp,
+    }
+}
+
+/// A camera that frames the whole mesh from +Z (used when neither the scene nor the glTF has one).
+pub fn framing_camera(mesh: &Mesh) -> Camera {
+    let (lo, hi) = mesh.bounds();
+    let c = (lo + hi) * 0.5;
+    let r = (hi - lo).length() * 0.5;
+    let fov: f32 = 35.0;
+    let d = r / (fov.to_radians() * 0.5).sin();
+    Camera {
+        position: (c + Vec3::Z * d).into(),
+        target: c.into(),
+        up: [0.0, 1.0, 0.0],
+        fov_deg: fov,
+        width: 512,
+        height: 512,
+    }
+}
+
+/// Maps and constants of the material, resolved for shading.
+pub struct MaterialMaps<'a> {
+    pub material: &'a Material,
+    pub color_map: Option<&'a Texture>,
+    pub specular_map: Option<&'a Texture>,
+}
+
+/// Where S comes from at a pixel.
+pub enum ScatterSource<'a> {
+    /// S per mesh vertex (vertex points); vertices without a point have S = 0 and are not skin.
+    Vertex(Vec<Vec3>),
+    /// Texel points: the cache's point list (sorted by texel, then chart) and S per point.
+    Texel {
+        cache: &'a CacheView<'a>,
+        s: Vec<Vec3>,
+        res: u32,
+    },
+    /// The scene switched both scatter terms off.
+    None,
+}
+
+impl ScatterSource<'_> {
+    fn at(&self, mesh: &Mesh, tri: usize, b: Vec3, uv: Vec2, chart: u32) -> Option<Vec3> {
+        match self {
+            ScatterSource::None => None,
+            ScatterSource::Vertex(s) => {
+                let [i, j, k] = mesh.triangles[tri];
+                Some(s[i as usize] * b.x + s[j as usize] * b.y + s[k as usize] * b.z)
+            }
+            ScatterSource::Texel { cache, s, res } => {
+                let n = *res as f32;
+                let x = uv.x * n - 0.5;
+                let y = uv.y * n - 0.5;
+                let (x0, y0) = (x.floor(), y.floor());
+                let (fx, fy) = (x - x0, y - y0);
+                let mut acc = Vec3::ZERO;
+                let mut wsum = 0.0;
+                for (dx, dy, w) in [
+                    (0, 0, (1.0 - fx) * (1.0 - fy)),
+                    (1, 0, fx * (1.0 - fy)),
+                    (0, 1, (1.0 - fx) * fy),
+                    (1, 1, fx * fy),
+                ] {
+                    let (ix, iy) = (x0 as i64 + dx, y0 as i64 + dy);
+                    if ix < 0 || iy < 0 || ix >= *res as i64 || iy >= *res as i64 || w <= 0.0 {
+                        continue;
+                    }
+                    let texel = (iy as u32) * res + ix as u32;
+                    if let Some(p) = find_texel_point(cache, *res, texel, chart) {
+                        acc += s[p] * w;
+                        wsum += w;
+                    }
+                }
+                Some(if wsum > 0.0 { acc / wsum } else { Vec3::ZERO })
+            }
+        }
+    }
+}
+
+/// Index of the texel point for (texel, chart), by binary search on the cache's point order.
+pub fn find_texel_point(cache: &CacheView, res: u32, texel: u32, chart: u32) -> Option<usize> {
+    let key = |i: usize| {
+        let p = &cache.points[i];
+        let ix = ((p.u * res as f32) as u32).min(res - 1);
+        let iy = ((p.v * res as f32) as u32).min(res - 1);
+        (iy * res + ix, p.chart)
+    };
+    let (mut lo, mut hi) = (0usize, cache.points.len());
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        if key(mid) < (texel, chart) {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    (lo < cache.points.len() && key(lo) == (texel, chart)).then_some(lo)
+}
+
+/// S per vertex from vertex points (S = front_tint front + back_tint back).
+pub fn vertex_scatter(
+    mesh: &Mesh,
+    cache: &CacheView,
+    points: &[PointScatter],
+    front_tint: Vec3,
+    back_tint: Vec3,
+) -> Vec<Vec3> {
+    let mut s = vec![Vec3::ZERO; mesh.positions.len()];
+    for (rec, ps) in cache.points.iter().zip(points) {
+        if let Some(v) = s.get_mut(rec.vertex as usize) {
+            *v = skin_core::model::Composition::scatter(ps.front, ps.back, front_tint, back_tint);
+        }
+    }
+    s
+}
+
+/// Render the frame. `tri_chart` is the cache's triangle-to-chart table.
+#[allow(clippy::too_many_arguments)]
+pub fn render(
+    mesh: &Mesh,
+    view: &View,
+    eye: Vec3,
+    spp: u32,
+    lighting: &Lighting,
+    maps: &MaterialMaps,
+    scatter: &ScatterSource,
+    tri_chart: &[u32],
+) -> Image {
+    let (clip, depth) = view.project(&mesh.positions, &mesh.triangles);
+    let g = rasterize(&clip, &depth, view.width, view.height);
+    let m = maps.material;
+    let albedo_c = Vec3::from(m.albedo);
+    let w = view.width as usize;
+    let mut hi = vec![Vec3::ZERO; g.tri.len()];
+    hi.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, out) in row.iter_mut().enumerate() {
+            let i = y * w + x;
+            let t = g.tri[i];
+            if t == u32::MAX {
+                continue;
+            }
+            let t = t as usize;
+            let b = Vec3::new(
+                1.0 - g.bary[i][0] - g.bary[i][1],
+                g.bary[i][0],
+                g.bary[i][1],
+            );
+            let [pa, pb, pc] = mesh.triangle_positions(t);
+            let p = pa * b.x + pb * b.y + pc * b.z;
+            let [ua, ub, uc] = mesh.triangle_uvs(t);
+            let uv = ua * b.x + ub * b.y + uc * b.z;
+            let v = (eye - p).normalize_or(Vec3::Z);
+            let mut n = mesh.shading_normal(t, b);
+            if n.dot(v) < 0.0 {
+                n = -n; // the back of a thin surface (an ear) seen from behind
+            }
+            let albedo = maps.color_map.map_or(albedo_c, |c| c.sample(uv));
+            let ks = m.ks * maps.specular_map.map_or(1.0, |s| s.sample(uv).x);
+            let mut direct = Vec3::ZERO;
+            let mut spec = Vec3::ZERO;
+            lighting.for_each_light(p, n, |inc| {
+                direct += inc.radiance * n.dot(inc.l).max(0.0);
+                if ks > 0.0 {
+                    spec += inc.radiance * blinn(n, v, inc.l, m.shininess);
+                }
+            });
+            let e =
+                skin_core::model::illumination(lighting.ka, lighting.ambient, lighting.kd, direct);
+            let d = albedo * e;
+            let (is, fr) = if ks > 0.0 {
+                (spec * ks, fresnel_dielectric(n.dot(v), m.ior))
+            } else {
+                (Vec3::ZERO, 0.0)
+            };
+            let skin = mesh.is_skin_triangle(t);
+            let s = if skin {
+                scatter.at(
+                    mesh,
+                    t,
+                    b,
+                    uv,
+                    tri_chart.get(t).copied().unwrap_or(u32::MAX),
+                )
+            } else {
+                None
+            };
+            let c = match s {
+                Some(s) => d.lerp(albedo * s, m.front_mix) + is * (1.0 + fr),
+                None => d + is * (1.0 + fr),
+            };
+            *out = if c.is_finite() { c } else { Vec3::ZERO };
+        }
+    });
+    downsample(&hi, view.width, view.height, spp)
+}
+
+fn downsample(hi: &[Vec3], w: u32, h: u32, spp: u32) -> Image {
+    if spp <= 1 {
+        return Image {
+            width: w,
+            height: h,
+            pixels: hi.to_vec(),
+        };
+    }
+    let (ow, oh) = (w / spp, h / spp);
+    let inv = 1.0 / (spp * spp) as f32;
+    let pixels = (0..(ow * oh) as usize)
+        .into_par_iter()
+        .map(|i| {
+            let (x, y) = ((i as u32 % ow) * spp, (i as u32 / ow) * spp);
+            let mut acc = Vec3::ZERO;
+            for dy in 0..spp {
+                for dx in 0..spp {
+                    acc += hi[((y + dy) * w + x + dx) as usize];
+                }
+            }
+            acc * inv
+        })
+        .collect();
+    Image {
+        width: ow,
+        height: oh,
+        pixels,
+    }
+}
