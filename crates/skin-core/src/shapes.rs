@@ -199,6 +199,108 @@ pub fn slab(half: f32, thickness: f32, n: u32) -> Mesh {
     mesh_from_parts(pos, uvs, Some(nrm), tris)
 }
 
+/// Append `part` to `into` as a new skin primitive named `name`.
+pub fn append_part(into: &mut Mesh, part: &Mesh, name: &str) {
+    let base = into.positions.len() as u32;
+    let first_triangle = into.triangles.len() as u32;
+    into.positions.extend(&part.positions);
+    into.normals.extend(&part.normals);
+    into.uvs.extend(&part.uvs);
+    into.tangents.extend(&part.tangents);
+    into.triangles
+        .extend(part.triangles.iter().map(|t| t.map(|i| i + base)));
+    let prim = into.primitives.len() as u32;
+    into.tri_primitive
+        .extend(std::iter::repeat_n(prim, part.triangles.len()));
+    into.primitives.push(Primitive {
+        label: format!("mesh 'bust' primitive {prim} ({name})"),
+        mesh_name: "bust".into(),
+        material_name: name.into(),
+        is_skin: true,
+        first_vertex: base,
+        vertex_count: part.positions.len() as u32,
+        first_triangle,
+        triangle_count: part.triangles.len() as u32,
+    });
+}
+
+/// Map a part's uvs from [0,1]^2 into the box `lo..hi` of the layout.
+fn place_uv(m: &mut Mesh, lo: Vec2, hi: Vec2) {
+    for uv in &mut m.uvs {
+        *uv = lo + *uv * (hi - lo);
+    }
+}
+
+/// The demo's procedural bust, about 1 unit in head radius (use `mm_per_unit` ~ 90): a head with
+/// a nose ridge, two thin ears (about 0.06 units thick, so light from behind glows through them)
+/// whose UVs are mirror images sharing one UV region (the hard case of a mirrored layout), a neck
+/// and shoulders. Every part has its own UV region otherwise; all parts are skin.
+pub fn bust() -> Mesh {
+    let mut out = Mesh::default();
+    // Head: an ellipsoid with a nose displaced out of the front.
+    let mut head = uv_sphere(1.0, 96, 64);
+    for p in &mut head.positions {
+        let n = p.normalize_or(Vec3::Y);
+        let mut q = Vec3::new(p.x * 0.82, p.y * 1.08, p.z * 0.92);
+        let front = n.z.max(0.0);
+        let nose =
+            0.34 * (-((p.x / 0.11).powi(2) + ((p.y + 0.08) / 0.26).powi(2))).exp() * front * front;
+        let brow = 0.05 * (-(((p.y - 0.28) / 0.08).powi(2))).exp() * front;
+        q.z += nose + brow;
+        *p = q;
+    }
+    head.normals.iter_mut().for_each(|n| *n = Vec3::NAN);
+    head.repair_normals(true);
+    place_uv(&mut head, Vec2::new(0.01, 0.01), Vec2::new(0.61, 0.99));
+    head.compute_tangents();
+    append_part(&mut out, &head, "head");
+    // Ears: thin ellipsoid flaps, the left one the mirror image of the right (same uvs).
+    let mut ear = uv_sphere(1.0, 40, 20);
+    let (c, s) = (0.35_f32.cos(), 0.35_f32.sin());
+    for p in &mut ear.positions {
+        let q = Vec3::new(p.x * 0.03, p.y * 0.30, p.z * 0.20);
+        // Tilt the flap back a little, then put it on the side of the head.
+        let q = Vec3::new(q.x * c + q.z * s, q.y, -q.x * s + q.z * c);
+        *p = q + Vec3::new(0.84, 0.02, -0.06);
+    }
+    ear.normals.iter_mut().for_each(|n| *n = Vec3::NAN);
+    ear.repair_normals(true);
+    place_uv(&mut ear, Vec2::new(0.63, 0.20), Vec2::new(0.80, 0.80));
+    ear.compute_tangents();
+    let mut left = ear.clone();
+    for p in &mut left.positions {
+        p.x = -p.x;
+    }
+    for t in &mut left.triangles {
+        t.swap(1, 2); // keep the normals outward after the mirror
+    }
+    left.normals.iter_mut().for_each(|n| *n = Vec3::NAN);
+    left.repair_normals(true);
+    left.compute_tangents();
+    append_part(&mut out, &ear, "ear_right");
+    append_part(&mut out, &left, "ear_left");
+    // Neck and shoulders.
+    let mut neck = uv_sphere(1.0, 48, 24);
+    for p in &mut neck.positions {
+        *p = Vec3::new(p.x * 0.42, p.y * 0.62 - 1.0, p.z * 0.42);
+    }
+    neck.normals.iter_mut().for_each(|n| *n = Vec3::NAN);
+    neck.repair_normals(true);
+    place_uv(&mut neck, Vec2::new(0.82, 0.51), Vec2::new(0.99, 0.99));
+    neck.compute_tangents();
+    append_part(&mut out, &neck, "neck");
+    let mut torso = uv_sphere(1.0, 64, 32);
+    for p in &mut torso.positions {
+        *p = Vec3::new(p.x * 1.55, p.y * 0.5 - 1.55, p.z * 0.85);
+    }
+    torso.normals.iter_mut().for_each(|n| *n = Vec3::NAN);
+    torso.repair_normals(true);
+    place_uv(&mut torso, Vec2::new(0.82, 0.01), Vec2::new(0.99, 0.49));
+    torso.compute_tangents();
+    append_part(&mut out, &torso, "shoulders");
+    out
+}
+
 /// The exact front(P) of a sphere of radius `rho` under uniform illumination E = 1, for one
 /// channel of attenuation `s` and kernel radius `r_max`, by Simpson's rule over the polar angle t
 /// from P: x at angle t has |P - x| = 2 rho sin(t/2), N.Nx = cos t, N.L = sin(t/2), and
@@ -245,6 +347,17 @@ mod tests {
             assert_eq!(l.stats.zero_area_triangles, 0);
             assert_eq!(l.stats.overlapping_charts, 0, "{:?}", l.stats);
         }
+    }
+
+    #[test]
+    fn bust_has_mirrored_ears_and_no_other_overlap() {
+        let b = bust();
+        b.validate().unwrap();
+        let l = UvLayout::analyse(&b, 512);
+        assert_eq!(l.stats.zero_area_triangles, 0);
+        // The two ears overlap each other in UV (mirrored), nothing else does.
+        assert_eq!(l.stats.overlapping_charts, 2, "{:?}", l.stats);
+        assert!(l.stats.flipped_charts >= 1);
     }
 
     /// Limits the reference must reach: a huge sphere is a plane (front -> mass within r_max of a
