@@ -16,6 +16,9 @@ mod reader {
     pub fn f32_at(b: &[u8], o: usize) -> f32 {
         f32::from_bits(u32_at(b, o))
     }
+    pub fn f64_at(b: &[u8], o: usize) -> f64 {
+        f64::from_bits(u64_at(b, o))
+    }
 
     /// CRC-32, reflected polynomial 0xEDB88320, init and final XOR 0xFFFFFFFF, bit by bit.
     pub fn crc32(data: &[u8]) -> u32 {
@@ -71,8 +74,8 @@ mod reader {
         pub charts: Vec<([f32; 2], [f32; 2])>,
         pub tri_chart: Vec<u32>,
         /// (u, v, chart, pdf_uv)
-        pub front: Vec<(f32, f32, u32, f32)>,
-        pub back: Vec<(f32, f32, u32)>,
+        pub front: Vec<(f64, f64, u32, f32)>,
+        pub back: Vec<(f64, f64, u32)>,
     }
 
     pub fn parse(b: &[u8]) -> Result<Parsed, String> {
@@ -150,7 +153,8 @@ mod reader {
             .map(|i| u32_at(b, tc.offset + 4 * i))
             .collect();
         let (lmin, lstep) = (f32_at(b, 120), f32_at(b, 124));
-        let unq = |q: u16, lo: f32, hi: f32| lo + (q as f32 / 65535.0) * (hi - lo);
+        let unq =
+            |q: u16, lo: f32, hi: f32| lo as f64 + (q as f64 / 65535.0) * (hi as f64 - lo as f64);
         let fr = sec("FRNT")?;
         let bk = sec("BACK")?;
         let (front, back) = if quantised {
@@ -185,24 +189,24 @@ mod reader {
                 .collect();
             (front, back)
         } else {
-            if fr.record_size != 16 || bk.record_size != 12 {
+            if fr.record_size != 24 || bk.record_size != 24 {
                 return Err("record sizes".into());
             }
-            let front = (0..fr.length / 16)
+            let front = (0..fr.length / 24)
                 .map(|i| {
-                    let o = fr.offset + 16 * i;
+                    let o = fr.offset + 24 * i;
                     (
-                        f32_at(b, o),
-                        f32_at(b, o + 4),
-                        u32_at(b, o + 8),
-                        f32_at(b, o + 12),
+                        f64_at(b, o),
+                        f64_at(b, o + 8),
+                        u32_at(b, o + 16),
+                        f32_at(b, o + 20),
                     )
                 })
                 .collect();
-            let back = (0..bk.length / 12)
+            let back = (0..bk.length / 24)
                 .map(|i| {
-                    let o = bk.offset + 12 * i;
-                    (f32_at(b, o), f32_at(b, o + 4), u32_at(b, o + 8))
+                    let o = bk.offset + 24 * i;
+                    (f64_at(b, o), f64_at(b, o + 8), u32_at(b, o + 16))
                 })
                 .collect();
             (front, back)
@@ -273,7 +277,7 @@ fn aligned_copy(bytes: &[u8]) -> Vec<u128> {
     v
 }
 
-fn close(a: f32, b: f32, rel: f32) -> bool {
+fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * a.abs().max(b.abs()) + 1e-30
 }
 
@@ -352,7 +356,7 @@ fn independent_reader_agrees_with_the_crate() {
                 "front {i}: {f:?} vs {s:?}"
             );
             assert!(
-                close(f.3, s.pdf_uv, 1e-6),
+                close(f.3 as f64, s.pdf_uv as f64, 1e-6),
                 "front {i}: pdf {} vs {}",
                 f.3,
                 s.pdf_uv

@@ -10,7 +10,7 @@
 use crate::uv::{Chart, NO_CHART};
 use crate::SkinError;
 use bytemuck::{Pod, Zeroable};
-use glam::{Vec2, Vec3};
+use glam::{DVec2, Vec2, Vec3};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -144,12 +144,14 @@ pub struct FrontQ {
     pub pdf: u16,
 }
 
-/// Full-precision front sample, 16 bytes.
+/// Full-precision front sample, 24 bytes: uv in f64, so that the uv round trip adds no error
+/// (an f32 uv near 0.5 is only good to 3e-8, a position error that the kernel's exp(-s r) turns
+/// into 1e-5 relative for a fast channel on a finely tessellated head).
 #[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
 #[repr(C)]
 pub struct FrontF {
-    pub u: f32,
-    pub v: f32,
+    pub u: f64,
+    pub v: f64,
     pub chart: u32,
     pub pdf_uv: f32,
 }
@@ -163,20 +165,30 @@ pub struct BackQ {
     pub chart: u16,
 }
 
-/// Full-precision back sample, 12 bytes.
+/// Full-precision back sample, 24 bytes.
 #[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
 #[repr(C)]
 pub struct BackF {
-    pub u: f32,
-    pub v: f32,
+    pub u: f64,
+    pub v: f64,
     pub chart: u32,
+    pub reserved: u32,
+}
+
+/// Bytes per front-sample record: 8 quantised ([`FrontQ`]), 24 full precision ([`FrontF`]).
+pub fn front_record_size(quantised: bool) -> usize {
+    if quantised {
+        std::mem::size_of::<FrontQ>()
+    } else {
+        std::mem::size_of::<FrontF>()
+    }
 }
 
 /// A decoded sample: where it is in UV, which chart disambiguates it, and (front only) its density
 /// in UV-area measure, `pdf_uv = pdf_area * dA/dUV` at the rest-pose hit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
-    pub uv: Vec2,
+    pub uv: DVec2,
     pub chart: u32,
     pub pdf_uv: f32,
 }
@@ -207,19 +219,19 @@ pub struct CacheContents {
     pub back: Vec<Sample>,
 }
 
-fn quantise_unit(x: f32) -> u16 {
+fn quantise_unit(x: f64) -> u16 {
     (x.clamp(0.0, 1.0) * 65535.0).round() as u16
 }
 
-fn chart_frac(uv: Vec2, c: &ChartRecord) -> Vec2 {
-    let lo = Vec2::from(c.uv_min);
-    let ext = (Vec2::from(c.uv_max) - lo).max(Vec2::splat(f32::MIN_POSITIVE));
+fn chart_frac(uv: DVec2, c: &ChartRecord) -> DVec2 {
+    let lo = Vec2::from(c.uv_min).as_dvec2();
+    let ext = (Vec2::from(c.uv_max).as_dvec2() - lo).max(DVec2::splat(f64::MIN_POSITIVE));
     (uv - lo) / ext
 }
 
-fn chart_unfrac(q: Vec2, c: &ChartRecord) -> Vec2 {
-    let lo = Vec2::from(c.uv_min);
-    lo + q * (Vec2::from(c.uv_max) - lo)
+fn chart_unfrac(q: DVec2, c: &ChartRecord) -> DVec2 {
+    let lo = Vec2::from(c.uv_min).as_dvec2();
+    lo + q * (Vec2::from(c.uv_max).as_dvec2() - lo)
 }
 
 fn pad_to(buf: &mut Vec<u8>, align: usize) {
@@ -322,13 +334,14 @@ impl CacheContents {
                         u: s.uv.x,
                         v: s.uv.y,
                         chart: s.chart,
+                        reserved: 0,
                     })
                     .collect();
                 (
                     bytemuck::cast_slice(&front).to_vec(),
-                    16,
+                    24,
                     bytemuck::cast_slice(&back).to_vec(),
-                    12,
+                    24,
                 )
             };
 
@@ -574,9 +587,9 @@ impl<'a> CacheView<'a> {
                     record_size(tag)
                 )));
             }
-            if !(s.as_ptr() as usize).is_multiple_of(4) {
+            if !(s.as_ptr() as usize).is_multiple_of(8) {
                 return Err(err(
-                    "is mapped at an address that is not 4-byte aligned".into()
+                    "is mapped at an address that is not 8-byte aligned".into()
                 ));
             }
             Ok(())
@@ -598,8 +611,8 @@ impl<'a> CacheView<'a> {
                 Records::Quantised(bytemuck::cast_slice(bs)),
             )
         } else {
-            cast(TAG_FRONT, fs, 16)?;
-            cast(TAG_BACK, bs, 12)?;
+            cast(TAG_FRONT, fs, 24)?;
+            cast(TAG_BACK, bs, 24)?;
             (
                 Records::Full(bytemuck::cast_slice(fs)),
                 Records::Full(bytemuck::cast_slice(bs)),
@@ -716,7 +729,7 @@ impl<'a> CacheView<'a> {
             Records::Quantised(q) => {
                 let r = q[i];
                 let c = &self.charts[r.chart as usize];
-                let uv = chart_unfrac(Vec2::new(r.u as f32, r.v as f32) / 65535.0, c);
+                let uv = chart_unfrac(DVec2::new(r.u as f64, r.v as f64) / 65535.0, c);
                 let l = self.header.pdf_log2_min + r.pdf as f32 * self.header.pdf_log2_step;
                 Sample {
                     uv,
@@ -727,7 +740,7 @@ impl<'a> CacheView<'a> {
             Records::Full(f) => {
                 let r = f[i];
                 Sample {
-                    uv: Vec2::new(r.u, r.v),
+                    uv: DVec2::new(r.u, r.v),
                     chart: r.chart,
                     pdf_uv: r.pdf_uv,
                 }
@@ -743,7 +756,7 @@ impl<'a> CacheView<'a> {
                 let r = q[i];
                 let c = &self.charts[r.chart as usize];
                 Sample {
-                    uv: chart_unfrac(Vec2::new(r.u as f32, r.v as f32) / 65535.0, c),
+                    uv: chart_unfrac(DVec2::new(r.u as f64, r.v as f64) / 65535.0, c),
                     chart: r.chart as u32,
                     pdf_uv: 1.0,
                 }
@@ -751,7 +764,7 @@ impl<'a> CacheView<'a> {
             Records::Full(f) => {
                 let r = f[i];
                 Sample {
-                    uv: Vec2::new(r.u, r.v),
+                    uv: DVec2::new(r.u, r.v),
                     chart: r.chart,
                     pdf_uv: 1.0,
                 }
@@ -839,23 +852,23 @@ mod tests {
         ];
         let front = vec![
             Sample {
-                uv: Vec2::new(0.3, 0.5),
+                uv: DVec2::new(0.3, 0.5),
                 chart: 0,
                 pdf_uv: 12.5,
             },
             Sample {
-                uv: Vec2::new(0.7, 0.1),
+                uv: DVec2::new(0.7, 0.1),
                 chart: 1,
                 pdf_uv: 3.0e4,
             },
             Sample {
-                uv: Vec2::new(0.45, 0.85),
+                uv: DVec2::new(0.45, 0.85),
                 chart: 0,
                 pdf_uv: 0.02,
             },
         ];
         let back = vec![Sample {
-            uv: Vec2::new(0.9, 0.3),
+            uv: DVec2::new(0.9, 0.3),
             chart: 1,
             pdf_uv: 1.0,
         }];
@@ -917,7 +930,7 @@ mod tests {
                 assert_eq!(d.chart, s.chart);
                 let ch = &c.charts[s.chart as usize];
                 let tol_uv = if q {
-                    (ch.uv_max - ch.uv_min).max_element() / 65535.0
+                    (ch.uv_max - ch.uv_min).max_element() as f64 / 65535.0
                 } else {
                     0.0
                 };
@@ -1009,8 +1022,8 @@ mod tests {
         assert_eq!(std::mem::size_of::<PointRecord>(), 32);
         assert_eq!(std::mem::size_of::<ChartRecord>(), 24);
         assert_eq!(std::mem::size_of::<FrontQ>(), 8);
-        assert_eq!(std::mem::size_of::<FrontF>(), 16);
+        assert_eq!(std::mem::size_of::<FrontF>(), 24);
         assert_eq!(std::mem::size_of::<BackQ>(), 6);
-        assert_eq!(std::mem::size_of::<BackF>(), 12);
+        assert_eq!(std::mem::size_of::<BackF>(), 24);
     }
 }

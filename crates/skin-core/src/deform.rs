@@ -123,9 +123,12 @@ impl Deformer {
         }
     }
 
-    /// Jacobian of [`Self::apply`] at `p`, by central differences.
+    /// Jacobian of [`Self::apply`] at `p`, by central differences. The step is 1% of the bounds:
+    /// exact for the linear parts (rigid, squash), O(h^2) ~ 1e-4 relative for the curved ones, and
+    /// large enough that f32 rounding of the positions (~1e-7 relative) stays below 1e-5 in the
+    /// carried normals.
     fn jacobian(&self, p: Vec3) -> Mat3 {
-        let h = 1e-3 * (self.hi - self.lo).length().max(1e-6);
+        let h = 1e-2 * (self.hi - self.lo).length().max(1e-6);
         let col = |e: Vec3| (self.apply(p + e * h) - self.apply(p - e * h)) / (2.0 * h);
         Mat3::from_cols(col(Vec3::X), col(Vec3::Y), col(Vec3::Z))
     }

@@ -22,13 +22,13 @@
 //! - zero-area UV triangles belong to no chart and are never candidates; flipped triangles are
 //!   their own charts.
 
-use glam::{Vec2, Vec3};
+use glam::{DVec2, Vec2, Vec3};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use rayon::prelude::*;
 use skin_core::cache::CacheView;
 use skin_core::mesh::Mesh;
-use skin_core::uv::{barycentric_2d, NO_CHART};
+use skin_core::uv::NO_CHART;
 
 /// Snap tolerance, in 16-bit quantisation steps of the chart's UV box: 8 times the largest
 /// rounding error of a quantised uv (half a step).
@@ -238,13 +238,14 @@ impl UvIndex {
     /// Find `uv` among `chart`'s triangles: the grid cell's triangles first (every triangle that
     /// can contain the uv overlaps its cell, so a miss there is a true miss); then, to snap, every
     /// triangle whose centroid is within the chart's reach, from the kd-tree.
-    pub fn lookup(&self, uv: Vec2, chart: u32) -> (Resolved, Lookup) {
+    pub fn lookup(&self, uv: DVec2, chart: u32) -> (Resolved, Lookup) {
         let Some(Some(ci)) = self.charts.get(chart as usize) else {
             return (Resolved::NONE, Lookup::Unresolved);
         };
-        if let Some(r) = self.inside(ci.grid.cell(uv).iter().copied(), uv) {
+        if let Some(r) = self.inside(ci.grid.cell(uv.as_vec2()).iter().copied(), uv) {
             return (r, Lookup::Inside);
         }
+        let uv = uv.as_vec2();
         let q = uv.to_array();
         let r = ci.reach + ci.snap;
         let found = ci.tree.within_unsorted::<SquaredEuclidean>(&q, r * r);
@@ -272,10 +273,10 @@ impl UvIndex {
 
     /// The candidate that contains `uv` best: largest smallest barycentric, ties to the lower
     /// triangle index.
-    fn inside(&self, tris: impl Iterator<Item = u32>, uv: Vec2) -> Option<Resolved> {
+    fn inside(&self, tris: impl Iterator<Item = u32>, uv: DVec2) -> Option<Resolved> {
         let mut best: Option<(f32, u32, Vec3)> = None;
         for t in tris {
-            if let Some(b) = barycentric_2d(self.tri_uv[t as usize], uv) {
+            if let Some(b) = barycentric_f64(self.tri_uv[t as usize], uv) {
                 let m = b.min_element();
                 if m >= -1e-6 && best.is_none_or(|(bm, bt, _)| m > bm || (m == bm && t < bt)) {
                     best = Some((m, t, b));
@@ -292,6 +293,19 @@ impl UvIndex {
             }
         })
     }
+}
+
+/// Barycentrics of `p` in a UV triangle, computed in f64: a full-precision cache's uv then
+/// resolves to the pre-pass's hit to within f32 rounding of the barycentrics themselves.
+fn barycentric_f64(uv: [Vec2; 3], p: DVec2) -> Option<Vec3> {
+    let [a, b, c] = uv.map(|v| v.as_dvec2());
+    let det = (b - a).perp_dot(c - a);
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let l1 = (p - a).perp_dot(c - a) / det;
+    let l2 = (b - a).perp_dot(p - a) / det;
+    Some(glam::DVec3::new(1.0 - l1 - l2, l1, l2).as_vec3())
 }
 
 /// Distance from `p` to the 2-D triangle and the barycentrics of the closest point.
@@ -396,7 +410,7 @@ impl Resolution {
                         _ => (Resolved::NONE, Lookup::Unresolved),
                     }
                 } else {
-                    index.lookup(Vec2::new(p.u, p.v), p.chart)
+                    index.lookup(DVec2::new(p.u as f64, p.v as f64), p.chart)
                 }
             })
             .collect();
@@ -464,7 +478,7 @@ mod tests {
             let uv = m.triangle_uvs(t);
             let b = Vec3::new(0.2, 0.3, 0.5);
             let p = uv[0] * b.x + uv[1] * b.y + uv[2] * b.z;
-            let (r, how) = idx.lookup(p, l.tri_chart[t]);
+            let (r, how) = idx.lookup(p.as_dvec2(), l.tri_chart[t]);
             assert_eq!(how, Lookup::Inside);
             assert_eq!(r.tri, t as u32);
             assert!((r.bary() - b).abs().max_element() < 1e-4);
@@ -476,14 +490,14 @@ mod tests {
         let m = shapes::plane(1.0, 4);
         let (idx, l) = index_for(&m);
         // Just outside the chart's left border (uv in [0,1]): 1 quantisation step out.
-        let (r, how) = idx.lookup(Vec2::new(-1.0 / 65535.0, 0.5), l.tri_chart[0]);
+        let (r, how) = idx.lookup(DVec2::new(-1.0 / 65535.0, 0.5), l.tri_chart[0]);
         assert_eq!(how, Lookup::Snapped);
         assert!(r.is_resolved());
-        let (r, how) = idx.lookup(Vec2::new(-0.01, 0.5), l.tri_chart[0]);
+        let (r, how) = idx.lookup(DVec2::new(-0.01, 0.5), l.tri_chart[0]);
         assert_eq!(how, Lookup::Unresolved);
         assert!(!r.is_resolved());
         // A chart that does not exist.
-        assert_eq!(idx.lookup(Vec2::splat(0.5), 99).1, Lookup::Unresolved);
+        assert_eq!(idx.lookup(DVec2::splat(0.5), 99).1, Lookup::Unresolved);
     }
 
     #[test]
@@ -491,8 +505,8 @@ mod tests {
         let m = shapes::plane(1.0, 4);
         let (idx, l) = index_for(&m);
         // A grid vertex is shared by up to six triangles.
-        let (a, _) = idx.lookup(Vec2::new(0.5, 0.5), l.tri_chart[0]);
-        let (b, _) = idx.lookup(Vec2::new(0.5, 0.5), l.tri_chart[0]);
+        let (a, _) = idx.lookup(DVec2::new(0.5, 0.5), l.tri_chart[0]);
+        let (b, _) = idx.lookup(DVec2::new(0.5, 0.5), l.tri_chart[0]);
         assert_eq!(a, b);
         let [p0, p1, p2] = m.triangle_positions(a.tri as usize);
         let x = p0 * a.bary().x + p1 * a.bary().y + p2 * a.bary().z;

@@ -13,7 +13,7 @@
 pub mod sampler;
 pub mod trace;
 
-use glam::{Vec2, Vec3};
+use glam::{DVec2, Vec2, Vec3};
 use rayon::prelude::*;
 use sampler::{
     back_cone, front_mis, front_paper, BackHit, Counters, Frame, FrontHit, FrontSampler, Kernel,
@@ -64,7 +64,7 @@ pub struct PrepassParams {
     pub back_rays: u32,
     pub sampler: FrontSampler,
     pub seed: u64,
-    /// 8-byte quantised records (default) or 16-byte full-precision ones.
+    /// 8-byte quantised records (default) or 24-byte full-precision ones.
     pub quantised: bool,
     pub mm_per_unit: f32,
     /// s per channel per scene unit.
@@ -373,9 +373,12 @@ pub fn area_per_uv(mesh: &Mesh, t: usize) -> f32 {
     mesh.triangle_area(t) / mesh.triangle_uv_area(t).abs()
 }
 
-fn interpolate_uv(mesh: &Mesh, t: usize, b: Vec3) -> Vec2 {
-    let [a, bb, c] = mesh.triangle_uvs(t);
-    a * b.x + bb * b.y + c * b.z
+/// The hit's uv, in f64 and in the affine form `uv0 + b1 (uv1 - uv0) + b2 (uv2 - uv0)`, which does
+/// not depend on the first weight: inverting it in f64 (the frame pass's resolution) gives back the
+/// pre-pass's own `(b1, b2)`, so a full-precision cache resolves to the traced hit bit for bit.
+fn interpolate_uv(mesh: &Mesh, t: usize, b: Vec3) -> DVec2 {
+    let [a, bb, c] = mesh.triangle_uvs(t).map(|v| v.as_dvec2());
+    a + (bb - a) * b.y as f64 + (c - a) * b.z as f64
 }
 
 /// Turn rest-pose hits into cache contents: each front hit's uv, chart and

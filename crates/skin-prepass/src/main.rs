@@ -45,7 +45,7 @@ struct Args {
     /// Worker threads (default: all cores). Does not change the output.
     #[arg(long)]
     threads: Option<usize>,
-    /// Record precision: `quantised` (8-byte front samples) or `full` (16 bytes, exact uv and pdf).
+    /// Record precision: `quantised` (8-byte front samples) or `full` (24 bytes: f64 uv, f32 pdf).
     #[arg(long, default_value = "quantised")]
     precision: String,
     /// Write machine-readable statistics (JSON) here.
@@ -162,7 +162,7 @@ fn run() -> Result<()> {
     skin_core::cache::write_atomic(&args.output, &bytes)?;
 
     let c = &result.counters;
-    let front_record = if quantised { 8 } else { 16 };
+    let front_record = skin_core::cache::front_record_size(quantised);
     let nsamples = contents.front.len() + contents.back.len();
     let bytes_per_sample = if nsamples > 0 {
         bytes.len() as f64 / nsamples as f64

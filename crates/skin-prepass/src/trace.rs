@@ -110,8 +110,13 @@ impl Shear {
         if !(t >= tmin && t <= tmax) {
             return None;
         }
+        // The first weight is 1 - the others, so the three sum to 1 exactly: a point or uv
+        // interpolated with them then lies on the triangle's plane, not scaled off it by the
+        // rounding of three independent divisions (which at |p| ~ 1 moves it by ~1e-7, enough
+        // for exp(-s r) of a fast channel to notice).
         let inv = 1.0 / det;
-        Some((t, Vec3::new(u * inv, vv * inv, w * inv)))
+        let (b1, b2) = (vv * inv, w * inv);
+        Some((t, Vec3::new(1.0 - b1 - b2, b1, b2)))
     }
 }
 

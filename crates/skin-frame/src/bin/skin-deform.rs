@@ -1,0 +1,81 @@
+//! `skin-deform REST.glb --kind twist|bend|squash|bulge|rigid --magnitude M --frames N -o OUT.####.glb`
+//!
+//! Writes a topology-preserving deformation sequence of any glTF: frame f (1..=N) is the rest pose
+//! deformed with magnitude `M * f / N`. Triangles and uvs are untouched, so every frame fits the
+//! rest pose's cache. The frames are flattened into one mesh with node transforms applied (the
+//! same flattening `skin-prepass` and `skin-frame` read), written as .glb.
+
+use anyhow::{bail, Result};
+use clap::Parser;
+use skin_core::deform::{Deformation, Deformer};
+use skin_core::scene::Scene;
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "skin-deform",
+    version,
+    about = "Write a deformation sequence of a glTF mesh (twist, bend, squash, bulge, rigid)"
+)]
+struct Args {
+    rest: PathBuf,
+    #[arg(long)]
+    kind: Deformation,
+    /// Magnitude at the last frame (twist/bend/rigid: fraction of 90 degrees; squash: fraction of height).
+    #[arg(long)]
+    magnitude: f32,
+    #[arg(long, default_value_t = 1)]
+    frames: u32,
+    /// Output path with `####` for the zero-padded frame number.
+    #[arg(short = 'o', long = "output")]
+    output: PathBuf,
+    /// Scene file, for its [skin] selection.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("skin-deform: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let args = Args::try_parse().unwrap_or_else(|e| {
+        let _ = e.print();
+        std::process::exit(if e.use_stderr() { 1 } else { 0 });
+    });
+    if !args.magnitude.is_finite() || args.magnitude.abs() > 10.0 {
+        bail!(
+            "--magnitude {}: expected a number between -10 and 10",
+            args.magnitude
+        );
+    }
+    if args.frames == 0 {
+        bail!("--frames 0: give at least one frame");
+    }
+    if args.frames > 1 && !args.output.to_string_lossy().contains('#') {
+        bail!(
+            "-o {}: a sequence needs `####` in the path for the frame number",
+            args.output.display()
+        );
+    }
+    let scene = match &args.scene {
+        Some(p) => Scene::load(p)?,
+        None => Scene::default(),
+    };
+    let (rest, _) = skin_core::mesh::load_gltf(&args.rest, &scene.skin)?;
+    for f in 1..=args.frames {
+        let m = args.magnitude * f as f32 / args.frames as f32;
+        let frame = Deformer::new(args.kind, m, &rest).deform(&rest);
+        let path = skin_frame::frame_path(&args.output, f);
+        skin_core::glb::write_glb(&frame, &path)?;
+        println!(
+            "wrote {} ({} magnitude {m:.4})",
+            path.display(),
+            args.kind.name()
+        );
+    }
+    Ok(())
+}
