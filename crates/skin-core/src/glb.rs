@@ -111,6 +111,32 @@ pub fn encode_glb(mesh: &Mesh) -> Vec<u8> {
     out
 }
 
+/// A .glb with its JSON chunk passed through `edit` (the binary chunk unchanged): how tools and
+/// tests make a variant of a file, e.g. one with an attribute removed. None if `bytes` is not a
+/// .glb with a JSON chunk first.
+pub fn edit_glb_json(bytes: &[u8], edit: impl FnOnce(&mut serde_json::Value)) -> Option<Vec<u8>> {
+    if bytes.len() < 20 || &bytes[0..4] != b"glTF" || &bytes[16..20] != b"JSON" {
+        return None;
+    }
+    let jlen = u32::from_le_bytes(bytes[12..16].try_into().ok()?) as usize;
+    let mut doc: serde_json::Value = serde_json::from_slice(bytes.get(20..20 + jlen)?).ok()?;
+    edit(&mut doc);
+    let mut js = serde_json::to_vec(&doc).ok()?;
+    while !js.len().is_multiple_of(4) {
+        js.push(b' ');
+    }
+    let rest = &bytes[20 + jlen..];
+    let mut out = Vec::with_capacity(20 + js.len() + rest.len());
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&((20 + js.len() + rest.len()) as u32).to_le_bytes());
+    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&js);
+    out.extend_from_slice(rest);
+    Some(out)
+}
+
 /// Write the mesh as a .glb, atomically.
 pub fn write_glb(mesh: &Mesh, path: &Path) -> Result<(), SkinError> {
     crate::cache::write_atomic(path, &encode_glb(mesh))

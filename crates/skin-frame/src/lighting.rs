@@ -2,10 +2,13 @@
 //! shadows from shadow maps rasterised from each shadowed light.
 //!
 //! Shadow maps store linear depth along the light's view axis. A lookup offsets the point along
-//! its normal by one shadow-map texel (normal-offset shadows) and compares against a constant bias
-//! of 1.5 texels, which keeps acne off curved skin at grazing light without detaching contact
-//! shadows by more than a texel or two. The filter is a 3 x 3 box of depth comparisons (PCF):
-//! shadow edges are soft over 3 texels, and analytic tests stay that far from an edge.
+//! its normal by `1 + sin(theta)` shadow-map texels (normal-offset shadows, theta the angle between
+//! N and L) and compares against a bias of `1.5 + min(tan(theta), 10)` texels: the surface's own
+//! depth changes by `tan(theta)` texels per texel, so the 3 x 3 filter's outer taps need that much
+//! slack or grazing light paints acne (measured: 5% darkening of a plane at N.L = 0.2 with a
+//! constant 1.5-texel bias). Contact shadows detach by at most a few texels. The filter is a 3 x 3
+//! box of depth comparisons (PCF): shadow edges are soft over 3 texels, and analytic tests stay
+//! that far from an edge.
 //!
 //! Only lights with `shadows = true` get a map, so a scene without shadowed lights rasterises
 //! nothing here.
@@ -49,10 +52,13 @@ impl ShadowFace {
 
     /// Fraction of the 3 x 3 texel neighbourhood that sees `x` (1 = lit). Points outside the map
     /// are lit (nothing there could shadow them: the map covers the whole mesh).
-    fn visibility(&self, x: Vec3, n: Vec3) -> f32 {
+    fn visibility(&self, x: Vec3, n: Vec3, cos: f32) -> f32 {
+        let cos = cos.clamp(1e-4, 1.0);
+        let sin = (1.0 - cos * cos).sqrt();
+        let slope = (sin / cos).min(10.0);
         let d0 = -(self.view.view.transform_point3(x)).z;
         let t = self.texel_at(d0);
-        let x = x + n * t;
+        let x = x + n * (t * (1.0 + sin));
         let q = self.view.view_proj() * x.extend(1.0);
         if q.w <= 0.0 {
             return 1.0;
@@ -65,7 +71,7 @@ impl ShadowFace {
             return 1.0;
         }
         let d = -(self.view.view.transform_point3(x)).z;
-        let bias = 1.5 * self.texel_at(d);
+        let bias = (1.5 + slope) * self.texel_at(d);
         let mut lit = 0.0;
         for dy in -1..=1 {
             for dx in -1..=1 {
@@ -148,7 +154,7 @@ impl Lighting {
         let s = &self.lights[i];
         match s.shadow.len() {
             0 => 1.0,
-            1 => s.shadow[0].visibility(x, n),
+            1 => s.shadow[0].visibility(x, n, n.dot(l)),
             _ => {
                 // Cube map: the face whose axis is the major axis of the direction from the light.
                 let d = -l;
@@ -170,7 +176,7 @@ impl Lighting {
                 } else {
                     5
                 };
-                s.shadow[f].visibility(x, n)
+                s.shadow[f].visibility(x, n, n.dot(l))
             }
         }
     }

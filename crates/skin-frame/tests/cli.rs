@@ -15,29 +15,56 @@ fn setup(dir: &Path, points: skin_prepass::PointsMode) -> (PathBuf, PathBuf) {
     let rest = dir.join("rest.glb");
     skin_core::glb::write_glb(&mesh, &rest).unwrap();
     for f in 1..=3 {
-        let d = skin_core::deform::Deformer::new(skin_core::deform::Deformation::Twist, 0.1 * f as f32, &mesh).deform(&mesh);
+        let d = skin_core::deform::Deformer::new(
+            skin_core::deform::Deformation::Twist,
+            0.1 * f as f32,
+            &mesh,
+        )
+        .deform(&mesh);
         skin_core::glb::write_glb(&d, &dir.join(format!("f.{f:04}.glb"))).unwrap();
     }
-    let scene = skin_core::scene::Scene { mm_per_unit: 20.0, ..Default::default() };
+    let scene = skin_core::scene::Scene {
+        mm_per_unit: 20.0,
+        ..Default::default()
+    };
     let layout = skin_core::uv::UvLayout::analyse(&mesh, 256);
-    let params = skin_prepass::PrepassParams { points, front_probes: 16, back_rays: 8, ..skin_prepass::PrepassParams::from_scene(&scene) };
+    let params = skin_prepass::PrepassParams {
+        points,
+        front_probes: 16,
+        back_rays: 8,
+        ..skin_prepass::PrepassParams::from_scene(&scene)
+    };
     let res = skin_prepass::run(&mesh, &layout, &params, &|_| {});
     let cache = dir.join("c.skc");
-    skin_core::cache::write_atomic(&cache, &skin_prepass::cache_contents(&mesh, &layout, &res, &params).encode().unwrap()).unwrap();
+    skin_core::cache::write_atomic(
+        &cache,
+        &skin_prepass::cache_contents(&mesh, &layout, &res, &params)
+            .encode()
+            .unwrap(),
+    )
+    .unwrap();
     std::fs::write(dir.join("scene.toml"), "mm_per_unit = 20.0\n").unwrap();
     (rest, cache)
 }
 
 fn run_ok(args: &[&str]) -> String {
     let out = frame().args(args).output().unwrap();
-    assert!(out.status.success(), "skin-frame {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "skin-frame {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 fn run_err(args: &[&str]) -> String {
     let out = frame().args(args).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert_eq!(out.status.code(), Some(1), "expected exit 1 from {args:?}: {err}");
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "expected exit 1 from {args:?}: {err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
     err
 }
@@ -61,15 +88,31 @@ fn a_sequence_maps_the_cache_once_and_resolves_once() {
         "--dump-points",
         &format!("{d}/pts.####.csv"),
     ]);
-    let lines: Vec<&str> = out.lines().filter(|l| l.starts_with("skin-frame:")).collect();
+    let lines: Vec<&str> = out
+        .lines()
+        .filter(|l| l.starts_with("skin-frame:"))
+        .collect();
     assert_eq!(lines.len(), 3, "{out}");
-    assert!(!lines[0].contains("(reused)") && lines[1].contains("(reused)") && lines[2].contains("(reused)"), "{out}");
+    assert!(
+        !lines[0].contains("(reused)")
+            && lines[1].contains("(reused)")
+            && lines[2].contains("(reused)"),
+        "{out}"
+    );
     for f in 1..=3 {
         assert!(dir.path().join(format!("img.{f:04}.png")).exists());
         let csv = std::fs::read_to_string(dir.path().join(format!("pts.{f:04}.csv"))).unwrap();
         let mut rows = csv.lines();
-        assert_eq!(rows.next(), Some("u,v,x,y,z,front_r,front_g,front_b,back_r,back_g,back_b"));
-        let row: Vec<f64> = rows.next().unwrap().split(',').map(|x| x.parse().unwrap()).collect();
+        assert_eq!(
+            rows.next(),
+            Some("u,v,x,y,z,front_r,front_g,front_b,back_r,back_g,back_b")
+        );
+        let row: Vec<f64> = rows
+            .next()
+            .unwrap()
+            .split(',')
+            .map(|x| x.parse().unwrap())
+            .collect();
         assert_eq!(row.len(), 11);
         assert!(row.iter().all(|v| v.is_finite()));
     }
@@ -81,7 +124,16 @@ fn texel_points_give_a_scatter_map() {
     let (rest, cache) = setup(dir.path(), skin_prepass::PointsMode::Texels(64));
     let map = dir.path().join("map.exr");
     let img = dir.path().join("img.exr");
-    run_ok(&["--cache", cache.to_str().unwrap(), "--mesh", rest.to_str().unwrap(), "--scatter-map", map.to_str().unwrap(), "-o", img.to_str().unwrap()]);
+    run_ok(&[
+        "--cache",
+        cache.to_str().unwrap(),
+        "--mesh",
+        rest.to_str().unwrap(),
+        "--scatter-map",
+        map.to_str().unwrap(),
+        "-o",
+        img.to_str().unwrap(),
+    ]);
     let m = image::open(&map).unwrap().to_rgb32f();
     assert_eq!(m.dimensions(), (64, 64));
     let lit = m.pixels().filter(|p| p[0] > 0.0).count();
@@ -104,7 +156,13 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     let other = dir.path().join("other.glb");
     skin_core::glb::write_glb(&shapes::uv_sphere(1.0, 40, 20), &other).unwrap();
     let e = run_err(&["--cache", c, "--mesh", other.to_str().unwrap(), "-o", o]);
-    assert!(e.contains("other.glb") && e.contains("c.skc") && e.contains("fingerprint") && e.contains("re-run skin-prepass"), "{e}");
+    assert!(
+        e.contains("other.glb")
+            && e.contains("c.skc")
+            && e.contains("fingerprint")
+            && e.contains("re-run skin-prepass"),
+        "{e}"
+    );
 
     // A mesh without UVs.
     let mut m = shapes::uv_sphere(1.0, 48, 24);
@@ -115,20 +173,13 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     assert!(e.contains("nan.glb") && e.contains("vertex 3"), "{e}");
 
     let bytes = std::fs::read(&rest).unwrap();
-    let jlen = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
-    let mut doc: serde_json::Value = serde_json::from_slice(&bytes[20..20 + jlen]).unwrap();
-    doc["meshes"][0]["primitives"][0]["attributes"].as_object_mut().unwrap().remove("TEXCOORD_0");
-    let mut js = serde_json::to_vec(&doc).unwrap();
-    while js.len() % 4 != 0 {
-        js.push(b' ');
-    }
-    let mut glb = b"glTF".to_vec();
-    glb.extend_from_slice(&2u32.to_le_bytes());
-    glb.extend_from_slice(&((20 + js.len() + bytes.len() - 20 - jlen) as u32).to_le_bytes());
-    glb.extend_from_slice(&(js.len() as u32).to_le_bytes());
-    glb.extend_from_slice(b"JSON");
-    glb.extend_from_slice(&js);
-    glb.extend_from_slice(&bytes[20 + jlen..]);
+    let glb = skin_core::glb::edit_glb_json(&bytes, |d| {
+        d["meshes"][0]["primitives"][0]["attributes"]
+            .as_object_mut()
+            .unwrap()
+            .remove("TEXCOORD_0");
+    })
+    .unwrap();
     let nouv = dir.path().join("nouv.glb");
     std::fs::write(&nouv, glb).unwrap();
     let e = run_err(&["--cache", c, "--mesh", nouv.to_str().unwrap(), "-o", o]);
@@ -138,33 +189,71 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     let cb = std::fs::read(&cache).unwrap();
     let trunc = dir.path().join("trunc.skc");
     std::fs::write(&trunc, &cb[..cb.len() / 2]).unwrap();
-    let e = run_err(&["--cache", trunc.to_str().unwrap(), "--mesh", rest.to_str().unwrap(), "-o", o]);
+    let e = run_err(&[
+        "--cache",
+        trunc.to_str().unwrap(),
+        "--mesh",
+        rest.to_str().unwrap(),
+        "-o",
+        o,
+    ]);
     assert!(e.contains("trunc.skc") && e.contains("truncated"), "{e}");
     let mut flipped = cb.clone();
     let at = flipped.len() * 2 / 3;
     flipped[at] ^= 0x04;
     let fl = dir.path().join("flip.skc");
     std::fs::write(&fl, &flipped).unwrap();
-    let e = run_err(&["--cache", fl.to_str().unwrap(), "--mesh", rest.to_str().unwrap(), "-o", o]);
+    let e = run_err(&[
+        "--cache",
+        fl.to_str().unwrap(),
+        "--mesh",
+        rest.to_str().unwrap(),
+        "-o",
+        o,
+    ]);
     assert!(e.contains("flip.skc") && e.contains("corrupt"), "{e}");
 
     // Unknown output format, unknown flag value.
-    let e = run_err(&["--cache", c, "--mesh", rest.to_str().unwrap(), "-o", &format!("{}/x.tif", dir.path().display())]);
+    let e = run_err(&[
+        "--cache",
+        c,
+        "--mesh",
+        rest.to_str().unwrap(),
+        "-o",
+        &format!("{}/x.tif", dir.path().display()),
+    ]);
     assert!(e.contains("x.tif") && e.contains(".exr"), "{e}");
-    let e = run_err(&["--cache", c, "--mesh", rest.to_str().unwrap(), "-o", o, "--irradiance", "fast"]);
+    let e = run_err(&[
+        "--cache",
+        c,
+        "--mesh",
+        rest.to_str().unwrap(),
+        "-o",
+        o,
+        "--irradiance",
+        "fast",
+    ]);
     assert!(e.contains("--irradiance"), "{e}");
 
     assert!(!out.exists(), "an image was written for bad input");
-    let stray: Vec<_> = std::fs::read_dir(dir.path()).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp")).collect();
+    let stray: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
     assert!(stray.is_empty(), "{stray:?}");
 }
 
 fn shared_head() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/LeePerrySmith/LeePerrySmith.glb");
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/fixtures/LeePerrySmith/LeePerrySmith.glb");
     if p.exists() {
         Some(p)
     } else {
-        println!("SKIPPED: {} is absent (a fresh clone has no ../shared); nothing checked", p.display());
+        println!(
+            "SKIPPED: {} is absent (a fresh clone has no ../shared); nothing checked",
+            p.display()
+        );
         None
     }
 }
@@ -186,7 +275,13 @@ fn lee_perry_smith_renders_clean_from_its_own_cache() {
     let params = skin_prepass::PrepassParams::from_scene(&sc);
     let res = skin_prepass::run(&mesh, &layout, &params, &|_| {});
     let cache = dir.path().join("head.skc");
-    skin_core::cache::write_atomic(&cache, &skin_prepass::cache_contents(&mesh, &layout, &res, &params).encode().unwrap()).unwrap();
+    skin_core::cache::write_atomic(
+        &cache,
+        &skin_prepass::cache_contents(&mesh, &layout, &res, &params)
+            .encode()
+            .unwrap(),
+    )
+    .unwrap();
     let img = dir.path().join("head.exr");
     let stats = dir.path().join("head.json");
     let out = run_ok(&[
@@ -202,7 +297,14 @@ fn lee_perry_smith_renders_clean_from_its_own_cache() {
         stats.to_str().unwrap(),
     ]);
     println!("{out}");
-    let st: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&stats).unwrap().lines().next().unwrap()).unwrap();
+    let st: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(&stats)
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
     assert_eq!(st["unresolved_samples"].as_u64(), Some(0));
     assert_eq!(st["unresolved_points"].as_u64(), Some(0));
     let i = image::open(&img).unwrap().to_rgb32f();

@@ -368,6 +368,55 @@ pub fn run_points(
     out
 }
 
+/// Distance, in scene units, by which 16-bit quantised uvs move a sample on `mesh`, for all but 1%
+/// of the surface: half a quantisation step of the chart's UV box on each axis (sqrt(2)/2 of a
+/// step in all) times the triangle's largest length-per-uv edge stretch, taken at the 99th
+/// percentile by 3-D area (samples land in proportion to area; a scan's few near-degenerate UV
+/// triangles would otherwise decide alone).
+pub fn quantisation_error(mesh: &Mesh, layout: &UvLayout) -> f32 {
+    let mut items: Vec<(f32, f32)> = Vec::new(); // (error, area)
+    for t in 0..mesh.triangles.len() {
+        let c = layout.tri_chart[t];
+        if c == NO_CHART {
+            continue;
+        }
+        let ch = &layout.charts[c as usize];
+        let step =
+            (ch.uv_max - ch.uv_min).max_element() / 65535.0 * std::f32::consts::FRAC_1_SQRT_2;
+        let p = mesh.triangle_positions(t);
+        let uv = mesh.triangle_uvs(t);
+        let mut stretch = 0.0f32;
+        for k in 0..3 {
+            let duv = uv[(k + 1) % 3].distance(uv[k]);
+            if duv > 0.0 {
+                stretch = stretch.max(p[(k + 1) % 3].distance(p[k]) / duv);
+            }
+        }
+        items.push((step * stretch, mesh.triangle_area(t)));
+    }
+    items.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f32 = items.iter().map(|i| i.1).sum();
+    let mut acc = 0.0;
+    for (e, a) in &items {
+        acc += a;
+        if acc >= 0.99 * total {
+            return *e;
+        }
+    }
+    items.last().map_or(0.0, |i| i.0)
+}
+
+/// Whether quantised records are accurate enough for attenuation `s`. Rounding moves a sample by
+/// at most `e` (above), which changes the fastest channel's `exp(-s r)` by a factor `exp(+-s e)`:
+/// zero-mean noise of relative size `s e / sqrt(3)` per sample, plus a bias of order
+/// `(s e)^2 / 2`. Quantised records are used while `s_max * e <= 0.1` (noise at most 6% per
+/// sample, far below the Monte Carlo noise of any K, bias at most 0.5%). LeePerrySmith at 18 mm
+/// per unit: 0.011. A kernel narrower than the step (s = 1e6 per unit on a 2-unit plane: ~10)
+/// makes the weights explode (front reaches 19 where it should be 1) and needs full precision.
+pub fn quantisation_safe(mesh: &Mesh, layout: &UvLayout, s: Vec3) -> bool {
+    s.max_element() * quantisation_error(mesh, layout) <= 0.1
+}
+
 /// dA/dUV of triangle `t`: 3-D area per unit of UV area.
 pub fn area_per_uv(mesh: &Mesh, t: usize) -> f32 {
     mesh.triangle_area(t) / mesh.triangle_uv_area(t).abs()

@@ -45,8 +45,10 @@ struct Args {
     /// Worker threads (default: all cores). Does not change the output.
     #[arg(long)]
     threads: Option<usize>,
-    /// Record precision: `quantised` (8-byte front samples) or `full` (24 bytes: f64 uv, f32 pdf).
-    #[arg(long, default_value = "quantised")]
+    /// Record precision: `quantised` (8-byte front samples), `full` (24 bytes: f64 uv, f32 pdf), or
+    /// `auto`: quantised unless rounding the uvs would move samples by more than a tenth of the
+    /// fastest channel's 1/s.
+    #[arg(long, default_value = "auto")]
     precision: String,
     /// Write machine-readable statistics (JSON) here.
     #[arg(long)]
@@ -79,6 +81,9 @@ struct Stats {
     zero_area_uv_triangles: u32,
     flipped_uv_triangles: u32,
     overlap_texels: u32,
+    /// 99th-percentile sample displacement by 16-bit uvs (units), and that times s_max.
+    quantisation_error: f32,
+    quantisation_kernel_change: f32,
 }
 
 fn main() {
@@ -106,10 +111,11 @@ fn run() -> Result<()> {
         },
         other => bail!("--sampler `{other}`: expected `mis` or `paper`"),
     };
-    let quantised = match args.precision.as_str() {
-        "quantised" => true,
-        "full" => false,
-        other => bail!("--precision `{other}`: expected `quantised` or `full`"),
+    let precision = match args.precision.as_str() {
+        "quantised" => Some(true),
+        "full" => Some(false),
+        "auto" => None,
+        other => bail!("--precision `{other}`: expected `auto`, `quantised` or `full`"),
     };
     if args.front == 0 && scene.material.front {
         bail!("--front 0 with front scatter on: give at least one probe, or set `front = false` in [material]");
@@ -138,10 +144,20 @@ fn run() -> Result<()> {
     params.back_rays = args.back;
     params.sampler = sampler;
     params.seed = args.seed;
-    params.quantised = quantised;
 
     let (layout, result, contents) = pool.install(|| {
         let layout = UvLayout::analyse(&mesh, 1024);
+        params.quantised = precision.unwrap_or_else(|| {
+            let safe = skin_prepass::quantisation_safe(&mesh, &layout, params.attenuation);
+            if !safe {
+                eprintln!(
+                    "skin-prepass: note: 16-bit uvs could move samples by {:.3e} units, too much for a kernel of 1/s = {:.3e}; writing full-precision records (24 B per front sample)",
+                    skin_prepass::quantisation_error(&mesh, &layout),
+                    1.0 / params.attenuation.max_element()
+                );
+            }
+            safe
+        });
         let points = skin_prepass::shading_points(&mesh, &layout, params.points).len() as u64;
         let bar = indicatif::ProgressBar::new(points);
         bar.set_style(
@@ -162,6 +178,7 @@ fn run() -> Result<()> {
     skin_core::cache::write_atomic(&args.output, &bytes)?;
 
     let c = &result.counters;
+    let quantised = params.quantised;
     let front_record = skin_core::cache::front_record_size(quantised);
     let nsamples = contents.front.len() + contents.back.len();
     let bytes_per_sample = if nsamples > 0 {
@@ -238,6 +255,9 @@ fn run() -> Result<()> {
             zero_area_uv_triangles: st.zero_area_triangles,
             flipped_uv_triangles: st.flipped_triangles,
             overlap_texels: st.overlap_texels,
+            quantisation_error: skin_prepass::quantisation_error(&mesh, &layout),
+            quantisation_kernel_change: skin_prepass::quantisation_error(&mesh, &layout)
+                * params.attenuation.max_element(),
         };
         let json = serde_json::to_vec_pretty(&stats)?;
         skin_core::cache::write_atomic(path, &json)?;

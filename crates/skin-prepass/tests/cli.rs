@@ -109,27 +109,6 @@ fn concurrent_reader_never_sees_a_partial_cache() {
     assert!(leftovers.is_empty());
 }
 
-/// Rewrite a .glb's JSON chunk (test helper for broken inputs).
-fn edit_glb_json(bytes: &[u8], edit: impl Fn(&mut serde_json::Value)) -> Vec<u8> {
-    let jlen = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
-    let mut doc: serde_json::Value = serde_json::from_slice(&bytes[20..20 + jlen]).unwrap();
-    edit(&mut doc);
-    let mut js = serde_json::to_vec(&doc).unwrap();
-    while !js.len().is_multiple_of(4) {
-        js.push(b' ');
-    }
-    let bin = &bytes[20 + jlen..];
-    let mut out = Vec::new();
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&((12 + 8 + js.len() + bin.len()) as u32).to_le_bytes());
-    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&js);
-    out.extend_from_slice(bin);
-    out
-}
-
 fn run_err(args: &[&str]) -> String {
     let out = bin().args(args).output().unwrap();
     assert_eq!(out.status.code(), Some(1), "expected exit 1 from {args:?}");
@@ -152,12 +131,13 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     let no_uv = dir.path().join("nouv.glb");
     std::fs::write(
         &no_uv,
-        edit_glb_json(&bytes, |d| {
+        skin_core::glb::edit_glb_json(&bytes, |d| {
             d["meshes"][0]["primitives"][0]["attributes"]
                 .as_object_mut()
                 .unwrap()
                 .remove("TEXCOORD_0");
-        }),
+        })
+        .unwrap(),
     )
     .unwrap();
     let e = run_err(&[no_uv.to_str().unwrap(), "-o", o]);
