@@ -748,6 +748,24 @@ impl<'a> CacheView<'a> {
         }
     }
 
+    /// Front sample `i`'s uv and chart only (what resolving it needs; skips the pdf's exp2).
+    #[inline]
+    pub fn front_uv(&self, i: usize) -> (DVec2, u32) {
+        match &self.front {
+            Records::Quantised(q) => {
+                let r = q[i];
+                (
+                    chart_unfrac(
+                        DVec2::new(r.u as f64, r.v as f64) / 65535.0,
+                        &self.charts[r.chart as usize],
+                    ),
+                    r.chart as u32,
+                )
+            }
+            Records::Full(f) => (DVec2::new(f[i].u, f[i].v), f[i].chart),
+        }
+    }
+
     /// Back sample `i`, decoded (pdf_uv is unused for back samples and set to 1).
     #[inline]
     pub fn back(&self, i: usize) -> Sample {

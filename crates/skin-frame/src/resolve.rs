@@ -80,8 +80,10 @@ impl Grid {
             }
         }
         let size = (hi - lo).max(Vec2::splat(1e-12));
-        // About one triangle per cell, at most 2048 cells a side.
-        let n = (tris.len() as f32).sqrt().ceil().clamp(1.0, 2048.0);
+        // About four cells per triangle (a triangle's box covers a few cells, so a cell then
+        // lists about two triangles), at most 2048 cells a side. Measured on LeePerrySmith: one
+        // cell per triangle spent 47% of a frame job testing candidates.
+        let n = (4.0 * tris.len() as f32).sqrt().ceil().clamp(1.0, 2048.0);
         let aspect = (size.x / size.y).clamp(1e-3, 1e3).sqrt();
         let nx = (n * aspect).ceil().clamp(1.0, 2048.0) as u32;
         let ny = (n / aspect).ceil().clamp(1.0, 2048.0) as u32;
@@ -281,6 +283,10 @@ impl UvIndex {
                 if m >= -1e-6 && best.is_none_or(|(bm, bt, _)| m > bm || (m == bm && t < bt)) {
                     best = Some((m, t, b));
                 }
+                // Clearly inside: no other triangle of a non-folded chart can contain the uv.
+                if m > 1e-4 {
+                    break;
+                }
             }
         }
         best.map(|(_, t, b)| {
@@ -418,8 +424,8 @@ impl Resolution {
             .into_par_iter()
             .with_min_len(chunk)
             .map(|i| {
-                let s = cache.front(i);
-                index.lookup(s.uv, s.chart)
+                let (uv, chart) = cache.front_uv(i);
+                index.lookup(uv, chart)
             })
             .collect();
         let back: Vec<(Resolved, Lookup)> = (0..cache.back_len())
