@@ -247,7 +247,7 @@ mod reader {
     }
 }
 
-use skin_core::cache::CacheView;
+use skin_core::cache::AlignedBuf;
 use skin_core::shapes;
 use skin_core::uv::UvLayout;
 use skin_prepass::{cache_contents, run, PointsMode, PrepassParams};
@@ -270,13 +270,6 @@ fn make_cache(quantised: bool, points: PointsMode) -> (Vec<u8>, skin_core::mesh:
     )
 }
 
-/// A 16-byte-aligned copy, as a memory map would give.
-fn aligned_copy(bytes: &[u8]) -> Vec<u128> {
-    let mut v = vec![0u128; bytes.len().div_ceil(16)];
-    bytemuck::cast_slice_mut::<u128, u8>(&mut v)[..bytes.len()].copy_from_slice(bytes);
-    v
-}
-
 fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * a.abs().max(b.abs()) + 1e-30
 }
@@ -290,9 +283,8 @@ fn independent_reader_agrees_with_the_crate() {
     ] {
         let (bytes, mesh) = make_cache(quantised, points);
         let ours = reader::parse(&bytes).expect("the independent reader refused a good cache");
-        let buf = aligned_copy(&bytes);
-        let all = &bytemuck::cast_slice::<u128, u8>(&buf)[..bytes.len()];
-        let theirs = CacheView::parse(all, Path::new("mem.skc")).unwrap();
+        let buf = AlignedBuf::new(&bytes);
+        let theirs = buf.view(Path::new("mem.skc")).unwrap();
         let h = &theirs.header;
         assert_eq!(ours.version, h.version);
         assert_eq!(ours.flags, h.flags);
@@ -385,12 +377,10 @@ fn independent_reader_checks_what_the_document_says() {
     let last = bad.len() - 40;
     bad[last] ^= 1;
     let flip_in_padding = reader::parse(&bad).is_ok();
-    let buf = aligned_copy(&bad);
-    let all = &bytemuck::cast_slice::<u128, u8>(&buf)[..bad.len()];
     // Both readers agree on whether the flipped byte mattered.
     assert_eq!(
         flip_in_padding,
-        CacheView::parse(all, Path::new("x")).is_ok()
+        AlignedBuf::new(&bad).view(Path::new("x")).is_ok()
     );
     let mut bad_header = bytes.clone();
     bad_header[96] ^= 1;

@@ -814,6 +814,33 @@ impl<'a> CacheView<'a> {
     }
 }
 
+/// An owned, 16-byte-aligned copy of a cache's bytes: what a memory map gives, for caches made
+/// in memory (tests, the report, benchmarks) rather than read from a file.
+pub struct AlignedBuf {
+    words: Vec<u128>,
+    len: usize,
+}
+
+impl AlignedBuf {
+    pub fn new(bytes: &[u8]) -> AlignedBuf {
+        let mut words = vec![0u128; bytes.len().div_ceil(16)];
+        bytemuck::cast_slice_mut::<u128, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
+        AlignedBuf {
+            words,
+            len: bytes.len(),
+        }
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        &bytemuck::cast_slice::<u128, u8>(&self.words)[..self.len]
+    }
+
+    /// The validated view; `name` stands for the file in errors.
+    pub fn view(&self, name: &Path) -> Result<CacheView<'_>, SkinError> {
+        CacheView::parse(self.bytes(), name)
+    }
+}
+
 /// A cache file mapped into memory. The map is read-only; the pre-pass replaces files by rename,
 /// so the mapped inode never changes under a reader.
 pub struct Cache {
@@ -924,23 +951,13 @@ mod tests {
         }
     }
 
-    fn aligned(bytes: &[u8]) -> Vec<u128> {
-        let mut v = vec![0u128; bytes.len().div_ceil(16)];
-        bytemuck::cast_slice_mut::<u128, u8>(&mut v)[..bytes.len()].copy_from_slice(bytes);
-        v
-    }
-
     #[test]
     fn round_trip_full_is_exact_and_quantised_is_close() {
         for q in [false, true] {
             let c = contents(q);
             let bytes = c.encode().unwrap();
-            let buf = aligned(&bytes);
-            let v = CacheView::parse(
-                &bytemuck::cast_slice::<u128, u8>(&buf)[..bytes.len()],
-                Path::new("t.skc"),
-            )
-            .unwrap();
+            let buf = AlignedBuf::new(&bytes);
+            let v = buf.view(Path::new("t.skc")).unwrap();
             assert_eq!(v.quantised(), q);
             assert_eq!(v.points, &c.points[..]);
             for (i, s) in c.front.iter().enumerate() {
@@ -974,11 +991,8 @@ mod tests {
         for i in 0..bytes.len() {
             let mut b = bytes.clone();
             b[i] ^= 0x10;
-            let buf = aligned(&b);
-            let r = CacheView::parse(
-                &bytemuck::cast_slice::<u128, u8>(&buf)[..b.len()],
-                Path::new("t.skc"),
-            );
+            let buf = AlignedBuf::new(&b);
+            let r = buf.view(Path::new("t.skc"));
             // Flips inside padding bytes between sections are not covered by any checksum and
             // change nothing that is read; everything else must be refused.
             if r.is_ok() {
@@ -1011,25 +1025,13 @@ mod tests {
     fn truncation_and_newer_versions_are_refused() {
         let bytes = contents(false).encode().unwrap();
         for len in [0, 10, HEADER_SIZE, bytes.len() - 16] {
-            let buf = aligned(&bytes[..len]);
-            assert!(
-                CacheView::parse(
-                    &bytemuck::cast_slice::<u128, u8>(&buf)[..len],
-                    Path::new("t.skc")
-                )
-                .is_err(),
-                "len {len}"
-            );
+            let buf = AlignedBuf::new(&bytes[..len]);
+            assert!(buf.view(Path::new("t.skc")).is_err(), "len {len}");
         }
         let mut newer = bytes.clone();
         newer[8..12].copy_from_slice(&2u32.to_le_bytes());
-        let buf = aligned(&newer);
-        let e = CacheView::parse(
-            &bytemuck::cast_slice::<u128, u8>(&buf)[..newer.len()],
-            Path::new("t.skc"),
-        )
-        .err()
-        .unwrap();
+        let buf = AlignedBuf::new(&newer);
+        let e = buf.view(Path::new("t.skc")).err().unwrap();
         assert!(e.to_string().contains("newer"), "{e}");
     }
 

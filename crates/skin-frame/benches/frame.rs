@@ -8,7 +8,7 @@
 //! Medians of 5, side by side in one run, each with its front error (relative RMSE over the
 //! shading points) against a reference traced on the squashed mesh at K = 1024 (back 256).
 
-use skin_core::cache::CacheView;
+use skin_core::cache::{AlignedBuf, CacheView};
 use skin_core::deform::{Deformation, Deformer};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::Scene;
@@ -22,7 +22,7 @@ use std::time::Instant;
 
 const SCENE: &str = "mm_per_unit = 18.0\n[[lights]]\nkind = \"directional\"\ndirection = [-1.0, -0.3, -0.5]\n[[lights]]\nkind = \"point\"\nposition = [0.0, 3.0, -12.0]\nintensity = 0.8\n[camera]\nposition = [0.0, 1.0, 22.0]\ntarget = [0.0, 0.5, 0.0]\n";
 
-fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, quantised: bool) -> Vec<u128> {
+fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, quantised: bool) -> AlignedBuf {
     let layout = UvLayout::analyse(mesh, 1024);
     let p = PrepassParams {
         front_probes: k,
@@ -31,24 +31,15 @@ fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, quantised: bool) -> Vec<u12
         ..PrepassParams::from_scene(scene)
     };
     let r = skin_prepass::run(mesh, &layout, &p, &|_| {});
-    let bytes = skin_prepass::cache_contents(mesh, &layout, &r, &p)
-        .encode()
-        .expect("encode");
-    let mut buf = vec![0u128; bytes.len().div_ceil(16) + 1];
-    bytemuck::cast_slice_mut::<u128, u8>(&mut buf)[..bytes.len()].copy_from_slice(&bytes);
-    // The length rides in the last word so the view can be rebuilt.
-    let n = buf.len();
-    buf[n - 1] = bytes.len() as u128;
-    buf
+    AlignedBuf::new(
+        &skin_prepass::cache_contents(mesh, &layout, &r, &p)
+            .encode()
+            .expect("encode"),
+    )
 }
 
-fn view(buf: &[u128]) -> CacheView<'_> {
-    let len = buf[buf.len() - 1] as usize;
-    CacheView::parse(
-        &bytemuck::cast_slice::<u128, u8>(buf)[..len],
-        Path::new("bench.skc"),
-    )
-    .expect("parse")
+fn view(buf: &AlignedBuf) -> CacheView<'_> {
+    buf.view(Path::new("bench.skc")).expect("parse")
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

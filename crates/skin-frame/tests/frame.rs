@@ -3,7 +3,7 @@
 //! through a slab.
 
 use glam::{Quat, Vec3};
-use skin_core::cache::CacheView;
+use skin_core::cache::{AlignedBuf, CacheView};
 use skin_core::deform::{Deformation, Deformer};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::{Light, LightKind, Scene};
@@ -15,24 +15,18 @@ use skin_frame::{FrameSettings, Renderer};
 use skin_prepass::{PrepassParams, PrepassResult};
 use std::path::Path;
 
-/// Pre-pass on `mesh`, returning the rest result and the cache bytes in a 16-byte-aligned buffer.
-fn prepass(mesh: &Mesh, params: &PrepassParams) -> (PrepassResult, Vec<u128>, usize) {
+/// Pre-pass on `mesh`, returning the rest result and the cache, aligned as a memory map would be.
+fn prepass(mesh: &Mesh, params: &PrepassParams) -> (PrepassResult, AlignedBuf) {
     let layout = UvLayout::analyse(mesh, 512);
     let res = skin_prepass::run(mesh, &layout, params, &|_| {});
     let bytes = skin_prepass::cache_contents(mesh, &layout, &res, params)
         .encode()
         .unwrap();
-    let mut buf = vec![0u128; bytes.len().div_ceil(16)];
-    bytemuck::cast_slice_mut::<u128, u8>(&mut buf)[..bytes.len()].copy_from_slice(&bytes);
-    (res, buf, bytes.len())
+    (res, AlignedBuf::new(&bytes))
 }
 
-fn view(buf: &[u128], len: usize) -> CacheView<'_> {
-    CacheView::parse(
-        &bytemuck::cast_slice::<u128, u8>(buf)[..len],
-        Path::new("test.skc"),
-    )
-    .unwrap()
+fn view(buf: &AlignedBuf) -> CacheView<'_> {
+    buf.view(Path::new("test.skc")).unwrap()
 }
 
 fn params(scene: &Scene, k: u32, m: u32, quantised: bool) -> PrepassParams {
@@ -111,8 +105,8 @@ fn rest_pose_round_trip_matches_direct_evaluation() {
     let mesh = shapes::bust();
     let scene = bust_scene();
     let p = params(&scene, 16, 8, false);
-    let (res, buf, len) = prepass(&mesh, &p);
-    let pts = evaluate(view(&buf, len), &scene, &mesh, IrradianceMode::Exact);
+    let (res, buf) = prepass(&mesh, &p);
+    let pts = evaluate(view(&buf), &scene, &mesh, IrradianceMode::Exact);
     let m = &scene.material;
     let lighting = Lighting::new(
         &scene.lights,
@@ -157,8 +151,8 @@ fn rest_pose_round_trip_matches_direct_evaluation() {
 fn front_and_back_are_glued_to_the_surface() {
     let mesh = shapes::bust();
     let scene = bust_scene();
-    let (_, buf, len) = prepass(&mesh, &params(&scene, 16, 8, true));
-    let base = evaluate(view(&buf, len), &scene, &mesh, IrradianceMode::Vertex);
+    let (_, buf) = prepass(&mesh, &params(&scene, 16, 8, true));
+    let base = evaluate(view(&buf), &scene, &mesh, IrradianceMode::Vertex);
     let mean = base.iter().map(|p| p.front + p.back).sum::<Vec3>() / base.len() as f32;
     let floor = 1e-5 * mean.max_element();
 
@@ -171,12 +165,7 @@ fn front_and_back_are_glued_to_the_surface() {
         l.position = d.apply(Vec3::from(l.position)).into();
         l.direction = (rot * Vec3::from(l.direction)).into();
     }
-    let rigid = evaluate(
-        view(&buf, len),
-        &moved_scene,
-        &moved,
-        IrradianceMode::Vertex,
-    );
+    let rigid = evaluate(view(&buf), &moved_scene, &moved, IrradianceMode::Vertex);
 
     // Uniform scale by k = 3 about the origin, attenuation / 3 (mm_per_unit / 3).
     let k = 3.0;
@@ -187,12 +176,7 @@ fn front_and_back_are_glued_to_the_surface() {
     for l in &mut scaled_scene.lights {
         l.position = (Vec3::from(l.position) * k).into();
     }
-    let big = evaluate(
-        view(&buf, len),
-        &scaled_scene,
-        &scaled,
-        IrradianceMode::Vertex,
-    );
+    let big = evaluate(view(&buf), &scaled_scene, &scaled, IrradianceMode::Vertex);
 
     for (name, other) in [("rigid", &rigid), ("scale", &big)] {
         let mut worst = 0.0f32;
@@ -236,8 +220,8 @@ fn flat_plane_front_equals_e() {
         ..Light::default()
     }];
     let k = 256;
-    let (_, buf, len) = prepass(&mesh, &params(&scene, k, 0, true));
-    let pts = evaluate(view(&buf, len), &scene, &mesh, IrradianceMode::Vertex);
+    let (_, buf) = prepass(&mesh, &params(&scene, k, 0, true));
+    let pts = evaluate(view(&buf), &scene, &mesh, IrradianceMode::Vertex);
     let s = scene.attenuation_per_unit();
     let r_max = skin_core::model::kernel_radius(s);
     let e = 0.1 + 1.0;
@@ -313,17 +297,12 @@ fn shadow_edge_profile_matches_half_plane_quadrature() {
     let res = skin_prepass::run_points(&mesh, &layout, pts, &p, &|_| {});
     // A cache of just these points, shaded by the frame pass with E at every sample (the plane's
     // triangles are coarser than the shadow edge, so vertex irradiance would blur it).
-    let bytes = skin_prepass::cache_contents(&mesh, &layout, &res, &p)
-        .encode()
-        .unwrap();
-    let mut buf = vec![0u128; bytes.len().div_ceil(16)];
-    bytemuck::cast_slice_mut::<u128, u8>(&mut buf)[..bytes.len()].copy_from_slice(&bytes);
-    let frame = evaluate(
-        view(&buf, bytes.len()),
-        &scene,
-        &mesh,
-        IrradianceMode::Exact,
+    let buf = AlignedBuf::new(
+        &skin_prepass::cache_contents(&mesh, &layout, &res, &p)
+            .encode()
+            .unwrap(),
     );
+    let frame = evaluate(view(&buf), &scene, &mesh, IrradianceMode::Exact);
     let quad = |d: f32, sc: f32| -> f32 {
         let n = 4000;
         let h = r_max / n as f32;
@@ -389,8 +368,8 @@ fn slab_back_scatter_is_e_times_e2() {
         ..Light::default()
     }];
     let m = 1024;
-    let (_, buf, len) = prepass(&mesh, &params(&scene, 1, m, true));
-    let pts = evaluate(view(&buf, len), &scene, &mesh, IrradianceMode::Vertex);
+    let (_, buf) = prepass(&mesh, &params(&scene, 1, m, true));
+    let pts = evaluate(view(&buf), &scene, &mesh, IrradianceMode::Vertex);
     let e2 = |x: f32| -> f32 {
         let n = 20000;
         let h = 1.0 / n as f32;

@@ -2,7 +2,7 @@
 //! correct within the tolerance each test states.
 
 use glam::{Vec2, Vec3};
-use skin_core::cache::CacheView;
+use skin_core::cache::{AlignedBuf, CacheView};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::{Light, LightKind, Scene};
 use skin_core::shapes;
@@ -15,18 +15,13 @@ use skin_prepass::{PointsMode, PrepassParams, ShadingPoint};
 use std::path::Path;
 
 struct Cache {
-    buf: Vec<u128>,
-    len: usize,
+    buf: AlignedBuf,
     counters: Counters,
 }
 
 impl Cache {
     fn view(&self) -> CacheView<'_> {
-        CacheView::parse(
-            &bytemuck::cast_slice::<u128, u8>(&self.buf)[..self.len],
-            Path::new("hard.skc"),
-        )
-        .unwrap()
+        self.buf.view(Path::new("hard.skc")).unwrap()
     }
 }
 
@@ -70,11 +65,8 @@ fn cache_for(
     let bytes = skin_prepass::cache_contents(mesh, &layout, &res, &p)
         .encode()
         .unwrap();
-    let mut buf = vec![0u128; bytes.len().div_ceil(16)];
-    bytemuck::cast_slice_mut::<u128, u8>(&mut buf)[..bytes.len()].copy_from_slice(&bytes);
     Cache {
-        buf,
-        len: bytes.len(),
+        buf: AlignedBuf::new(&bytes),
         counters: res.counters,
     }
 }
@@ -367,13 +359,8 @@ fn mirrored_uvs_resolve_to_the_right_half() {
     let bytes = skin_prepass::cache_contents(&mesh, &layout, &res, &p)
         .encode()
         .unwrap();
-    let mut buf = vec![0u128; bytes.len().div_ceil(16)];
-    bytemuck::cast_slice_mut::<u128, u8>(&mut buf)[..bytes.len()].copy_from_slice(&bytes);
-    let view = CacheView::parse(
-        &bytemuck::cast_slice::<u128, u8>(&buf)[..bytes.len()],
-        Path::new("x"),
-    )
-    .unwrap();
+    let buf = AlignedBuf::new(&bytes);
+    let view = buf.view(Path::new("x")).unwrap();
     let r = Resolution::new(&view, &mesh);
     let mut ear_samples = 0;
     for (i, h) in res.front.iter().enumerate() {

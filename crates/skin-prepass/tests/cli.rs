@@ -286,3 +286,40 @@ fn lee_perry_smith_runs_and_keeps_its_front_samples() {
     assert_eq!(v.front_len() as f64, kept);
     assert!(st["bytes_per_sample"].as_f64().unwrap() <= 8.0);
 }
+
+/// The Fox: non-indexed, no normals. The loader welds by position, so split vertices that share a
+/// position get one smooth normal, and the pre-pass runs on it.
+#[test]
+fn fox_without_normals_gets_welded_smooth_normals() {
+    let Some(fox) = shared_fixture("Fox/Fox.glb") else {
+        return;
+    };
+    let (mesh, _) = skin_core::mesh::load_gltf(&fox, &Default::default()).unwrap();
+    assert_eq!(mesh.positions.len(), 1728);
+    let mut by_pos: std::collections::HashMap<[u32; 3], Vec3> = Default::default();
+    for (p, n) in mesh.positions.iter().zip(&mesh.normals) {
+        assert!((n.length() - 1.0).abs() < 1e-4, "normal {n} is not unit");
+        let key = [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
+        let first = *by_pos.entry(key).or_insert(*n);
+        assert!(
+            (first - *n).length() < 1e-6,
+            "vertices at {p} disagree: {first} vs {n}"
+        );
+    }
+    assert!(
+        by_pos.len() < mesh.positions.len() / 2,
+        "nothing was welded"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("fox.skc");
+    run_ok(&[
+        fox.to_str().unwrap(),
+        "-o",
+        cache.to_str().unwrap(),
+        "--front",
+        "16",
+        "--back",
+        "8",
+    ]);
+    assert!(Cache::open(&cache).unwrap().view().unwrap().front_len() > 0);
+}

@@ -22,7 +22,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use glam::Vec3;
-use skin_core::cache::CacheView;
+use skin_core::cache::{AlignedBuf, CacheView};
 use skin_core::deform::{Deformation, Deformer};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::Scene;
@@ -96,23 +96,43 @@ struct Row {
     temporal: Option<f64>,
 }
 
-/// A cache in a 16-byte-aligned buffer, as a memory map would give.
-struct CacheBuf {
-    buf: Vec<u128>,
-    len: usize,
-}
+/// A cache held in memory, aligned as a memory map would be.
+struct CacheBuf(AlignedBuf);
 
 impl CacheBuf {
-    fn view(&self) -> CacheView<'_> {
-        // The bytes were just encoded by the crate's own writer.
-        CacheView::parse(
-            &bytemuck::cast_slice::<u128, u8>(&self.buf)[..self.len],
-            Path::new("report.skc"),
-        )
-        .expect("a freshly written cache parses")
+    fn view(&self) -> Result<CacheView<'_>> {
+        Ok(self.0.view(Path::new("report.skc"))?)
     }
 }
 
+/// A pre-pass on `mesh` and the wall time it took, from layout analysis to encoded bytes (what
+/// tracing a frame costs on top of shading it).
+#[allow(clippy::too_many_arguments)]
+fn prepass_with(
+    mesh: &Mesh,
+    scene: &Scene,
+    k: u32,
+    m: u32,
+    sampler: FrontSampler,
+    quantised: bool,
+    seed: u64,
+) -> Result<(CacheBuf, f64)> {
+    let t = Instant::now();
+    let layout = UvLayout::analyse(mesh, 1024);
+    let params = PrepassParams {
+        front_probes: k,
+        back_rays: m,
+        sampler,
+        quantised,
+        seed,
+        ..PrepassParams::from_scene(scene)
+    };
+    let res = skin_prepass::run(mesh, &layout, &params, &|_| {});
+    let bytes = skin_prepass::cache_contents(mesh, &layout, &res, &params).encode()?;
+    Ok((CacheBuf(AlignedBuf::new(&bytes)), t.elapsed().as_secs_f64()))
+}
+
+/// The methods' pre-pass: K front probes, K/2 back rays.
 fn prepass(
     mesh: &Mesh,
     scene: &Scene,
@@ -120,47 +140,12 @@ fn prepass(
     sampler: FrontSampler,
     quantised: bool,
 ) -> Result<(CacheBuf, f64)> {
-    let t = Instant::now();
-    let layout = UvLayout::analyse(mesh, 1024);
-    let params = PrepassParams {
-        front_probes: k,
-        back_rays: (k / 2).max(1),
-        sampler,
-        quantised,
-        seed: 11,
-        ..PrepassParams::from_scene(scene)
-    };
-    let res = skin_prepass::run(mesh, &layout, &params, &|_| {});
-    let bytes = skin_prepass::cache_contents(mesh, &layout, &res, &params).encode()?;
-    let secs = t.elapsed().as_secs_f64();
-    let mut buf = vec![0u128; bytes.len().div_ceil(16)];
-    bytemuck::cast_slice_mut::<u128, u8>(&mut buf)[..bytes.len()].copy_from_slice(&bytes);
-    Ok((
-        CacheBuf {
-            buf,
-            len: bytes.len(),
-        },
-        secs,
-    ))
+    prepass_with(mesh, scene, k, (k / 2).max(1), sampler, quantised, 11)
 }
 
+/// The converged reference's pre-pass: mis, K/4 back rays, full precision, its own seed.
 fn reference(mesh: &Mesh, scene: &Scene, k: u32) -> Result<CacheBuf> {
-    let layout = UvLayout::analyse(mesh, 1024);
-    let params = PrepassParams {
-        front_probes: k,
-        back_rays: (k / 4).max(1),
-        quantised: false,
-        seed: 99,
-        ..PrepassParams::from_scene(scene)
-    };
-    let res = skin_prepass::run(mesh, &layout, &params, &|_| {});
-    let bytes = skin_prepass::cache_contents(mesh, &layout, &res, &params).encode()?;
-    let mut buf = vec![0u128; bytes.len().div_ceil(16)];
-    bytemuck::cast_slice_mut::<u128, u8>(&mut buf)[..bytes.len()].copy_from_slice(&bytes);
-    Ok(CacheBuf {
-        buf,
-        len: bytes.len(),
-    })
+    Ok(prepass_with(mesh, scene, k, (k / 4).max(1), FrontSampler::Mis, false, 99)?.0)
 }
 
 struct Shaded {
@@ -174,7 +159,7 @@ struct Shaded {
 fn shade(cache: &CacheBuf, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> Result<Shaded> {
     let t = Instant::now();
     let mut r = Renderer::new(
-        cache.view(),
+        cache.view()?,
         Path::new("report.skc"),
         scene.clone(),
         FrameSettings {
