@@ -28,24 +28,36 @@ pub enum FrontSampler {
 pub const AXIS_PROB: [f32; 3] = [0.5, 0.25, 0.25];
 
 /// The kernel the radii are sampled for.
+///
+/// Each channel's strategy works inside its own ball, of radius `r_max_c = 9.2335 / s_c` (99.9%
+/// of that channel's mass, as Cycles does per channel): its radii are truncated there and its
+/// probe is the chord of that ball. A fast channel's chords are then 1/s_c long rather than
+/// 1/s_min, which is what tracing costs (a chord tangent to the surface overlaps a BVH leaf per
+/// unit of length). The estimate stays unbiased: the slowest channel's strategy still reaches the
+/// whole domain |P - x| <= r_max, and the MIS density below counts a channel only inside its ball.
 #[derive(Debug, Clone, Copy)]
 pub struct Kernel {
     /// s per channel, per scene unit.
     pub s: Vec3,
+    /// The domain's radius: the slowest channel's `r_max_c`.
     pub r_max: f32,
-    /// Per channel `s^2 / (2 pi F(s r_max))`: the truncated disk density is `norm exp(-s r)`.
+    /// Per channel `r_max_c`.
+    pub r_max_c: Vec3,
+    /// Per channel `s^2 / (2 pi F(s r_max_c))`: the truncated disk density is `norm exp(-s r)`.
     /// Precomputed because the MIS pdf evaluates it nine times per hit.
     pub disk_norm: Vec3,
 }
 
 impl Kernel {
     pub fn new(s: Vec3) -> Kernel {
-        let r_max = skin_core::model::kernel_radius(s);
-        let disk_norm =
-            Vec3::from_array(std::array::from_fn(|c| kernel_disk_pdf(0.0, s[c], r_max)));
+        let r_max_c = Vec3::splat(skin_core::model::KERNEL_Y_MAX) / s;
+        let disk_norm = Vec3::from_array(std::array::from_fn(|c| {
+            kernel_disk_pdf(0.0, s[c], r_max_c[c])
+        }));
         Kernel {
             s,
-            r_max,
+            r_max: skin_core::model::kernel_radius(s),
+            r_max_c,
             disk_norm,
         }
     }
@@ -54,7 +66,7 @@ impl Kernel {
     /// [`skin_core::model::kernel_disk_pdf`], which this equals).
     #[inline]
     pub fn disk_pdf(&self, c: usize, r: f32) -> f32 {
-        if r > self.r_max {
+        if r > self.r_max_c[c] {
             return 0.0;
         }
         self.disk_norm[c] * (-self.s[c] * r).exp()
@@ -207,16 +219,21 @@ impl Surface<'_> {
 /// This is the balance heuristic over all six strategies.
 pub fn mis_pdf(fr: &Frame, kernel: &Kernel, x: Vec3, ng: Vec3) -> f32 {
     let d = x - fr.p;
-    if d.length_squared() > kernel.r_max * kernel.r_max * (1.0 + 1e-5) {
+    let d2 = d.length_squared();
+    if d2 > kernel.r_max * kernel.r_max * (1.0 + 1e-5) {
         return 0.0;
     }
+    // Channel c's probes only reach its own ball.
+    let reach = Vec3::from_array(std::array::from_fn(|c| {
+        (d2 <= kernel.r_max_c[c] * kernel.r_max_c[c] * (1.0 + 1e-5)) as u32 as f32
+    }));
     let mut pdf = 0.0;
     for (a, pa) in fr.axes().iter().zip(AXIS_PROB) {
         let along = d.dot(*a);
         let r = (d - *a * along).length();
         let mut pc = 0.0;
         for c in 0..3 {
-            pc += kernel.disk_pdf(c, r);
+            pc += reach[c] * kernel.disk_pdf(c, r);
         }
         pdf += pa * (pc / 3.0) * ng.dot(*a).abs();
     }
@@ -249,14 +266,15 @@ pub fn front_mis(
             2
         };
         let ch = ((u_ch * 3.0) as usize).min(2);
-        let r = sample_kernel_radius(u_r, kernel.s[ch], kernel.r_max);
+        let rc = kernel.r_max_c[ch];
+        let r = sample_kernel_radius(u_r, kernel.s[ch], rc);
         let phi = 2.0 * PI * u_phi;
         let a = axes[axis];
         let (t1, t2) = (axes[(axis + 1) % 3], axes[(axis + 2) % 3]);
         let disk = fr.p + (t1 * phi.cos() + t2 * phi.sin()) * r;
-        // The probe segment is the chord of the r_max ball through the disk point: every point on
-        // it is within r_max of P, and every surface point within r_max projects onto the disk.
-        let h = (kernel.r_max * kernel.r_max - r * r).max(0.0).sqrt();
+        // The probe segment is the chord of the channel's ball through the disk point: every point
+        // on it is within r_max_c of P, and every surface point within r_max_c projects onto the disk.
+        let h = (rc * rc - r * r).max(0.0).sqrt();
         cnt.front_probes += 1;
         cnt.rays += 1;
         surf.tracer.all_hits(disk + a * h, -a, 0.0, 2.0 * h, hits);
