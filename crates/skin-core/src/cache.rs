@@ -748,6 +748,17 @@ impl<'a> CacheView<'a> {
         }
     }
 
+    /// Front sample `i`'s pdf_uv only (what weighting it needs once it is resolved).
+    #[inline]
+    pub fn front_pdf(&self, i: usize) -> f32 {
+        match &self.front {
+            Records::Quantised(q) => {
+                (self.header.pdf_log2_min + q[i].pdf as f32 * self.header.pdf_log2_step).exp2()
+            }
+            Records::Full(f) => f[i].pdf_uv,
+        }
+    }
+
     /// Front sample `i`'s uv and chart only (what resolving it needs; skips the pdf's exp2).
     #[inline]
     pub fn front_uv(&self, i: usize) -> (DVec2, u32) {

@@ -277,9 +277,10 @@ impl<'a> Renderer<'a> {
         t.resolve = ms(t0);
         let camera = self.camera(extras, mesh);
         let lights = self.lights(extras, &camera);
-        let Some(res) = self.resolution.as_ref() else {
-            return self.empty_frame(label);
-        };
+        let res = self
+            .resolution
+            .as_ref()
+            .expect("the resolution was computed just above");
 
         let t0 = Instant::now();
         let front_on = m.front && self.cache.header.front_probes > 0;
@@ -392,27 +393,6 @@ impl<'a> Renderer<'a> {
         Frame {
             points,
             image,
-            report,
-        }
-    }
-
-    fn empty_frame(&self, label: &str) -> Frame {
-        let report = FrameReport {
-            mesh: label.to_string(),
-            points: 0,
-            samples: 0,
-            unresolved_samples: 0,
-            snapped_samples: 0,
-            unresolved_points: 0,
-            resolved_now: false,
-            timings: Timings::default(),
-            samples_per_s: 0.0,
-            computed: Vec::new(),
-            warnings: self.warnings.clone(),
-        };
-        Frame {
-            points: Vec::new(),
-            image: None,
             report,
         }
     }

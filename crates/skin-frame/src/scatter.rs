@@ -156,7 +156,7 @@ pub fn scatter_points(
                     if n.dot(nx) <= 0.0 {
                         continue; // outside the domain on this frame: skip the lighting too
                     }
-                    let pdf_uv = cache.front(j).pdf_uv;
+                    let pdf_uv = cache.front_pdf(j);
                     let w = surf.area_per_uv[r.tri as usize] / pdf_uv;
                     front += front_scatter_sample(p, n, x, nx, surf.irradiance(r, x, nx), s, w);
                 }

@@ -230,6 +230,7 @@ fn run() -> Result<()> {
         );
     }
     if let Some(path) = &args.stats_json {
+        let qerr = skin_prepass::quantisation_error(&mesh, &layout);
         let stats = Stats {
             rest: args.rest.display().to_string(),
             cache: args.output.display().to_string(),
@@ -255,9 +256,8 @@ fn run() -> Result<()> {
             zero_area_uv_triangles: st.zero_area_triangles,
             flipped_uv_triangles: st.flipped_triangles,
             overlap_texels: st.overlap_texels,
-            quantisation_error: skin_prepass::quantisation_error(&mesh, &layout),
-            quantisation_kernel_change: skin_prepass::quantisation_error(&mesh, &layout)
-                * params.attenuation.max_element(),
+            quantisation_error: qerr,
+            quantisation_kernel_change: qerr * params.attenuation.max_element(),
         };
         let json = serde_json::to_vec_pretty(&stats)?;
         skin_core::cache::write_atomic(path, &json)?;
