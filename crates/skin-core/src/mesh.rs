@@ -94,6 +94,13 @@ impl Mesh {
         (lo, hi)
     }
 
+    /// The point at barycentrics `b` of triangle `t`.
+    #[inline]
+    pub fn point_at(&self, t: usize, b: Vec3) -> Vec3 {
+        let [p0, p1, p2] = self.triangle_positions(t);
+        p0 * b.x + p1 * b.y + p2 * b.z
+    }
+
     /// Interpolated, normalised shading normal at barycentrics `b` of triangle `t`
     /// (the geometric normal where the interpolation vanishes).
     pub fn shading_normal(&self, t: usize, b: Vec3) -> Vec3 {

@@ -73,10 +73,8 @@ impl<'a> FrameSurface<'a> {
     /// Position and shading normal at a resolved sample.
     #[inline]
     pub fn point(&self, r: Resolved) -> (Vec3, Vec3) {
-        let t = r.tri as usize;
-        let b = r.bary();
-        let [a, bb, c] = self.mesh.triangle_positions(t);
-        (a * b.x + bb * b.y + c * b.z, self.mesh.shading_normal(t, b))
+        let (t, b) = (r.tri as usize, r.bary());
+        (self.mesh.point_at(t, b), self.mesh.shading_normal(t, b))
     }
 
     #[inline]

@@ -193,8 +193,7 @@ pub fn render(
                 g.bary[i][0],
                 g.bary[i][1],
             );
-            let [pa, pb, pc] = mesh.triangle_positions(t);
-            let p = pa * b.x + pb * b.y + pc * b.z;
+            let p = mesh.point_at(t, b);
             let [ua, ub, uc] = mesh.triangle_uvs(t);
             let uv = ua * b.x + ub * b.y + uc * b.z;
             let v = (eye - p).normalize_or(Vec3::Z);

@@ -526,9 +526,7 @@ pub fn rest_front(
     let mut sum = Vec3::ZERO;
     for h in hits {
         let t = h.tri as usize;
-        let [a, b, c] = mesh.triangle_positions(t);
-        let x = a * h.bary.x + b * h.bary.y + c * h.bary.z;
-        let nx = mesh.shading_normal(t, h.bary);
+        let (x, nx) = (mesh.point_at(t, h.bary), mesh.shading_normal(t, h.bary));
         sum += front_scatter_sample(sp.p, sp.n, x, nx, e(x, nx), s, 1.0 / h.pdf_area);
     }
     sum / k as f32
@@ -549,8 +547,7 @@ pub fn rest_back(
     let mut sum = Vec3::ZERO;
     for h in hits {
         let t = h.tri as usize;
-        let [a, b, c] = mesh.triangle_positions(t);
-        let x = a * h.bary.x + b * h.bary.y + c * h.bary.z;
+        let x = mesh.point_at(t, h.bary);
         sum += back_scatter_sample(sp.p, x, e(x, mesh.shading_normal(t, h.bary)), s);
     }
     sum / m as f32

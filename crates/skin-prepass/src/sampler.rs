@@ -208,8 +208,7 @@ impl Surface<'_> {
     }
 
     fn point_on(&self, tri: u32, bary: Vec3) -> Vec3 {
-        let [a, b, c] = self.mesh.triangle_positions(tri as usize);
-        a * bary.x + b * bary.y + c * bary.z
+        self.mesh.point_at(tri as usize, bary)
     }
 }
 
