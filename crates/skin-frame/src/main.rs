@@ -86,6 +86,15 @@ fn run() -> Result<()> {
             if !args.mesh.to_string_lossy().contains('#') {
                 bail!("--frames needs `####` in --mesh to stand for the frame number");
             }
+            for (flag, p) in [
+                ("-o", &args.output),
+                ("--scatter-map", &args.scatter_map),
+                ("--dump-points", &args.dump_points),
+            ] {
+                if let Some(p) = p.as_ref().filter(|p| !p.to_string_lossy().contains('#')) {
+                    bail!("{flag} {}: with --frames every output needs `####` for the frame number, or each frame would overwrite the last", p.display());
+                }
+            }
             Some(r)
         }
         None => None,

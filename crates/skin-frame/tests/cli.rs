@@ -235,6 +235,11 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     ]);
     assert!(e.contains("--irradiance"), "{e}");
 
+    // A sequence whose output has no `####` would overwrite one file frame after frame.
+    let seq = format!("{}/f.####.glb", dir.path().display());
+    let e = run_err(&["--cache", c, "--mesh", &seq, "--frames", "1-3", "-o", o]);
+    assert!(e.contains("####") && e.contains("out.png"), "{e}");
+
     assert!(!out.exists(), "an image was written for bad input");
     let stray: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
