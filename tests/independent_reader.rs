@@ -232,10 +232,15 @@ mod reader {
         })
     }
 
-    /// The fingerprint from a triangle list: (is_skin, [u0, v0, u1, v1, u2, v2]) per triangle.
-    pub fn fingerprint(tris: &[(bool, [f32; 6])]) -> u64 {
-        let mut bytes = (tris.len() as u32).to_le_bytes().to_vec();
-        for (skin, uv) in tris {
+    /// The fingerprint from a vertex count and a triangle list:
+    /// ([i0, i1, i2], is_skin, [u0, v0, u1, v1, u2, v2]) per triangle.
+    pub fn fingerprint(vertices: u32, tris: &[([u32; 3], bool, [f32; 6])]) -> u64 {
+        let mut bytes = vertices.to_le_bytes().to_vec();
+        bytes.extend_from_slice(&(tris.len() as u32).to_le_bytes());
+        for (idx, skin, uv) in tris {
+            for i in idx {
+                bytes.extend_from_slice(&i.to_le_bytes());
+            }
             bytes.extend_from_slice(&(*skin as u32).to_le_bytes());
             if *skin {
                 for x in uv {
@@ -301,12 +306,13 @@ fn independent_reader_agrees_with_the_crate() {
         assert_eq!(ours.r_max, h.r_max);
         assert_eq!(ours.fingerprint, h.uv_fingerprint);
         // The fingerprint recomputed from the mesh's own arrays, as the document defines it.
-        let tris: Vec<(bool, [f32; 6])> = mesh
+        let tris: Vec<([u32; 3], bool, [f32; 6])> = mesh
             .triangles
             .iter()
             .map(|t| {
                 let uv = |i: u32| mesh.uvs[i as usize];
                 (
+                    *t,
                     true,
                     [
                         uv(t[0]).x,
@@ -319,7 +325,10 @@ fn independent_reader_agrees_with_the_crate() {
                 )
             })
             .collect();
-        assert_eq!(reader::fingerprint(&tris), ours.fingerprint);
+        assert_eq!(
+            reader::fingerprint(mesh.positions.len() as u32, &tris),
+            ours.fingerprint
+        );
         assert_eq!(ours.points.len(), theirs.points.len());
         for (a, b) in ours.points.iter().zip(theirs.points) {
             assert_eq!(

@@ -84,13 +84,20 @@ impl Default for Fnv64 {
     }
 }
 
-/// The UV-layout fingerprint (cache-format.md): FNV-1a 64 over the triangle count, then for each
-/// triangle its skin flag and the f32 bits of its three corner uvs. Positions do not enter it:
-/// every deformation of the character shares the fingerprint of its rest pose.
+/// The UV-layout fingerprint (cache-format.md): FNV-1a 64 over the vertex count and the triangle
+/// count, then for each triangle its three vertex indices, its skin flag and (skin triangles) the
+/// f32 bits of its three corner uvs. Positions and normals do not enter it: every deformation of
+/// the character shares its rest pose's fingerprint. The indices do, because vertex shading
+/// points are addressed by vertex index: a re-exported mesh whose vertices were renumbered is
+/// another layout for the cache, even with the same uvs.
 pub fn layout_fingerprint(mesh: &Mesh) -> u64 {
     let mut h = Fnv64::new();
+    h.write_u32(mesh.positions.len() as u32);
     h.write_u32(mesh.triangles.len() as u32);
     for t in 0..mesh.triangles.len() {
+        for i in mesh.triangles[t] {
+            h.write_u32(i);
+        }
         let skin = mesh.is_skin_triangle(t);
         h.write_u32(skin as u32);
         if skin {
@@ -405,7 +412,7 @@ mod tests {
     }
 
     #[test]
-    fn fingerprint_ignores_positions_but_not_uvs() {
+    fn fingerprint_ignores_positions_but_not_uvs_or_numbering() {
         let m = mirrored_strip();
         let mut moved = m.clone();
         moved
@@ -416,6 +423,11 @@ mod tests {
         let mut other = m.clone();
         other.uvs[2].x += 1e-6;
         assert_ne!(layout_fingerprint(&m), layout_fingerprint(&other));
+        // The same triangles with their corners listed from another vertex: same uvs per corner
+        // set, other indices order.
+        let mut renumbered = m.clone();
+        renumbered.triangles[0].rotate_left(1);
+        assert_ne!(layout_fingerprint(&m), layout_fingerprint(&renumbered));
     }
 
     #[test]
