@@ -334,6 +334,24 @@ impl Scene {
             if !(c.fov_deg > 0.0 && c.fov_deg < 180.0) {
                 return Err(bad("camera.fov_deg", "must be in (0, 180) degrees"));
             }
+            let (eye, target, up) = (
+                Vec3::from(c.position),
+                Vec3::from(c.target),
+                Vec3::from(c.up),
+            );
+            let fwd = target - eye;
+            if !(eye.is_finite() && target.is_finite() && up.is_finite()) || fwd.length() <= 0.0 {
+                return Err(bad(
+                    "camera.position/target",
+                    "must be finite and distinct points",
+                ));
+            }
+            if fwd.normalize().cross(up).length() <= 1e-6 {
+                return Err(bad(
+                    "camera.up",
+                    "must not be parallel to the view direction",
+                ));
+            }
         }
         Ok(())
     }
@@ -435,5 +453,17 @@ height = 512
     fn out_of_range_is_an_error() {
         let e = Scene::from_toml("mm_per_unit = -1.0", Path::new("a.toml")).unwrap_err();
         assert!(e.to_string().contains("mm_per_unit"));
+        let e = Scene::from_toml(
+            "[camera]\nposition = [1.0, 2.0, 3.0]\ntarget = [1.0, 2.0, 3.0]\n",
+            Path::new("a.toml"),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("camera.position"), "{e}");
+        let e = Scene::from_toml(
+            "[camera]\nposition = [0.0, 5.0, 0.0]\ntarget = [0.0, 0.0, 0.0]\n",
+            Path::new("a.toml"),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("camera.up"), "{e}");
     }
 }
