@@ -253,8 +253,8 @@ mod reader {
 }
 
 use skin_core::cache::AlignedBuf;
-use skin_core::shapes;
 use skin_core::uv::UvLayout;
+use skin_fixtures::shapes;
 use skin_prepass::{cache_contents, run, PointsMode, PrepassParams};
 use std::path::Path;
 

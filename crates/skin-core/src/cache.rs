@@ -11,7 +11,6 @@ use crate::uv::{Chart, NO_CHART};
 use crate::SkinError;
 use bytemuck::{Pod, Zeroable};
 use glam::{DVec2, Vec2, Vec3};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 pub const MAGIC: [u8; 8] = *b"SKINCACH";
@@ -425,37 +424,6 @@ impl CacheContents {
         pad_to(&mut out, SECTION_ALIGN);
         Ok(out)
     }
-}
-
-/// Write `bytes` to `path` atomically: a temporary file in the same directory, fsync, rename over
-/// the target, fsync of the directory. A reader that has the old file open or mapped keeps seeing
-/// the old bytes; one that opens after the rename sees the new ones; nobody sees a mixture, and a
-/// failure leaves the old file (or nothing) in place, never a truncated one.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SkinError> {
-    let io = |e: std::io::Error| SkinError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    };
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(&format!(
-            ".{}.",
-            path.file_name().and_then(|n| n.to_str()).unwrap_or("out")
-        ))
-        .suffix(".tmp")
-        .tempfile_in(&dir)
-        .map_err(io)?;
-    tmp.write_all(bytes).map_err(io)?;
-    tmp.as_file().sync_all().map_err(io)?;
-    tmp.persist(path).map_err(|e| io(e.error))?;
-    if let Ok(d) = std::fs::File::open(&dir) {
-        // Makes the rename itself durable; not all filesystems allow fsync on a directory.
-        let _ = d.sync_all();
-    }
-    Ok(())
 }
 
 /// A validated view of a cache's bytes (a memory map, or any 16-byte-aligned buffer).

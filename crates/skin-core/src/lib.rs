@@ -5,20 +5,18 @@
 //! - [`scene`]: the TOML scene file (material, lights, camera).
 //! - [`mesh`]: the triangle mesh and its glTF loading.
 //! - [`uv`]: the UV layout: charts, overlaps, fingerprint.
-//! - [`shapes`]: procedural meshes with known answers (tests, fixtures, the demo).
-//! - [`deform`]: topology-preserving deformations (twist, bend, squash, bulge, rigid).
 //! - [`cache`]: the `.skc` UV sample cache, byte for byte as `cache-format.md` specifies.
+//! - [`atomic`]: atomic file replacement, for every file the tools write.
 //!
 //! No ray tracing and no rasterising happen here: those belong to the two binaries' crates.
+//! Procedural shapes, deformations and the glTF writer are workbench code (`skin-fixtures`).
 
+pub mod atomic;
 pub mod cache;
-pub mod deform;
 mod error;
-pub mod glb;
 pub mod mesh;
 pub mod model;
 pub mod scene;
-pub mod shapes;
 pub mod uv;
 
 pub use error::SkinError;

@@ -5,7 +5,6 @@
 //! - [`lighting`]: ambient, point, spot and directional lights, shadow maps.
 //! - [`scatter`]: front and back scatter per shading point from the cache.
 //! - [`raster`] and [`shade`]: the camera image.
-//! - [`metrics`]: error against a reference (relative RMSE, p99, temporal).
 //! - [`output`]: EXR/PNG images, the scatter map, the CSV dump.
 //! - this module: one frame or a sequence, phase by phase, with timings.
 //!
@@ -13,7 +12,6 @@
 //! cache from a fresh clone; the library never does.)
 
 pub mod lighting;
-pub mod metrics;
 pub mod output;
 pub mod raster;
 pub mod resolve;

@@ -277,7 +277,7 @@ fn shadow_faces(l: &Light, mesh: &Mesh, centre: Vec3, radius: f32, res: u32) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use skin_core::shapes;
+    use skin_fixtures::shapes;
 
     #[test]
     fn a_sphere_shadows_the_plane_behind_it_and_not_itself() {

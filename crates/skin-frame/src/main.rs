@@ -152,7 +152,7 @@ fn run() -> Result<()> {
         Ok(())
     })?;
     if let Some(p) = &args.stats_json {
-        skin_core::cache::write_atomic(p, json_lines.as_bytes())?;
+        skin_core::atomic::write_atomic(p, json_lines.as_bytes())?;
     }
     Ok(())
 }

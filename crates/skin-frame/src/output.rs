@@ -5,7 +5,7 @@
 use crate::scatter::PointScatter;
 use crate::shade::Image;
 use glam::Vec3;
-use skin_core::cache::write_atomic;
+use skin_core::atomic::write_atomic;
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]

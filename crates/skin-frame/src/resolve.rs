@@ -463,8 +463,8 @@ impl Resolution {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use skin_core::shapes;
     use skin_core::uv::UvLayout;
+    use skin_fixtures::shapes;
 
     fn index_for(mesh: &Mesh) -> (UvIndex, UvLayout) {
         let l = UvLayout::analyse(mesh, 64);

@@ -1,7 +1,7 @@
 //! The `skin-frame` binary end to end: sequences, outputs for other tools, bad input, and the
 //! scanned head from `../shared` where it is present.
 
-use skin_core::shapes;
+use skin_fixtures::shapes;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -13,15 +13,15 @@ fn frame() -> Command {
 fn setup(dir: &Path, points: skin_prepass::PointsMode) -> (PathBuf, PathBuf) {
     let mesh = shapes::uv_sphere(1.0, 48, 24);
     let rest = dir.join("rest.glb");
-    skin_core::glb::write_glb(&mesh, &rest).unwrap();
+    skin_fixtures::glb::write_glb(&mesh, &rest).unwrap();
     for f in 1..=3 {
-        let d = skin_core::deform::Deformer::new(
-            skin_core::deform::Deformation::Twist,
+        let d = skin_fixtures::deform::Deformer::new(
+            skin_fixtures::deform::Deformation::Twist,
             0.1 * f as f32,
             &mesh,
         )
         .deform(&mesh);
-        skin_core::glb::write_glb(&d, &dir.join(format!("f.{f:04}.glb"))).unwrap();
+        skin_fixtures::glb::write_glb(&d, &dir.join(format!("f.{f:04}.glb"))).unwrap();
     }
     let scene = skin_core::scene::Scene {
         mm_per_unit: 20.0,
@@ -36,7 +36,7 @@ fn setup(dir: &Path, points: skin_prepass::PointsMode) -> (PathBuf, PathBuf) {
     };
     let res = skin_prepass::run(&mesh, &layout, &params, &|_| {});
     let cache = dir.join("c.skc");
-    skin_core::cache::write_atomic(
+    skin_core::atomic::write_atomic(
         &cache,
         &skin_prepass::cache_contents(&mesh, &layout, &res, &params)
             .encode()
@@ -154,7 +154,7 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
 
     // A mesh with another UV layout.
     let other = dir.path().join("other.glb");
-    skin_core::glb::write_glb(&shapes::uv_sphere(1.0, 40, 20), &other).unwrap();
+    skin_fixtures::glb::write_glb(&shapes::uv_sphere(1.0, 40, 20), &other).unwrap();
     let e = run_err(&["--cache", c, "--mesh", other.to_str().unwrap(), "-o", o]);
     assert!(
         e.contains("other.glb")
@@ -168,12 +168,12 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     let mut m = shapes::uv_sphere(1.0, 48, 24);
     m.positions[3].y = f32::NAN;
     let nan = dir.path().join("nan.glb");
-    skin_core::glb::write_glb(&m, &nan).unwrap();
+    skin_fixtures::glb::write_glb(&m, &nan).unwrap();
     let e = run_err(&["--cache", c, "--mesh", nan.to_str().unwrap(), "-o", o]);
     assert!(e.contains("nan.glb") && e.contains("vertex 3"), "{e}");
 
     let bytes = std::fs::read(&rest).unwrap();
-    let glb = skin_core::glb::edit_glb_json(&bytes, |d| {
+    let glb = skin_fixtures::glb::edit_glb_json(&bytes, |d| {
         d["meshes"][0]["primitives"][0]["attributes"]
             .as_object_mut()
             .unwrap()
@@ -280,7 +280,7 @@ fn lee_perry_smith_renders_clean_from_its_own_cache() {
     let params = skin_prepass::PrepassParams::from_scene(&sc);
     let res = skin_prepass::run(&mesh, &layout, &params, &|_| {});
     let cache = dir.path().join("head.skc");
-    skin_core::cache::write_atomic(
+    skin_core::atomic::write_atomic(
         &cache,
         &skin_prepass::cache_contents(&mesh, &layout, &res, &params)
             .encode()

@@ -4,11 +4,11 @@
 
 use glam::{Quat, Vec3};
 use skin_core::cache::{AlignedBuf, CacheView};
-use skin_core::deform::{Deformation, Deformer};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::{Light, LightKind, Scene};
-use skin_core::shapes;
 use skin_core::uv::UvLayout;
+use skin_fixtures::deform::{Deformation, Deformer};
+use skin_fixtures::shapes;
 use skin_frame::lighting::Lighting;
 use skin_frame::scatter::{IrradianceMode, PointScatter};
 use skin_frame::{FrameSettings, Renderer};

@@ -8,8 +8,8 @@
 
 use glam::Vec3;
 use skin_core::scene::Scene;
-use skin_core::shapes;
 use skin_core::uv::UvLayout;
+use skin_fixtures::shapes;
 use skin_prepass::sampler::FrontSampler;
 use skin_prepass::{
     cache_contents, rest_front, run, run_points, shading_points, PointsMode, PrepassParams,

@@ -175,7 +175,7 @@ fn run() -> Result<()> {
         (layout, result, contents)
     });
     let bytes = contents.encode().map_err(|e| e.in_file(&args.output))?;
-    skin_core::cache::write_atomic(&args.output, &bytes)?;
+    skin_core::atomic::write_atomic(&args.output, &bytes)?;
 
     let c = &result.counters;
     let quantised = params.quantised;
@@ -260,7 +260,7 @@ fn run() -> Result<()> {
             quantisation_kernel_change: qerr * params.attenuation.max_element(),
         };
         let json = serde_json::to_vec_pretty(&stats)?;
-        skin_core::cache::write_atomic(path, &json)?;
+        skin_core::atomic::write_atomic(path, &json)?;
     }
     Ok(())
 }

@@ -3,7 +3,7 @@
 
 use glam::Vec3;
 use skin_core::cache::Cache;
-use skin_core::shapes;
+use skin_fixtures::shapes;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -13,7 +13,7 @@ fn bin() -> Command {
 
 fn write_mesh(dir: &Path, name: &str, mesh: &skin_core::mesh::Mesh) -> PathBuf {
     let p = dir.join(name);
-    skin_core::glb::write_glb(mesh, &p).unwrap();
+    skin_fixtures::glb::write_glb(mesh, &p).unwrap();
     p
 }
 
@@ -131,7 +131,7 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     let no_uv = dir.path().join("nouv.glb");
     std::fs::write(
         &no_uv,
-        skin_core::glb::edit_glb_json(&bytes, |d| {
+        skin_fixtures::glb::edit_glb_json(&bytes, |d| {
             d["meshes"][0]["primitives"][0]["attributes"]
                 .as_object_mut()
                 .unwrap()

@@ -8,8 +8,8 @@
 
 use glam::Vec3;
 use skin_core::model::{kernel, kernel_mass_within, kernel_radius};
-use skin_core::shapes;
 use skin_core::uv::UvLayout;
+use skin_fixtures::shapes;
 use skin_prepass::sampler::FrontSampler;
 use skin_prepass::{
     rest_front, run_points, shading_points, PointsMode, PrepassParams, ShadingPoint,

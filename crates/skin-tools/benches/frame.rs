@@ -9,14 +9,14 @@
 //! shading points) against a reference traced on the squashed mesh at K = 1024 (back 256).
 
 use skin_core::cache::{AlignedBuf, CacheView};
-use skin_core::deform::{Deformation, Deformer};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
-use skin_frame::metrics::rel_rmse;
+use skin_fixtures::deform::{Deformation, Deformer};
 use skin_frame::scatter::IrradianceMode;
 use skin_frame::{FrameSettings, Renderer, Timings};
 use skin_prepass::PrepassParams;
+use skin_tools::metrics::rel_rmse;
 use std::path::Path;
 use std::time::Instant;
 

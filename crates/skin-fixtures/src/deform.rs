@@ -4,8 +4,8 @@
 //! cache stays valid. Normals are carried by the deformation's Jacobian (inverse transpose,
 //! by central differences), so authored normals keep their detail.
 
-use crate::mesh::Mesh;
 use glam::{Mat3, Quat, Vec3};
+use skin_core::mesh::Mesh;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Deformation {
@@ -168,8 +168,8 @@ mod tests {
             let d = Deformer::new(kind, 0.3, &m).deform(&m);
             assert_eq!(d.triangles, m.triangles);
             assert_eq!(
-                crate::uv::layout_fingerprint(&d),
-                crate::uv::layout_fingerprint(&m)
+                skin_core::uv::layout_fingerprint(&d),
+                skin_core::uv::layout_fingerprint(&m)
             );
             assert!(d.positions.iter().all(|p| p.is_finite()));
             // Normals still point out of the deformed surface.

@@ -23,16 +23,16 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use glam::Vec3;
 use skin_core::cache::{AlignedBuf, CacheView};
-use skin_core::deform::{Deformation, Deformer};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
-use skin_frame::metrics::{mean_abs_diff, p99_rel, rel_rmse};
+use skin_fixtures::deform::{Deformation, Deformer};
 use skin_frame::scatter::IrradianceMode;
 use skin_frame::shade::Image;
 use skin_frame::{FrameSettings, Renderer};
 use skin_prepass::sampler::FrontSampler;
 use skin_prepass::PrepassParams;
+use skin_tools::metrics::{mean_abs_diff, p99_rel, rel_rmse};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -237,7 +237,7 @@ fn run() -> Result<()> {
     };
     let mut cases = vec![Case {
         name: "demo-bust".into(),
-        rest: skin_core::shapes::bust(),
+        rest: skin_fixtures::shapes::bust(),
         scene: set_camera(Scene::from_toml(
             DEMO_SCENE,
             Path::new("fixtures/demo-scene.toml"),
@@ -382,7 +382,7 @@ fn run() -> Result<()> {
     }
     write_csv(&args.out.join("report.csv"), &rows)?;
     let md = markdown(&rows, &args);
-    skin_core::cache::write_atomic(&args.out.join("report.md"), md.as_bytes())?;
+    skin_core::atomic::write_atomic(&args.out.join("report.md"), md.as_bytes())?;
     plot(&args.out.join("report.png"), &rows)?;
     println!("{md}");
     for f in ["report.md", "report.csv", "report.png"] {
@@ -409,7 +409,7 @@ fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
             r.temporal.map(|t| format!("{t:.6}")).unwrap_or_default()
         );
     }
-    skin_core::cache::write_atomic(path, s.as_bytes())?;
+    skin_core::atomic::write_atomic(path, s.as_bytes())?;
     Ok(())
 }
 
@@ -664,6 +664,6 @@ fn plot(path: &Path, rows: &[Row]) -> Result<()> {
         image::RgbImage::from_raw(w, h, buf).ok_or_else(|| anyhow::anyhow!("plot buffer size"))?;
     let mut out = std::io::Cursor::new(Vec::new());
     img.write_to(&mut out, image::ImageFormat::Png)?;
-    skin_core::cache::write_atomic(path, &out.into_inner())?;
+    skin_core::atomic::write_atomic(path, &out.into_inner())?;
     Ok(())
 }

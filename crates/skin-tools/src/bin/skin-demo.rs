@@ -5,9 +5,9 @@
 //! paths of the images it wrote. Default OUT_DIR: `out/demo`.
 
 use anyhow::{Context, Result};
-use skin_core::deform::{Deformation, Deformer};
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
+use skin_fixtures::deform::{Deformation, Deformer};
 use skin_frame::{FrameSettings, Outputs, Renderer};
 use skin_prepass::PrepassParams;
 use std::path::{Path, PathBuf};
@@ -28,9 +28,9 @@ fn run() -> Result<()> {
     let scene = Scene::from_toml(SCENE, Path::new("fixtures/demo-scene.toml"))?;
 
     // The rest pose and its sequence, as glTF files a pipeline would hand over.
-    let rest = skin_core::shapes::bust();
+    let rest = skin_fixtures::shapes::bust();
     let rest_path = dir.join("bust_rest.glb");
-    skin_core::glb::write_glb(&rest, &rest_path)?;
+    skin_fixtures::glb::write_glb(&rest, &rest_path)?;
     let mut frames = Vec::new();
     for f in 1..=FRAMES {
         let t = f as f32 / FRAMES as f32;
@@ -42,7 +42,7 @@ fn run() -> Result<()> {
         )
         .deform(&turned);
         let p = dir.join(format!("bust.{f:04}.glb"));
-        skin_core::glb::write_glb(&squashed, &p)?;
+        skin_fixtures::glb::write_glb(&squashed, &p)?;
         frames.push(p);
     }
 
@@ -56,7 +56,7 @@ fn run() -> Result<()> {
     };
     let result = skin_prepass::run(&mesh, &layout, &params, &|_| {});
     let cache_path = dir.join("bust.skc");
-    skin_core::cache::write_atomic(
+    skin_core::atomic::write_atomic(
         &cache_path,
         &skin_prepass::cache_contents(&mesh, &layout, &result, &params).encode()?,
     )?;

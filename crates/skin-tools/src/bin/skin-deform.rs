@@ -7,8 +7,8 @@
 
 use anyhow::{bail, Result};
 use clap::Parser;
-use skin_core::deform::{Deformation, Deformer};
 use skin_core::scene::Scene;
+use skin_fixtures::deform::{Deformation, Deformer};
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
@@ -70,7 +70,7 @@ fn run() -> Result<()> {
         let m = args.magnitude * f as f32 / args.frames as f32;
         let frame = Deformer::new(args.kind, m, &rest).deform(&rest);
         let path = skin_frame::frame_path(&args.output, f);
-        skin_core::glb::write_glb(&frame, &path)?;
+        skin_fixtures::glb::write_glb(&frame, &path)?;
         println!(
             "wrote {} ({} magnitude {m:.4})",
             path.display(),

@@ -2,8 +2,8 @@
 //! analytic cases from these, and the fixture generator builds the demo from them, so every
 //! mesh the project ships or checks against is made by its own code.
 
-use crate::mesh::{Mesh, Primitive};
 use glam::{Vec2, Vec3};
+use skin_core::mesh::{Mesh, Primitive};
 use std::f32::consts::PI;
 
 /// A single skin primitive from raw arrays. Normals are computed (area-weighted, welded by
@@ -330,7 +330,7 @@ pub fn sphere_front_reference(rho: f64, s: f64, r_max: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::uv::UvLayout;
+    use skin_core::uv::UvLayout;
 
     #[test]
     fn shapes_are_valid_and_outward() {

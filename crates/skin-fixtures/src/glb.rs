@@ -1,11 +1,11 @@
 //! Writing a [`Mesh`] as a binary glTF 2.0 (`.glb`): one mesh, one primitive per skin/non-skin
 //! primitive of the input, POSITION, NORMAL, TEXCOORD_0 and u32 indices. The project writes its
 //! own fixtures, demo frames and deformation sequences with it; any glTF reader (and
-//! [`crate::mesh::load_gltf`]) reads them back.
+//! `skin_core::mesh::load_gltf`) reads them back.
 
-use crate::mesh::Mesh;
-use crate::SkinError;
 use serde_json::json;
+use skin_core::mesh::Mesh;
+use skin_core::SkinError;
 use std::path::Path;
 
 fn push_f32s(bin: &mut Vec<u8>, vals: impl Iterator<Item = f32>) {
@@ -139,14 +139,14 @@ pub fn edit_glb_json(bytes: &[u8], edit: impl FnOnce(&mut serde_json::Value)) ->
 
 /// Write the mesh as a .glb, atomically.
 pub fn write_glb(mesh: &Mesh, path: &Path) -> Result<(), SkinError> {
-    crate::cache::write_atomic(path, &encode_glb(mesh))
+    skin_core::atomic::write_atomic(path, &encode_glb(mesh))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::SkinSelection;
     use crate::shapes;
+    use skin_core::scene::SkinSelection;
 
     #[test]
     fn written_glb_reads_back_identically() {
@@ -154,7 +154,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("s.glb");
         write_glb(&m, &p).unwrap();
-        let (back, _) = crate::mesh::load_gltf(&p, &SkinSelection::default()).unwrap();
+        let (back, _) = skin_core::mesh::load_gltf(&p, &SkinSelection::default()).unwrap();
         assert_eq!(back.positions, m.positions);
         assert_eq!(back.uvs, m.uvs);
         assert_eq!(back.triangles, m.triangles);
