@@ -255,10 +255,10 @@ mod reader {
 use skin_core::cache::AlignedBuf;
 use skin_core::uv::UvLayout;
 use skin_fixtures::shapes;
-use skin_prepass::{cache_contents, run, PointsMode, PrepassParams};
+use skin_prepass::{cache_contents, run, PointsKind, PrepassParams};
 use std::path::Path;
 
-fn make_cache(quantised: bool, points: PointsMode) -> (Vec<u8>, skin_core::mesh::Mesh) {
+fn make_cache(quantised: bool, points: PointsKind) -> (Vec<u8>, skin_core::mesh::Mesh) {
     let mesh = shapes::uv_sphere(1.0, 32, 16);
     let layout = UvLayout::analyse(&mesh, 256);
     let mut p = PrepassParams::from_scene(&skin_core::scene::Scene::default());
@@ -282,9 +282,9 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 #[test]
 fn independent_reader_agrees_with_the_crate() {
     for (quantised, points) in [
-        (true, PointsMode::Vertices),
-        (false, PointsMode::Vertices),
-        (true, PointsMode::Texels(32)),
+        (true, PointsKind::Vertices),
+        (false, PointsKind::Vertices),
+        (true, PointsKind::Texels(32)),
     ] {
         let (bytes, mesh) = make_cache(quantised, points);
         let ours = reader::parse(&bytes).expect("the independent reader refused a good cache");
@@ -378,20 +378,40 @@ fn independent_reader_agrees_with_the_crate() {
     }
 }
 
+/// The checks the document lists, made by the independent reader itself: a flipped byte inside
+/// a section (its CRC), in the header (the header CRC) or a truncated file is refused, and the
+/// crate refuses the same bytes.
 #[test]
 fn independent_reader_checks_what_the_document_says() {
     assert_eq!(reader::crc32(b"123456789"), 0xCBF4_3926);
-    let (bytes, _) = make_cache(true, PointsMode::Vertices);
-    let mut bad = bytes.clone();
-    let last = bad.len() - 40;
-    bad[last] ^= 1;
-    let flip_in_padding = reader::parse(&bad).is_ok();
-    // Both readers agree on whether the flipped byte mattered.
-    assert_eq!(
-        flip_in_padding,
-        AlignedBuf::new(&bad).view(Path::new("x")).is_ok()
-    );
+    let (bytes, _) = make_cache(true, PointsKind::Vertices);
+    // Find the FRNT section through the table, as the document lays it out.
+    let n = reader::u32_at(&bytes, 44) as usize;
+    let frnt = (0..n)
+        .map(|i| 144 + 32 * i)
+        .find(|&e| &bytes[e..e + 4] == b"FRNT")
+        .expect("no FRNT entry in the section table");
+    let offset = reader::u64_at(&bytes, frnt + 8) as usize;
+    let length = reader::u64_at(&bytes, frnt + 16) as usize;
+    assert!(length > 16);
+    for at in [offset, offset + length / 2, offset + length - 1] {
+        let mut bad = bytes.clone();
+        bad[at] ^= 0x04;
+        let e = reader::parse(&bad).err();
+        assert!(
+            e.as_deref().is_some_and(|e| e.contains("FRNT crc")),
+            "flip at {at}: {e:?}"
+        );
+        assert!(AlignedBuf::new(&bad).view(Path::new("x")).is_err());
+    }
     let mut bad_header = bytes.clone();
     bad_header[96] ^= 1;
-    assert!(reader::parse(&bad_header).is_err());
+    assert_eq!(
+        reader::parse(&bad_header).err().as_deref(),
+        Some("header crc")
+    );
+    assert!(AlignedBuf::new(&bad_header).view(Path::new("x")).is_err());
+    let truncated = &bytes[..offset + length / 2];
+    assert!(reader::parse(truncated).is_err());
+    assert!(AlignedBuf::new(truncated).view(Path::new("x")).is_err());
 }

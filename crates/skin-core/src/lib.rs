@@ -1,11 +1,13 @@
 //! `skin-core`: the practical skin shader (Dudley-Ryder, "Implementing a Practical Renderman Skin
 //! Shader") as plain Rust, shared by the pre-pass and the frame pass.
 //!
+//! - [`kernel`]: the front-scatter kernel R with its radius sampler and density, in one type.
 //! - [`model`]: the shading maths (reflection, front and back scatter, composition), pure functions.
 //! - [`scene`]: the TOML scene file (material, lights, camera).
 //! - [`mesh`]: the triangle mesh and its glTF loading.
 //! - [`uv`]: the UV layout: charts, overlaps, fingerprint.
 //! - [`cache`]: the `.skc` UV sample cache, byte for byte as `cache-format.md` specifies.
+//! - [`frames`]: frame lists and `####` frame-number patterns.
 //! - [`atomic`]: atomic file replacement, for every file the tools write.
 //!
 //! No ray tracing and no rasterising happen here: those belong to the two binaries' crates.
@@ -14,6 +16,8 @@
 pub mod atomic;
 pub mod cache;
 mod error;
+pub mod frames;
+pub mod kernel;
 pub mod mesh;
 pub mod model;
 pub mod scene;

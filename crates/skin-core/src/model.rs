@@ -4,15 +4,14 @@
 //! frame pass both call these, so a number computed at rest and one computed on a deformed frame
 //! come from the same formula.
 //!
+//! The kernel `R` itself, with its sampling density, is [`crate::kernel::KernelProfile`].
+//!
 //! Colours are `Vec3` (linear RGB). Distances are in scene units; attenuation `s` is per scene
 //! unit (see [`crate::scene::Material::attenuation_per_unit`]).
 
+use crate::kernel::KernelProfile;
 use glam::Vec3;
 use std::f32::consts::PI;
-
-/// `y = s * r_max` at which the front-scatter kernel `R` holds 99.9% of its mass:
-/// the root of `exp(-y) (1 + y) = 0.001`.
-pub const KERNEL_Y_MAX: f32 = 9.233_5;
 
 /// Unpolarised Fresnel reflectance of a smooth dielectric boundary, from a medium of index 1
 /// (air) into one of index `ior` (skin, 1.4 by default), for light arriving at `cos_i` to the
@@ -48,31 +47,6 @@ pub fn lambert(n: Vec3, l: Vec3) -> f32 {
     n.dot(l).max(0.0)
 }
 
-/// The front-scatter kernel of paper 2.2.0, normalised so that it integrates to one over a plane:
-/// `R(r) = s^2 / (2 pi) exp(-s r)`, per channel. The paper's plain sum `sum I exp(-s d)` grows with
-/// the number of samples; this kernel makes the estimate converge instead (a uniformly lit flat
-/// surface gives front = E).
-pub fn kernel(r: f32, s: Vec3) -> Vec3 {
-    let k = s * s * (1.0 / (2.0 * PI));
-    k * Vec3::new((-s.x * r).exp(), (-s.y * r).exp(), (-s.z * r).exp())
-}
-
-/// Radius that holds 99.9% of the kernel's mass for the slowest-decaying channel.
-pub fn kernel_radius(s: Vec3) -> f32 {
-    KERNEL_Y_MAX / s.min_element()
-}
-
-/// Fraction of the planar kernel's mass inside radius `r` for one channel:
-/// `1 - exp(-s r) (1 + s r)`. Computed in f64 so the 1e-7 scale of a tiny disk is not lost.
-pub fn kernel_mass_within(r: f32, s: f32) -> f64 {
-    let y = (s as f64) * (r as f64);
-    if y <= 1e-4 {
-        // Series: y^2/2 - y^3/3 + ..., avoids the cancellation in 1 - e^-y (1+y).
-        return y * y * (0.5 - y / 3.0);
-    }
-    1.0 - (-y).exp() * (1.0 + y)
-}
-
 /// Concave attenuation of paper 2.2.2, clamped: `Ca = clamp(1 - (1 - N.Nx)(1 - N.L)/2, 0, 1)` with
 /// `L = normalize(P - x)` pointing from the sample towards the shaded point. Unclamped it reaches
 /// -1 where two surfaces face each other across air (a fold, the inside of a nostril).
@@ -92,14 +66,14 @@ pub fn front_scatter_sample(
     x: Vec3,
     nx: Vec3,
     e_x: Vec3,
-    s: Vec3,
+    kernel: &KernelProfile,
     weight: f32,
 ) -> Vec3 {
     if n.dot(nx) <= 0.0 {
         return Vec3::ZERO;
     }
     let d = p.distance(x);
-    e_x * kernel(d, s) * (concave_attenuation(p, n, x, nx) * weight)
+    e_x * kernel.eval(d) * (concave_attenuation(p, n, x, nx) * weight)
 }
 
 /// One back-scatter ray's contribution (paper 3.2): `E(x_w) exp(-s |P - x_w|)`, per channel.
@@ -107,60 +81,6 @@ pub fn front_scatter_sample(
 pub fn back_scatter_sample(p: Vec3, x: Vec3, e_x: Vec3, s: Vec3) -> Vec3 {
     let d = p.distance(x);
     e_x * Vec3::new((-s.x * d).exp(), (-s.y * d).exp(), (-s.z * d).exp())
-}
-
-/// Sample a radius from the kernel's radial density truncated at `r_max`, for one channel's `s`.
-///
-/// The radial density of `R` over a plane is `s^2 r exp(-s r)`, a Gamma(2, 1/s) law: the same law as
-/// `r = -(ln u1 + ln u2)/s`. Truncation at `r_max` is done by inverting the truncated CDF
-/// `F(y) = 1 - e^-y (1 + y)` (y = s r) with a bracketed Newton iteration, which keeps the
-/// stratification of a low-discrepancy `u` (rejecting `r > r_max` would break it).
-pub fn sample_kernel_radius(u: f32, s: f32, r_max: f32) -> f32 {
-    let y_max = (s as f64) * (r_max as f64);
-    let target = (u.clamp(0.0, 1.0) as f64) * kernel_mass_within(r_max, s);
-    let f = |y: f64| -> f64 {
-        if y <= 1e-4 {
-            y * y * (0.5 - y / 3.0)
-        } else {
-            1.0 - (-y).exp() * (1.0 + y)
-        }
-    };
-    let (mut lo, mut hi) = (0.0_f64, y_max);
-    // Initial guess: y^2/2 ~ F near zero.
-    let mut y = (2.0 * target).sqrt().clamp(0.0, y_max);
-    for _ in 0..40 {
-        let g = f(y) - target;
-        if g > 0.0 {
-            hi = y;
-        } else {
-            lo = y;
-        }
-        let dg = y * (-y).exp();
-        let mut next = if dg > 1e-300 {
-            y - g / dg
-        } else {
-            0.5 * (lo + hi)
-        };
-        if !(next > lo && next < hi) {
-            next = 0.5 * (lo + hi);
-        }
-        if (next - y).abs() <= 1e-9 * y.max(1e-30) {
-            y = next;
-            break;
-        }
-        y = next;
-    }
-    ((y / s as f64) as f32).min(r_max)
-}
-
-/// Density, in area measure on the sampling disk, of [`sample_kernel_radius`] combined with a
-/// uniform angle: `R(r) / F(s r_max)` inside the disk, 0 outside.
-pub fn kernel_disk_pdf(r: f32, s: f32, r_max: f32) -> f32 {
-    if r > r_max {
-        return 0.0;
-    }
-    let mass = kernel_mass_within(r_max, s) as f32;
-    s * s / (2.0 * PI) * (-s * r).exp() / mass
 }
 
 /// Illumination arriving at a point (the paper's "ambient and diffuse functions"):
@@ -187,8 +107,8 @@ impl Composition {
     }
 
     pub fn color(&self, front_tint: Vec3, back_tint: Vec3, front_mix: f32) -> Vec3 {
-        let s = Self::scatter(self.front, self.back, front_tint, back_tint);
-        self.diffuse.lerp(self.albedo * s, front_mix) + self.specular * (1.0 + self.fresnel)
+        let scatter = Self::scatter(self.front, self.back, front_tint, back_tint);
+        self.diffuse.lerp(self.albedo * scatter, front_mix) + self.specular * (1.0 + self.fresnel)
     }
 }
 
@@ -229,45 +149,6 @@ mod tests {
         assert_eq!(fresnel_dielectric(-0.5, n), 1.0);
     }
 
-    /// Integrate R over the plane numerically (2 pi r R(r) dr, Simpson on a fine grid out to where
-    /// exp(-s r) underflows f64 use): must be one per channel within 1e-4.
-    #[test]
-    fn kernel_integrates_to_one_over_a_plane() {
-        let s = Vec3::new(0.27, 0.73, 1.46) * 18.0;
-        for c in 0..3 {
-            let sc = s[c] as f64;
-            let r_end = 60.0 / sc;
-            let n = 200_000;
-            let h = r_end / n as f64;
-            let mut sum = 0.0;
-            for i in 0..=n {
-                let r = i as f64 * h;
-                let k = sc * sc / (2.0 * std::f64::consts::PI)
-                    * (-sc * r).exp()
-                    * 2.0
-                    * std::f64::consts::PI
-                    * r;
-                let w = if i == 0 || i == n {
-                    1.0
-                } else if i % 2 == 1 {
-                    4.0
-                } else {
-                    2.0
-                };
-                sum += w * k;
-            }
-            let integral = sum * h / 3.0;
-            assert!((integral - 1.0).abs() < 1e-4, "channel {c}: {integral}");
-            // And the f32 kernel function agrees with the f64 expression it is checked against.
-            let r = 0.3 / s[c];
-            let want = sc * sc / (2.0 * std::f64::consts::PI) * (-sc * r as f64).exp();
-            assert!(((kernel(r, s)[c] as f64 - want) / want).abs() < 1e-5);
-        }
-        // r_max holds 99.9% of the mass of the slowest channel.
-        let r_max = kernel_radius(s);
-        assert!((kernel_mass_within(r_max, s.x) - 0.999).abs() < 1e-5);
-    }
-
     #[test]
     fn concave_attenuation_is_clamped_and_one_on_flat() {
         let p = Vec3::ZERO;
@@ -285,59 +166,6 @@ mod tests {
         assert!((0.0..=1.0).contains(&got));
         // Coincident points stay finite.
         assert!(concave_attenuation(p, n, p, n).is_finite());
-    }
-
-    /// Histogram of 200k radii (stratified u) against the truncated radial density
-    /// s^2 r e^{-s r} / F(y_max): each of 40 bins within 1% of its expected mass plus 3 sigma of a
-    /// binomial count (the u are stratified, so the real error is far smaller).
-    #[test]
-    fn radius_sampler_matches_radial_density() {
-        for s in [0.5_f32, 4.0, 50.0] {
-            let r_max = KERNEL_Y_MAX / 0.5;
-            let n = 200_000;
-            let bins = 40;
-            let mut hist = vec![0u32; bins];
-            for i in 0..n {
-                let u = (i as f32 + 0.5) / n as f32;
-                let r = sample_kernel_radius(u, s, r_max);
-                assert!(r.is_finite() && (0.0..=r_max).contains(&r));
-                // Bins over where the mass is: [0, min(r_max, 12/s)].
-                let r_hi = r_max.min(12.0 / s);
-                let b = ((r / r_hi) * bins as f32) as usize;
-                if b < bins {
-                    hist[b] += 1;
-                }
-            }
-            let r_hi = r_max.min(12.0 / s);
-            let total = kernel_mass_within(r_max, s);
-            for (b, &count) in hist.iter().enumerate() {
-                let a = r_hi * b as f32 / bins as f32;
-                let c = r_hi * (b + 1) as f32 / bins as f32;
-                let p = (kernel_mass_within(c, s) - kernel_mass_within(a, s)) / total;
-                let expect = p * n as f64;
-                let sigma = (expect * (1.0 - p)).sqrt();
-                let err = (count as f64 - expect).abs();
-                assert!(
-                    err <= 0.01 * expect + 3.0 * sigma + 1.0,
-                    "s {s} bin {b}: {count} vs {expect}"
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn disk_pdf_integrates_to_one() {
-        let s = 3.0;
-        let r_max = 2.0;
-        let n = 100_000;
-        let h = r_max / n as f32;
-        let mut sum = 0.0_f64;
-        for i in 0..n {
-            let r = (i as f32 + 0.5) * h;
-            sum += (kernel_disk_pdf(r, s, r_max) * 2.0 * PI * r * h) as f64;
-        }
-        assert!((sum - 1.0).abs() < 1e-4, "{sum}");
-        assert_eq!(kernel_disk_pdf(2.1, s, r_max), 0.0);
     }
 
     #[test]
@@ -377,8 +205,8 @@ mod tests {
             fresnel: 0.5,
         };
         let got = c.color(Vec3::ONE, Vec3::ONE, 0.8);
-        let s = Vec3::splat(1.2);
-        let want = Vec3::splat(0.5) * 0.2 + c.albedo * s * 0.8 + Vec3::splat(0.15);
+        let scatter = Vec3::splat(1.2);
+        let want = Vec3::splat(0.5) * 0.2 + c.albedo * scatter * 0.8 + Vec3::splat(0.15);
         assert!((got - want).abs().max_element() < 1e-6);
     }
 }

@@ -6,7 +6,9 @@
 //!   the analytic references that go with them.
 //! - [`deform`]: topology-preserving deformations (twist, bend, squash, bulge, rigid).
 //! - [`glb`]: writing a mesh as binary glTF, and editing a .glb's JSON.
+//! - [`shared`]: the shared fixtures beside the repository, or why a test skips without them.
 
 pub mod deform;
 pub mod glb;
 pub mod shapes;
+pub mod shared;

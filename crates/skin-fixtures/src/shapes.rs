@@ -39,7 +39,7 @@ pub fn mesh_from_parts(
     m
 }
 
-/// An `n x n` grid of quads spanning [-half, half]^2 on z = 0, normal +Z, uv over [0,1]^2.
+/// An `n x n` grid of quads spanning `[-half, half]^2` on z = 0, normal +Z, uv over `[0,1]^2`.
 pub fn plane(half: f32, n: u32) -> Mesh {
     let n = n.max(1) as usize;
     let mut pos = Vec::new();
@@ -113,6 +113,37 @@ pub fn uv_sphere(radius: f32, segments: u32, rings: u32) -> Mesh {
             } else {
                 tris.push([i, ring(r, s + 1), ring(r, s)]);
             }
+        }
+    }
+    mesh_from_parts(pos, uvs, Some(nrm), tris)
+}
+
+/// An open cylinder of radius `radius` around the y axis, from y = 0 to y = `length`:
+/// `segments` around, `rings` along, a seam at u = 0 = 1 (duplicated vertices), uv = (angle /
+/// 2 pi, y / length), exact outward normals. Curved across, straight along: the tangent chords of
+/// the MIS sampler's B1/B2 axes meet it, which a plane never gives them.
+pub fn cylinder(radius: f32, length: f32, segments: u32, rings: u32) -> Mesh {
+    let (seg, rings) = (segments.max(3) as usize, rings.max(1) as usize);
+    let mut pos = Vec::new();
+    let mut uvs = Vec::new();
+    let mut nrm = Vec::new();
+    for r in 0..=rings {
+        let v = r as f32 / rings as f32;
+        for s in 0..=seg {
+            let u = s as f32 / seg as f32;
+            let phi = 2.0 * PI * u;
+            let n = Vec3::new(phi.cos(), 0.0, -phi.sin());
+            pos.push(n * radius + Vec3::Y * (v * length));
+            nrm.push(n);
+            uvs.push(Vec2::new(u, v));
+        }
+    }
+    let idx = |r: usize, s: usize| (r * (seg + 1) + s) as u32;
+    let mut tris = Vec::new();
+    for r in 0..rings {
+        for s in 0..seg {
+            tris.push([idx(r, s), idx(r, s + 1), idx(r + 1, s + 1)]);
+            tris.push([idx(r, s), idx(r + 1, s + 1), idx(r + 1, s)]);
         }
     }
     mesh_from_parts(pos, uvs, Some(nrm), tris)
@@ -334,7 +365,12 @@ mod tests {
 
     #[test]
     fn shapes_are_valid_and_outward() {
-        for m in [plane(1.0, 4), uv_sphere(1.0, 16, 8), slab(1.0, 0.2, 4)] {
+        for m in [
+            plane(1.0, 4),
+            uv_sphere(1.0, 16, 8),
+            slab(1.0, 0.2, 4),
+            cylinder(1.0, 2.0, 16, 4),
+        ] {
             m.validate().unwrap();
             // Winding agrees with the normals (outward).
             for t in 0..m.triangles.len() {

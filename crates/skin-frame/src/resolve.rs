@@ -506,16 +506,42 @@ mod tests {
         assert_eq!(idx.lookup(DVec2::splat(0.5), 99).1, Lookup::Unresolved);
     }
 
+    /// The rule the module states for a uv that several triangles contain: the larger smallest
+    /// barycentric wins, ties go to the lower triangle index. At a grid vertex every incident
+    /// triangle has smallest barycentric 0, so the lowest incident index must win; on an edge
+    /// shared by two triangles, the lower of the two; a hair inside one of them, that one.
     #[test]
-    fn shared_edges_and_vertices_resolve_deterministically() {
+    fn shared_edges_and_vertices_follow_the_tie_break_rule() {
         let m = shapes::plane(1.0, 4);
         let (idx, l) = index_for(&m);
-        // A grid vertex is shared by up to six triangles.
-        let (a, _) = idx.lookup(DVec2::new(0.5, 0.5), l.tri_chart[0]);
-        let (b, _) = idx.lookup(DVec2::new(0.5, 0.5), l.tri_chart[0]);
-        assert_eq!(a, b);
-        let [p0, p1, p2] = m.triangle_positions(a.tri as usize);
-        let x = p0 * a.bary().x + p1 * a.bary().y + p2 * a.bary().z;
-        assert!(x.distance(Vec3::ZERO) < 1e-6);
+        let chart = l.tri_chart[0];
+        // A grid vertex (uv 0.5, 0.5 is vertex (2, 2) of the 5 x 5 grid): up to six triangles.
+        let v = 2 * 5 + 2;
+        let lowest = (0..m.triangles.len())
+            .find(|&t| m.triangles[t].contains(&v))
+            .unwrap() as u32;
+        let (r, how) = idx.lookup(DVec2::new(0.5, 0.5), chart);
+        assert_eq!(how, Lookup::Inside);
+        assert_eq!(r.tri, lowest, "vertex: not the lowest incident triangle");
+        let [p0, p1, p2] = m.triangle_positions(r.tri as usize);
+        let b = r.bary();
+        assert!((p0 * b.x + p1 * b.y + p2 * b.z).distance(Vec3::ZERO) < 1e-6);
+        // The diagonal edge of the first quad, between triangles 0 and 1: its midpoint.
+        let uv = |t: usize, k: usize| m.uvs[m.triangles[t][k] as usize];
+        let (a, c) = (uv(0, 0), uv(0, 2));
+        assert!(
+            m.triangles[1].contains(&m.triangles[0][0])
+                && m.triangles[1].contains(&m.triangles[0][2])
+        );
+        let mid = ((a + c) * 0.5).as_dvec2();
+        assert_eq!(idx.lookup(mid, chart).0.tri, 0, "edge: not the lower index");
+        // Just inside triangle 1 (towards its third corner): triangle 1 has the larger smallest
+        // barycentric and wins although 0 is the lower index.
+        let inward = (uv(1, 2).as_dvec2() - mid) * 1e-3;
+        assert_eq!(
+            idx.lookup(mid + inward, chart).0.tri,
+            1,
+            "interior: not the containing triangle"
+        );
     }
 }

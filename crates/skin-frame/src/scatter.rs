@@ -17,6 +17,7 @@ use crate::texture::Texture;
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
 use skin_core::cache::CacheView;
+use skin_core::kernel::KernelProfile;
 use skin_core::mesh::Mesh;
 use skin_core::model::{back_scatter_sample, front_scatter_sample};
 
@@ -123,6 +124,7 @@ pub fn scatter_points(
     let k = cache.header.front_probes;
     let m = cache.header.back_rays;
     let s = params.s;
+    let kernel = KernelProfile::new(s);
     cache
         .points
         .par_iter()
@@ -156,7 +158,8 @@ pub fn scatter_points(
                     }
                     let pdf_uv = cache.front_pdf(j);
                     let w = surf.area_per_uv[r.tri as usize] / pdf_uv;
-                    front += front_scatter_sample(p, n, x, nx, surf.irradiance(r, x, nx), s, w);
+                    front +=
+                        front_scatter_sample(p, n, x, nx, surf.irradiance(r, x, nx), &kernel, w);
                 }
                 front /= k as f32;
             }

@@ -80,7 +80,7 @@ pub enum ScatterSource<'a> {
     /// Texel points: the cache's point list (sorted by texel, then chart) and S per point.
     Texel {
         cache: &'a CacheView<'a>,
-        s: Vec<Vec3>,
+        scatter: Vec<Vec3>,
         res: u32,
     },
     /// The scene switched both scatter terms off.
@@ -91,11 +91,15 @@ impl ScatterSource<'_> {
     fn at(&self, mesh: &Mesh, tri: usize, b: Vec3, uv: Vec2, chart: u32) -> Option<Vec3> {
         match self {
             ScatterSource::None => None,
-            ScatterSource::Vertex(s) => {
+            ScatterSource::Vertex(sv) => {
                 let [i, j, k] = mesh.triangles[tri];
-                Some(s[i as usize] * b.x + s[j as usize] * b.y + s[k as usize] * b.z)
+                Some(sv[i as usize] * b.x + sv[j as usize] * b.y + sv[k as usize] * b.z)
             }
-            ScatterSource::Texel { cache, s, res } => {
+            ScatterSource::Texel {
+                cache,
+                scatter,
+                res,
+            } => {
                 let n = *res as f32;
                 let x = uv.x * n - 0.5;
                 let y = uv.y * n - 0.5;
@@ -115,7 +119,7 @@ impl ScatterSource<'_> {
                     }
                     let texel = (iy as u32) * res + ix as u32;
                     if let Some(p) = find_texel_point(cache, *res, texel, chart) {
-                        acc += s[p] * w;
+                        acc += scatter[p] * w;
                         wsum += w;
                     }
                 }
@@ -153,13 +157,13 @@ pub fn vertex_scatter(
     front_tint: Vec3,
     back_tint: Vec3,
 ) -> Vec<Vec3> {
-    let mut s = vec![Vec3::ZERO; mesh.positions.len()];
+    let mut sv = vec![Vec3::ZERO; mesh.positions.len()];
     for (rec, ps) in cache.points.iter().zip(points) {
-        if let Some(v) = s.get_mut(rec.vertex as usize) {
+        if let Some(v) = sv.get_mut(rec.vertex as usize) {
             *v = skin_core::model::Composition::scatter(ps.front, ps.back, front_tint, back_tint);
         }
     }
-    s
+    sv
 }
 
 /// Render the frame. `tri_chart` is the cache's triangle-to-chart table.
@@ -220,7 +224,7 @@ pub fn render(
                 (Vec3::ZERO, 0.0)
             };
             let skin = mesh.is_skin_triangle(t);
-            let s = if skin {
+            let scatter_here = if skin {
                 scatter.at(
                     mesh,
                     t,
@@ -231,8 +235,8 @@ pub fn render(
             } else {
                 None
             };
-            let c = match s {
-                Some(s) => d.lerp(albedo * s, m.front_mix) + is * (1.0 + fr),
+            let c = match scatter_here {
+                Some(sc) => d.lerp(albedo * sc, m.front_mix) + is * (1.0 + fr),
                 None => d + is * (1.0 + fr),
             };
             *out = if c.is_finite() { c } else { Vec3::ZERO };

@@ -10,7 +10,7 @@ fn frame() -> Command {
 }
 
 /// A rest mesh, a deformed frame of it, and a cache made with the library pre-pass.
-fn setup(dir: &Path, points: skin_prepass::PointsMode) -> (PathBuf, PathBuf) {
+fn setup(dir: &Path, points: skin_core::cache::PointsKind) -> (PathBuf, PathBuf) {
     let mesh = shapes::uv_sphere(1.0, 48, 24);
     let rest = dir.join("rest.glb");
     skin_fixtures::glb::write_glb(&mesh, &rest).unwrap();
@@ -72,7 +72,7 @@ fn run_err(args: &[&str]) -> String {
 #[test]
 fn a_sequence_maps_the_cache_once_and_resolves_once() {
     let dir = tempfile::tempdir().unwrap();
-    let (_, cache) = setup(dir.path(), skin_prepass::PointsMode::Vertices);
+    let (_, cache) = setup(dir.path(), skin_core::cache::PointsKind::Vertices);
     let d = dir.path().to_str().unwrap();
     let out = run_ok(&[
         "--cache",
@@ -121,7 +121,7 @@ fn a_sequence_maps_the_cache_once_and_resolves_once() {
 #[test]
 fn texel_points_give_a_scatter_map() {
     let dir = tempfile::tempdir().unwrap();
-    let (rest, cache) = setup(dir.path(), skin_prepass::PointsMode::Texels(64));
+    let (rest, cache) = setup(dir.path(), skin_core::cache::PointsKind::Texels(64));
     let map = dir.path().join("map.exr");
     let img = dir.path().join("img.exr");
     run_ok(&[
@@ -147,7 +147,7 @@ fn texel_points_give_a_scatter_map() {
 #[test]
 fn bad_input_is_a_clear_error_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let (rest, cache) = setup(dir.path(), skin_prepass::PointsMode::Vertices);
+    let (rest, cache) = setup(dir.path(), skin_core::cache::PointsKind::Vertices);
     let out = dir.path().join("out.png");
     let o = out.to_str().unwrap();
     let c = cache.to_str().unwrap();
@@ -249,24 +249,12 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     assert!(stray.is_empty(), "{stray:?}");
 }
 
-fn shared_head() -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/fixtures/LeePerrySmith/LeePerrySmith.glb");
-    if p.exists() {
-        Some(p)
-    } else {
-        println!(
-            "SKIPPED: {} is absent (a fresh clone has no ../shared); nothing checked",
-            p.display()
-        );
-        None
-    }
-}
-
 /// LeePerrySmith at 512 x 512 from its own rest mesh: every sample resolves, no pixel is NaN.
 #[test]
 fn lee_perry_smith_renders_clean_from_its_own_cache() {
-    let Some(head) = shared_head() else { return };
+    let Some(head) = skin_fixtures::shared::fixture("LeePerrySmith/LeePerrySmith.glb") else {
+        return;
+    };
     let dir = tempfile::tempdir().unwrap();
     let scene = dir.path().join("head.toml");
     std::fs::write(

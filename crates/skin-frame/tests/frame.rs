@@ -223,10 +223,10 @@ fn flat_plane_front_equals_e() {
     let (_, buf) = prepass(&mesh, &params(&scene, k, 0, true));
     let pts = evaluate(view(&buf), &scene, &mesh, IrradianceMode::Vertex);
     let s = scene.attenuation_per_unit();
-    let r_max = skin_core::model::kernel_radius(s);
+    let r_max = skin_core::kernel::kernel_radius(s);
     let e = 0.1 + 1.0;
     let want = Vec3::from_array(std::array::from_fn(|c| {
-        e * skin_core::model::kernel_mass_within(r_max, s[c]) as f32
+        e * skin_core::kernel::kernel_mass_within(r_max, s[c]) as f32
     }));
     let inner: Vec<&PointScatter> = pts
         .iter()
@@ -285,11 +285,11 @@ fn shadow_edge_profile_matches_half_plane_quadrature() {
     }];
     let k = 1024;
     let s = scene.attenuation_per_unit();
-    let r_max = skin_core::model::kernel_radius(s);
+    let r_max = skin_core::kernel::kernel_radius(s);
     // Shading points: the plane's vertices in a strip across the edge, away from the plane's border.
     let layout = UvLayout::analyse(&mesh, 256);
     let pts: Vec<_> =
-        skin_prepass::shading_points(&mesh, &layout, skin_prepass::PointsMode::Vertices)
+        skin_prepass::shading_points(&mesh, &layout, skin_core::cache::PointsKind::Vertices)
             .into_iter()
             .filter(|p| p.p.z == 0.0 && p.p.y.abs() <= 1.0 && p.p.x.abs() <= 1.5)
             .collect();
@@ -393,4 +393,64 @@ fn slab_back_scatter_is_e_times_e2() {
             mean[c]
         );
     }
+}
+
+/// The cache's weights follow the frame's own area: a plane stretched non-uniformly
+/// (x' = 1.5 x + 0.1 x^2, y' = 1.3 y: dA'/dA from 1.3 to 2.2 across the kernel) still gives
+/// front = E times the kernel's mass, from the rest cache as from a pre-pass traced on the
+/// stretched plane. Without the dA'/dUV factor it would be about half. Every direction is
+/// stretched (factor >= 1), so the rest samples cover the frame's whole domain. Tolerance: three
+/// standard errors of the mean over the points at K = 256, for a per-probe relative deviation up
+/// to 1.5 (the stretched density no longer matches the kernel exactly).
+#[test]
+fn non_uniform_stretch_is_weighted_by_the_frames_area() {
+    let rest = shapes::plane(4.0, 64);
+    let mut scene = Scene {
+        mm_per_unit: 1.0,
+        ambient: [1.0, 1.0, 1.0],
+        ..Scene::default()
+    };
+    scene.material.attenuation = Some([4.0, 6.0, 8.0]);
+    scene.material.kd = 0.0;
+    scene.material.back = false;
+    scene.lights = vec![Light {
+        intensity: 0.0,
+        shadows: false,
+        ..Light::default()
+    }];
+    let mut stretched = rest.clone();
+    for p in &mut stretched.positions {
+        *p = Vec3::new(1.5 * p.x + 0.1 * p.x * p.x, 1.3 * p.y, 0.0);
+    }
+    stretched.compute_tangents();
+    let k = 256;
+    let (_, rest_buf) = prepass(&rest, &params(&scene, k, 0, true));
+    let (_, traced_buf) = prepass(&stretched, &params(&scene, k, 0, true));
+    let cached = evaluate(view(&rest_buf), &scene, &stretched, IrradianceMode::Vertex);
+    let traced = evaluate(
+        view(&traced_buf),
+        &scene,
+        &stretched,
+        IrradianceMode::Vertex,
+    );
+    let s = scene.attenuation_per_unit();
+    let r_max = skin_core::kernel::kernel_radius(s);
+    let want = Vec3::from_array(std::array::from_fn(|c| {
+        skin_core::kernel::kernel_mass_within(r_max, s[c]) as f32
+    }));
+    let mean_inner = |pts: &[PointScatter]| {
+        let inner: Vec<&PointScatter> = pts
+            .iter()
+            .filter(|p| p.p.x.abs() < 0.5 && p.p.y.abs() < 0.5)
+            .collect();
+        let n = inner.len();
+        (inner.iter().map(|p| p.front).sum::<Vec3>() / n as f32, n)
+    };
+    let (mc, nc) = mean_inner(&cached);
+    let (mt, nt) = mean_inner(&traced);
+    println!("stretch: cached {mc} over {nc} points, traced {mt} over {nt}, want {want}");
+    assert!(nc >= 16 && nt >= 16);
+    let tol = |n: usize| 3.0 * 1.5 / ((k as usize * n) as f32).sqrt();
+    assert!(rel_close(mc, want, tol(nc), 0.0), "cached {mc} vs {want}");
+    assert!(rel_close(mt, want, tol(nt), 0.0), "traced {mt} vs {want}");
 }

@@ -11,7 +11,7 @@ use skin_frame::resolve::Resolution;
 use skin_frame::scatter::{IrradianceMode, PointScatter};
 use skin_frame::{FrameSettings, Renderer};
 use skin_prepass::sampler::Counters;
-use skin_prepass::{PointsMode, PrepassParams, ShadingPoint};
+use skin_prepass::{PointsKind, PrepassParams, ShadingPoint};
 use std::path::Path;
 
 struct Cache {
@@ -60,7 +60,7 @@ fn cache_for(
         ..PrepassParams::from_scene(scene)
     };
     let pts =
-        points.unwrap_or_else(|| skin_prepass::shading_points(mesh, &layout, PointsMode::Vertices));
+        points.unwrap_or_else(|| skin_prepass::shading_points(mesh, &layout, PointsKind::Vertices));
     let res = skin_prepass::run_points(mesh, &layout, pts, &p, &|_| {});
     let bytes = skin_prepass::cache_contents(mesh, &layout, &res, &p)
         .encode()
@@ -106,14 +106,14 @@ fn shade(cache: &Cache, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> Vec
 
 fn points_where(mesh: &Mesh, f: impl Fn(&ShadingPoint) -> bool) -> Vec<ShadingPoint> {
     let layout = UvLayout::analyse(mesh, 256);
-    skin_prepass::shading_points(mesh, &layout, PointsMode::Vertices)
+    skin_prepass::shading_points(mesh, &layout, PointsKind::Vertices)
         .into_iter()
         .filter(|p| f(p))
         .collect()
 }
 
 fn mass(s: f32, r_max: f32) -> f32 {
-    skin_core::model::kernel_mass_within(r_max, s) as f32
+    skin_core::kernel::kernel_mass_within(r_max, s) as f32
 }
 
 fn e2(x: f64) -> f64 {
@@ -181,7 +181,7 @@ fn spheres_from_wide_to_narrow_kernels() {
         let want = shapes::sphere_front_reference(
             1.0,
             sr as f64,
-            skin_core::model::kernel_radius(Vec3::splat(sr)) as f64,
+            skin_core::kernel::kernel_radius(Vec3::splat(sr)) as f64,
         );
         println!("sphere s rho = {sr}: {mean:.5} vs {want:.5}");
         assert!(
@@ -191,15 +191,65 @@ fn spheres_from_wide_to_narrow_kernels() {
     }
 }
 
-/// The inside of a bowl and an inner corner, where light would jump across air: front stays at
-/// or below the flat-plane value (3 sigma of K = 256 above it at most).
+/// front(P) inside a unit sphere (the bowl) under E = 1, one channel: by symmetry the same at
+/// every P. x at angle t from P (seen from the centre) has |P - x| = 2 sin(t/2), N.Nx = cos t
+/// (both normals inward), N.L = -sin(t/2) (L from x to P points out of the bowl at P), and
+/// dA = 2 pi sin t dt; the domain is t < pi/2. Simpson's rule on 20k intervals.
+fn bowl_front_reference(s: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let n = 20_000;
+    let h = FRAC_PI_2 / n as f64;
+    let f = |t: f64| {
+        let d = 2.0 * (t / 2.0).sin();
+        let ca = (1.0 - (1.0 - t.cos()) * (1.0 + (t / 2.0).sin()) / 2.0).clamp(0.0, 1.0);
+        s * s / (2.0 * PI) * (-s * d).exp() * ca * 2.0 * PI * t.sin()
+    };
+    let mut sum = f(0.0) + f(FRAC_PI_2);
+    for i in 1..n {
+        sum += f(i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    sum * h / 3.0
+}
+
+/// front(P) at a point `p` of the floor [-2, 2]^2 of the inner corner, one channel, E = 1: the
+/// wall (x = -2) faces along +x, so N.Nx = 0 there and it is outside the domain; what remains is
+/// the floor's share of the kernel, (1/2 pi) * integral over the angle of F(s min(r_max, r_b)),
+/// with r_b the distance from p to the floor's edge along that angle (F the radial mass).
+fn corner_front_reference(p: Vec2, s: f32, r_max: f32) -> f64 {
+    let n = 20_000;
+    let mut sum = 0.0;
+    for i in 0..n {
+        let phi = (i as f64 + 0.5) / n as f64 * std::f64::consts::TAU;
+        let d = glam::DVec2::new(phi.cos(), phi.sin());
+        let p = p.as_dvec2();
+        let mut rb = f64::INFINITY;
+        for (pc, dc) in [(p.x, d.x), (p.y, d.y)] {
+            if dc > 0.0 {
+                rb = rb.min((2.0 - pc) / dc);
+            } else if dc < 0.0 {
+                rb = rb.min((-2.0 - pc) / dc);
+            }
+        }
+        sum += skin_core::kernel::kernel_mass_within(rb.min(r_max as f64) as f32, s);
+    }
+    sum / n as f64
+}
+
+/// A bowl (the inside of a sphere) and an inner corner (a floor meeting a wall) under uniform
+/// light: front equals the quadrature of its definition over that surface, from below as well as
+/// above, and both stay under the flat plane's value (concave attenuation and the lost domain
+/// only ever remove light). Tolerance: 3 standard errors of the mean over n independent points
+/// at K = 256 (relative deviation at most 1 per probe), 3/sqrt(256 n), plus 0.5% for the
+/// facets of the tessellation.
 #[test]
-fn concave_bowl_and_inner_corner_stay_below_the_plane() {
+fn concave_bowl_and_inner_corner_match_their_quadrature() {
     let s = 3.0_f32;
     let scene = uniform_scene([s; 3]);
-    let flat = mass(s, skin_core::model::kernel_radius(Vec3::splat(s)));
-    let tol = 3.0 / 16.0 / 4.0; // 3 sigma of K = 256 for one point, mean over >= 16 points
-                                // Bowl: the lower half of a sphere of radius 1 seen from inside (normals and winding flipped).
+    let r_max = skin_core::kernel::kernel_radius(Vec3::splat(s));
+    let flat = mass(s, r_max);
+    let tol = |n: usize| 3.0 / (256.0 * n as f32).sqrt() + 0.005;
+    // Bowl: a sphere of radius 1 seen from inside (normals and winding flipped), points near
+    // its bottom.
     let mut bowl = shapes::uv_sphere(1.0, 128, 64);
     bowl.normals.iter_mut().for_each(|n| *n = -*n);
     bowl.triangles.iter_mut().for_each(|t| t.swap(1, 2));
@@ -208,12 +258,21 @@ fn concave_bowl_and_inner_corner_stay_below_the_plane() {
     let c = cache_for(&bowl, &scene, 256, 1, Some(pts), true);
     let out = shade(&c, &scene, &bowl, IrradianceMode::Vertex);
     let mean = out.iter().map(|p| p.front.x).sum::<f32>() / out.len() as f32;
+    let want = bowl_front_reference(s as f64) as f32;
     println!(
-        "bowl: mean front {mean:.4}, flat {flat:.4}, over {} points",
+        "bowl: mean front {mean:.4}, quadrature {want:.4}, flat {flat:.4}, over {} points",
         out.len()
     );
-    assert!(out.len() >= 16 && mean <= flat * (1.0 + tol));
-    // Inner corner: a floor and a wall meeting at x = 0.
+    assert!(out.len() >= 16);
+    assert!(
+        want < flat,
+        "the bowl's quadrature {want} is not below the plane's {flat}"
+    );
+    assert!(
+        (mean - want).abs() <= tol(out.len()) * want,
+        "bowl: {mean} vs quadrature {want}"
+    );
+    // Inner corner: a floor and a wall meeting at x = -2.
     let mut corner = shapes::plane(2.0, 32);
     let mut wall = shapes::plane(2.0, 32);
     for (p, n) in wall.positions.iter_mut().zip(wall.normals.iter_mut()) {
@@ -232,11 +291,25 @@ fn concave_bowl_and_inner_corner_stay_below_the_plane() {
     let pts = points_where(&corner, |p| {
         p.p.z == 0.0 && p.p.x < -1.6 && p.p.y.abs() < 0.5
     });
+    let want: f64 = pts
+        .iter()
+        .map(|p| corner_front_reference(p.p.truncate(), s, r_max))
+        .sum::<f64>()
+        / pts.len() as f64;
+    let want = want as f32;
     let c = cache_for(&corner, &scene, 256, 1, Some(pts), true);
     let out = shade(&c, &scene, &corner, IrradianceMode::Vertex);
     let mean = out.iter().map(|p| p.front.x).sum::<f32>() / out.len() as f32;
-    println!("corner: mean front {mean:.4}, flat {flat:.4}");
-    assert!(mean <= flat * (1.0 + tol));
+    println!(
+        "corner: mean front {mean:.4}, quadrature {want:.4}, flat {flat:.4} over {} points",
+        out.len()
+    );
+    assert!(out.len() >= 16);
+    assert!(want < flat);
+    assert!(
+        (mean - want).abs() <= tol(out.len()) * want,
+        "corner: {mean} vs quadrature {want}"
+    );
 }
 
 /// Grazing light (N.L from 0.2 down to 0 and below) on a plane, with shadows: E never exceeds the
@@ -262,7 +335,7 @@ fn grazing_lights_are_finite_and_acne_free() {
         let c = cache_for(&mesh, &scene, 64, 1, Some(pts), true);
         let out = shade(&c, &scene, &mesh, IrradianceMode::Exact);
         let unshadowed =
-            cos.max(0.0) * mass(2.0, skin_core::model::kernel_radius(Vec3::splat(2.0)));
+            cos.max(0.0) * mass(2.0, skin_core::kernel::kernel_radius(Vec3::splat(2.0)));
         let mean = out.iter().map(|p| p.front.x).sum::<f32>() / out.len() as f32;
         println!("grazing N.L = {cos}: front {mean:.6} (unshadowed {unshadowed:.6})");
         assert!(mean <= unshadowed * 1.05 + 1e-7);
@@ -311,7 +384,7 @@ fn seams_and_poles_of_a_uv_sphere() {
     let want = shapes::sphere_front_reference(
         1.0,
         sr as f64,
-        skin_core::model::kernel_radius(Vec3::splat(sr)) as f64,
+        skin_core::kernel::kernel_radius(Vec3::splat(sr)) as f64,
     );
     let seam = points_where(&mesh, |p| {
         (p.uv.x == 0.0 || p.uv.x == 1.0) && p.n.y.abs() < 0.9
@@ -345,7 +418,7 @@ fn mirrored_uvs_resolve_to_the_right_half() {
             .material_name
             .starts_with("ear")
     };
-    let pts: Vec<ShadingPoint> = skin_prepass::shading_points(&mesh, &layout, PointsMode::Vertices)
+    let pts: Vec<ShadingPoint> = skin_prepass::shading_points(&mesh, &layout, PointsKind::Vertices)
         .into_iter()
         .filter(|p| ear_tris(p.tri))
         .collect();
@@ -395,7 +468,7 @@ fn far_and_tiny_meshes() {
         let k = 64;
         let c = cache_for(&mesh, &scene, k, 1, Some(pts), true);
         let out = shade(&c, &scene, &mesh, IrradianceMode::Vertex);
-        let r_max = skin_core::model::kernel_radius(Vec3::new(s, 2.0 * s, 3.0 * s));
+        let r_max = skin_core::kernel::kernel_radius(Vec3::new(s, 2.0 * s, 3.0 * s));
         let want = mass(s, r_max);
         for p in &out {
             assert!(

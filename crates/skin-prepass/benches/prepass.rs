@@ -12,7 +12,7 @@ use skin_core::uv::UvLayout;
 use skin_fixtures::shapes;
 use skin_prepass::sampler::FrontSampler;
 use skin_prepass::{
-    cache_contents, rest_front, run, run_points, shading_points, PointsMode, PrepassParams,
+    cache_contents, rest_front, run, run_points, shading_points, PointsKind, PrepassParams,
 };
 use std::path::Path;
 use std::time::Instant;
@@ -27,7 +27,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn sphere_error(sampler: FrontSampler, k: u32) -> f64 {
     let mesh = shapes::uv_sphere(1.0, 256, 128);
     let layout = UvLayout::analyse(&mesh, 512);
-    let all = shading_points(&mesh, &layout, PointsMode::Vertices);
+    let all = shading_points(&mesh, &layout, PointsKind::Vertices);
     let pts: Vec<_> = all
         .iter()
         .copied()

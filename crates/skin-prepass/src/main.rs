@@ -5,7 +5,7 @@ use clap::Parser;
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
 use skin_prepass::sampler::FrontSampler;
-use skin_prepass::{PointsMode, PrepassParams};
+use skin_prepass::{PointsKind, PrepassParams};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -26,7 +26,7 @@ struct Args {
     scene: Option<PathBuf>,
     /// Shading points: `vertices` (one per mesh vertex) or `texels:N` (covered texels of an N x N grid).
     #[arg(long, default_value = "vertices")]
-    points: PointsMode,
+    points: PointsKind,
     /// Front-scatter probes per shading point (K).
     #[arg(long, default_value_t = 64)]
     front: u32,
@@ -195,7 +195,7 @@ fn run() -> Result<()> {
         (false, false) => "no scatter",
     };
     println!(
-        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced, {:.2} M rays/s; front kept {} (rejected: miss {}, other surface {}, concave {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
+        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced, {:.2} M rays/s; front kept {} (rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
         result.points.len(),
         params.sampler_kind().name(),
         params.effective_front(),
@@ -205,7 +205,7 @@ fn run() -> Result<()> {
         c.front_kept,
         c.miss,
         c.other_surface,
-        c.concave,
+        c.facing_away,
         c.degenerate_uv,
         c.out_of_range,
         c.back_kept,

@@ -8,7 +8,8 @@
 
 use crate::trace::{HitList, Tracer};
 use glam::Vec3;
-use skin_core::model::{kernel_disk_pdf, sample_cone, sample_kernel_radius};
+use skin_core::kernel::KernelProfile;
+use skin_core::model::sample_cone;
 use skin_core::uv::NO_CHART;
 use skin_core::{mesh::Mesh, uv::UvLayout};
 use std::f32::consts::PI;
@@ -27,67 +28,22 @@ pub enum FrontSampler {
 /// Projection axis probabilities of the MIS sampler: N, B1, B2.
 pub const AXIS_PROB: [f32; 3] = [0.5, 0.25, 0.25];
 
-/// The kernel the radii are sampled for.
-///
-/// Each channel's strategy works inside its own ball, of radius `r_max_c = 9.2335 / s_c` (99.9%
-/// of that channel's mass, as Cycles does per channel): its radii are truncated there and its
-/// probe is the chord of that ball. A fast channel's chords are then 1/s_c long rather than
-/// 1/s_min, which is what tracing costs (a chord tangent to the surface overlaps a BVH leaf per
-/// unit of length). The estimate stays unbiased: the slowest channel's strategy still reaches the
-/// whole domain |P - x| <= r_max, and the MIS density below counts a channel only inside its ball.
+/// The shading basis at P: the normal and the paper's tangent-plane basis B1 = dPdu, B2 = N x B1
+/// (3.1.0). (`Frame` is reserved for an animation frame.)
 #[derive(Debug, Clone, Copy)]
-pub struct Kernel {
-    /// s per channel, per scene unit.
-    pub s: Vec3,
-    /// The domain's radius: the slowest channel's `r_max_c`.
-    pub r_max: f32,
-    /// Per channel `r_max_c`.
-    pub r_max_c: Vec3,
-    /// Per channel `s^2 / (2 pi F(s r_max_c))`: the truncated disk density is `norm exp(-s r)`.
-    /// Precomputed because the MIS pdf evaluates it nine times per hit.
-    pub disk_norm: Vec3,
-}
-
-impl Kernel {
-    pub fn new(s: Vec3) -> Kernel {
-        let r_max_c = Vec3::splat(skin_core::model::KERNEL_Y_MAX) / s;
-        let disk_norm = Vec3::from_array(std::array::from_fn(|c| {
-            kernel_disk_pdf(0.0, s[c], r_max_c[c])
-        }));
-        Kernel {
-            s,
-            r_max: skin_core::model::kernel_radius(s),
-            r_max_c,
-            disk_norm,
-        }
-    }
-
-    /// Truncated disk density of channel `c` at in-plane radius `r` (see
-    /// [`skin_core::model::kernel_disk_pdf`], which this equals).
-    #[inline]
-    pub fn disk_pdf(&self, c: usize, r: f32) -> f32 {
-        if r > self.r_max_c[c] {
-            return 0.0;
-        }
-        self.disk_norm[c] * (-self.s[c] * r).exp()
-    }
-}
-
-/// The local frame at P: the normal and the paper's tangent-plane basis B1 = dPdu, B2 = N x B1.
-#[derive(Debug, Clone, Copy)]
-pub struct Frame {
+pub struct ShadingBasis {
     pub p: Vec3,
     pub n: Vec3,
     pub b1: Vec3,
     pub b2: Vec3,
 }
 
-impl Frame {
-    pub fn new(p: Vec3, n: Vec3, dpdu: Vec3) -> Frame {
+impl ShadingBasis {
+    pub fn new(p: Vec3, n: Vec3, dpdu: Vec3) -> ShadingBasis {
         let b1 = (dpdu - n * n.dot(dpdu))
             .try_normalize()
             .unwrap_or_else(|| n.any_orthonormal_vector());
-        Frame {
+        ShadingBasis {
             p,
             n,
             b1,
@@ -128,8 +84,9 @@ pub struct Counters {
     pub miss: u64,
     /// Hits on a surface that is not skin (the paper's surface ID test).
     pub other_surface: u64,
-    /// Front hits with N.Nx <= 0: outside the front-scatter domain (3.1.0's "other side").
-    pub concave: u64,
+    /// Front hits with N.Nx <= 0, facing away from P: outside the front-scatter domain (3.1.0's
+    /// "other side"). Not only concavities: the far side of a thin convex ear counts here too.
+    pub facing_away: u64,
     /// Hits on zero-UV-area triangles, which a uv cannot address.
     pub degenerate_uv: u64,
     /// Paper-sampler hits farther than r_max from P (outside the integration domain).
@@ -138,6 +95,10 @@ pub struct Counters {
     pub overflow: u64,
     /// Second rays along +N fired by the paper sampler's re-probe.
     pub reprobes: u64,
+    /// MIS probes fired along each axis (N, B1, B2).
+    pub probes_by_axis: [u64; 3],
+    /// MIS front samples kept from each axis's probes (N, B1, B2).
+    pub kept_by_axis: [u64; 3],
 }
 
 impl Counters {
@@ -149,11 +110,15 @@ impl Counters {
         self.back_kept += o.back_kept;
         self.miss += o.miss;
         self.other_surface += o.other_surface;
-        self.concave += o.concave;
+        self.facing_away += o.facing_away;
         self.degenerate_uv += o.degenerate_uv;
         self.out_of_range += o.out_of_range;
         self.overflow += o.overflow;
         self.reprobes += o.reprobes;
+        for a in 0..3 {
+            self.probes_by_axis[a] += o.probes_by_axis[a];
+            self.kept_by_axis[a] += o.kept_by_axis[a];
+        }
     }
 }
 
@@ -188,11 +153,12 @@ enum Verdict {
     Keep,
     OtherSurface,
     Degenerate,
-    Concave,
+    /// `N . Nx <= 0`: the hit faces away from P (a fold, or the far side of a thin ear).
+    FacingAway,
 }
 
 impl Surface<'_> {
-    fn classify(&self, fr: &Frame, tri: u32, bary: Vec3) -> Verdict {
+    fn classify(&self, fr: &ShadingBasis, tri: u32, bary: Vec3) -> Verdict {
         let t = tri as usize;
         if !self.mesh.is_skin_triangle(t) {
             return Verdict::OtherSurface;
@@ -202,7 +168,7 @@ impl Surface<'_> {
         }
         let nx = self.mesh.shading_normal(t, bary);
         if fr.n.dot(nx) <= 0.0 {
-            return Verdict::Concave;
+            return Verdict::FacingAway;
         }
         Verdict::Keep
     }
@@ -216,7 +182,7 @@ impl Surface<'_> {
 /// `ng`: the one-sample mixture over axes a (probability AXIS_PROB) and channels c (1/3) of
 /// `p_disk,c(r_a(x)) |ng . a|`, with `r_a` the distance from P to x in the plane normal to a.
 /// This is the balance heuristic over all six strategies.
-pub fn mis_pdf(fr: &Frame, kernel: &Kernel, x: Vec3, ng: Vec3) -> f32 {
+pub fn mis_pdf(fr: &ShadingBasis, kernel: &KernelProfile, x: Vec3, ng: Vec3) -> f32 {
     let d = x - fr.p;
     let d2 = d.length_squared();
     if d2 > kernel.r_max * kernel.r_max * (1.0 + 1e-5) {
@@ -232,7 +198,7 @@ pub fn mis_pdf(fr: &Frame, kernel: &Kernel, x: Vec3, ng: Vec3) -> f32 {
         let r = (d - *a * along).length();
         let mut pc = 0.0;
         for c in 0..3 {
-            pc += reach[c] * kernel.disk_pdf(c, r);
+            pc += reach[c] * kernel.pdf_r(c, r);
         }
         pdf += pa * (pc / 3.0) * ng.dot(*a).abs();
     }
@@ -243,8 +209,8 @@ pub fn mis_pdf(fr: &Frame, kernel: &Kernel, x: Vec3, ng: Vec3) -> f32 {
 #[allow(clippy::too_many_arguments)]
 pub fn front_mis(
     surf: &Surface,
-    fr: &Frame,
-    kernel: &Kernel,
+    fr: &ShadingBasis,
+    kernel: &KernelProfile,
     k: u32,
     seed: u32,
     hits: &mut HitList,
@@ -266,7 +232,7 @@ pub fn front_mis(
         };
         let ch = ((u_ch * 3.0) as usize).min(2);
         let rc = kernel.r_max_c[ch];
-        let r = sample_kernel_radius(u_r, kernel.s[ch], rc);
+        let r = kernel.sample_r(ch, u_r);
         let phi = 2.0 * PI * u_phi;
         let a = axes[axis];
         let (t1, t2) = (axes[(axis + 1) % 3], axes[(axis + 2) % 3]);
@@ -275,6 +241,7 @@ pub fn front_mis(
         // on it is within r_max_c of P, and every surface point within r_max_c projects onto the disk.
         let h = (rc * rc - r * r).max(0.0).sqrt();
         cnt.front_probes += 1;
+        cnt.probes_by_axis[axis] += 1;
         cnt.rays += 1;
         surf.tracer.all_hits(disk + a * h, -a, 0.0, 2.0 * h, hits);
         cnt.overflow += hits.overflow as u64;
@@ -295,6 +262,7 @@ pub fn front_mis(
                             pdf_area: pdf,
                         });
                         cnt.front_kept += 1;
+                        cnt.kept_by_axis[axis] += 1;
                     } else {
                         // Grazing hit with |ng . a| = 0 for every axis: has no density, cannot be weighted.
                         cnt.out_of_range += 1;
@@ -302,7 +270,7 @@ pub fn front_mis(
                 }
                 Verdict::OtherSurface => cnt.other_surface += 1,
                 Verdict::Degenerate => cnt.degenerate_uv += 1,
-                Verdict::Concave => cnt.concave += 1,
+                Verdict::FacingAway => cnt.facing_away += 1,
             }
         }
     }
@@ -318,8 +286,8 @@ pub fn front_mis(
 #[allow(clippy::too_many_arguments)]
 pub fn front_paper(
     surf: &Surface,
-    fr: &Frame,
-    kernel: &Kernel,
+    fr: &ShadingBasis,
+    kernel: &KernelProfile,
     k: u32,
     seed: u32,
     reprobe: bool,
@@ -338,7 +306,7 @@ pub fn front_paper(
             .tracer
             .closest(disk + fr.n * lift, -fr.n, 0.0, kernel.r_max + lift);
         let mut verdict = hit.map(|h| surf.classify(fr, h.tri, h.bary));
-        if reprobe && matches!(verdict, Some(Verdict::Concave) | None) {
+        if reprobe && matches!(verdict, Some(Verdict::FacingAway) | None) {
             // 3.1.0: the plane cut into a concave surface; the point it represents lies above.
             cnt.reprobes += 1;
             cnt.rays += 1;
@@ -368,7 +336,7 @@ pub fn front_paper(
             }
             (_, Some(Verdict::OtherSurface)) => cnt.other_surface += 1,
             (_, Some(Verdict::Degenerate)) => cnt.degenerate_uv += 1,
-            (_, Some(Verdict::Concave)) => cnt.concave += 1,
+            (_, Some(Verdict::FacingAway)) => cnt.facing_away += 1,
             _ => cnt.miss += 1,
         }
     }
@@ -380,7 +348,7 @@ pub fn front_paper(
 #[allow(clippy::too_many_arguments)]
 pub fn back_cone(
     surf: &Surface,
-    fr: &Frame,
+    fr: &ShadingBasis,
     cone: f32,
     m: u32,
     seed: u32,

@@ -221,28 +221,13 @@ fn switched_off_terms_cost_nothing() {
     }
 }
 
-fn shared_fixture(rel: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/fixtures")
-        .join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
-        println!(
-            "SKIPPED: {} is absent (a fresh clone has no ../shared); nothing checked",
-            p.display()
-        );
-        None
-    }
-}
-
 /// LeePerrySmith (a real scan with zero-area, flipped and overlapping UVs): the pre-pass runs and
 /// more than 90% of the front hits that lie in the front-scatter domain (skin, N.Nx > 0) are kept,
 /// i.e. addressable by uv. Misses off the open edge of the scan and hits on the far side of thin
 /// features (N.Nx <= 0) are outside the domain by definition and are reported, not counted.
 #[test]
 fn lee_perry_smith_runs_and_keeps_its_front_samples() {
-    let Some(head) = shared_fixture("LeePerrySmith/LeePerrySmith.glb") else {
+    let Some(head) = skin_fixtures::shared::fixture("LeePerrySmith/LeePerrySmith.glb") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -291,7 +276,7 @@ fn lee_perry_smith_runs_and_keeps_its_front_samples() {
 /// position get one smooth normal, and the pre-pass runs on it.
 #[test]
 fn fox_without_normals_gets_welded_smooth_normals() {
-    let Some(fox) = shared_fixture("Fox/Fox.glb") else {
+    let Some(fox) = skin_fixtures::shared::fixture("Fox/Fox.glb") else {
         return;
     };
     let (mesh, _) = skin_core::mesh::load_gltf(&fox, &Default::default()).unwrap();

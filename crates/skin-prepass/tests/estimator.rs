@@ -7,17 +7,17 @@
 //!   |P - x| <= r_max) within 1% at K = 1024.
 
 use glam::Vec3;
-use skin_core::model::{kernel, kernel_mass_within, kernel_radius};
+use skin_core::kernel::{kernel_mass_within, kernel_radius, KernelProfile};
 use skin_core::uv::UvLayout;
 use skin_fixtures::shapes;
 use skin_prepass::sampler::FrontSampler;
 use skin_prepass::{
-    rest_front, run_points, shading_points, PointsMode, PrepassParams, ShadingPoint,
+    rest_front, run_points, shading_points, PointsKind, PrepassParams, ShadingPoint,
 };
 
 fn params(s: Vec3, k: u32, sampler: FrontSampler) -> PrepassParams {
     PrepassParams {
-        points: PointsMode::Vertices,
+        points: PointsKind::Vertices,
         front_probes: k,
         back_rays: 0,
         sampler,
@@ -47,7 +47,7 @@ fn flat_plane_under_uniform_light_gives_front_equal_to_e() {
     let r_max = kernel_radius(s);
     let mesh = shapes::plane(30.0, 24);
     let layout = UvLayout::analyse(&mesh, 256);
-    let points: Vec<ShadingPoint> = shading_points(&mesh, &layout, PointsMode::Vertices)
+    let points: Vec<ShadingPoint> = shading_points(&mesh, &layout, PointsKind::Vertices)
         .into_iter()
         .filter(|p| p.p.x.abs() <= 8.0 && p.p.y.abs() <= 8.0)
         .collect();
@@ -105,7 +105,7 @@ fn sphere_mean_matches_quadrature_at_k_1024() {
     // A fine sphere: the facets' sagitta (~1e-4 rho) is far below the 1% tolerance.
     let mesh = shapes::uv_sphere(rho, 256, 128);
     let layout = UvLayout::analyse(&mesh, 512);
-    let all = shading_points(&mesh, &layout, PointsMode::Vertices);
+    let all = shading_points(&mesh, &layout, PointsKind::Vertices);
     // 96 points spread over the sphere, away from the poles (tested separately as a hard case).
     let points: Vec<ShadingPoint> = all
         .iter()
@@ -161,9 +161,100 @@ fn sphere_mean_matches_quadrature_at_k_1024() {
     }
     // The kernel the test integrates is the model's.
     assert!(
-        (kernel(0.5, Vec3::ONE).x
+        (KernelProfile::new(Vec3::ONE).eval(0.5).x
             - (0.5f32.mul_add(-1.0, 0.0)).exp() / (2.0 * std::f32::consts::PI))
             .abs()
             < 1e-6
     );
+}
+
+/// front(P) on the outside of a cylinder of radius `rho` (axis y) under E = 1, for one channel:
+/// midpoint rule over the angle t from P (|t| < pi/2, where N.Nx = cos t > 0) and the offset dy
+/// along the axis. x - P has length d^2 = 2 rho^2 (1 - cos t) + dy^2, N.L = rho (1 - cos t) / d,
+/// dA = rho dt dy; the domain is also |P - x| <= r_max.
+fn cylinder_front_reference(rho: f64, s: f64, r_max: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (nt, ny) = (2000, 2000);
+    let (ht, hy) = (2.0 * FRAC_PI_2 / nt as f64, 2.0 * r_max / ny as f64);
+    let mut sum = 0.0;
+    for i in 0..nt {
+        let t = -FRAC_PI_2 + (i as f64 + 0.5) * ht;
+        for j in 0..ny {
+            let dy = -r_max + (j as f64 + 0.5) * hy;
+            let d = (2.0 * rho * rho * (1.0 - t.cos()) + dy * dy).sqrt();
+            if d > r_max {
+                continue;
+            }
+            let nl = if d > 0.0 {
+                rho * (1.0 - t.cos()) / d
+            } else {
+                0.0
+            };
+            let ca = (1.0 - (1.0 - t.cos()) * (1.0 - nl) / 2.0).clamp(0.0, 1.0);
+            sum += s * s / (2.0 * PI) * (-s * d).exp() * ca * rho * ht * hy;
+        }
+    }
+    sum
+}
+
+/// The plane gives the MIS sampler's tangent axes nothing to hit (their chords lie in it), so the
+/// B1/B2 strategies are tested here, on a cylinder of radius 1 whose curvature is comparable to
+/// the kernel (s = 3, 6, 12 per unit: r_max 3.1, 1.5, 0.77). The B1 axis (around) must keep at
+/// least 5% of the samples and B2 (along the axis) none, and the mean over 32 points at K = 1024 (32768 probes) must match the 2-D
+/// quadrature within 2%: three standard errors of the mean for a per-probe relative deviation up
+/// to 1.2 (the plane's is at most 1).
+#[test]
+fn cylinder_exercises_the_tangent_axes_and_matches_quadrature() {
+    let rho = 1.0_f32;
+    let s = Vec3::new(3.0, 6.0, 12.0);
+    let r_max = kernel_radius(s);
+    let mesh = shapes::cylinder(rho, 10.0, 384, 640);
+    let layout = UvLayout::analyse(&mesh, 512);
+    let points: Vec<ShadingPoint> = shading_points(&mesh, &layout, PointsKind::Vertices)
+        .into_iter()
+        .filter(|p| (p.p.y - 5.0).abs() < 1.0 && p.uv.x > 0.05 && p.uv.x < 0.95)
+        .step_by(997)
+        .take(32)
+        .collect();
+    assert_eq!(points.len(), 32);
+    let k = 1024;
+    let res = run_points(
+        &mesh,
+        &layout,
+        points,
+        &params(s, k, FrontSampler::Mis),
+        &|_| {},
+    );
+    let c = &res.counters;
+    let kept: u64 = c.kept_by_axis.iter().sum();
+    println!(
+        "kept by axis N/B1/B2: {:?} of {kept}; probes by axis {:?}",
+        c.kept_by_axis, c.probes_by_axis
+    );
+    // B1 = dPdu runs around the cylinder, so its chords cut the curved section and must keep
+    // hits; B2 = N x B1 runs along a ruling, so its chords are parallel to the surface and can
+    // keep none (a hit there would be a tracer bug).
+    assert!(
+        c.kept_by_axis[1] as f64 >= 0.05 * kept as f64,
+        "B1 kept {} of {kept}: the tangent strategy is not being exercised",
+        c.kept_by_axis[1]
+    );
+    assert_eq!(
+        c.kept_by_axis[2], 0,
+        "B2 chords along a ruling hit the surface"
+    );
+    let mut mean = Vec3::ZERO;
+    for (i, sp) in res.points.iter().enumerate() {
+        mean += rest_front(&mesh, sp, res.front_of(i), k, s, uniform);
+    }
+    mean /= res.points.len() as f32;
+    for ch in 0..3 {
+        let want = cylinder_front_reference(rho as f64, s[ch] as f64, r_max as f64);
+        let rel = (mean[ch] as f64 - want) / want;
+        println!(
+            "cylinder channel {ch}: estimate {:.5} quadrature {want:.5} rel {rel:+.4}",
+            mean[ch]
+        );
+        assert!(rel.abs() < 0.02, "channel {ch}: {} vs {want}", mean[ch]);
+    }
 }

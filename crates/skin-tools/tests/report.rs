@@ -48,6 +48,23 @@ fn report_runs_small_and_writes_its_files() {
             .unwrap()
     };
     assert!(front("cached", "16") < 0.75 * front("cached", "4"));
+    // Back error falls with M (M = K/2: 2 -> 8 rays), in both irradiance modes.
+    let back = |m: &str, k: &str| -> f64 {
+        rows.iter().find(|r| r[0] == m && r[1] == k).unwrap()[6]
+            .parse()
+            .unwrap()
+    };
+    for m in ["cached", "cached-exact"] {
+        println!(
+            "{m}: back error {} at M = 2, {} at M = 8",
+            back(m, "4"),
+            back(m, "16")
+        );
+        assert!(
+            back(m, "16") < 0.8 * back(m, "4"),
+            "{m}: back error does not fall with M"
+        );
+    }
     assert!(front("traced", "16") < 0.75 * front("traced", "4"));
     assert!(
         std::fs::metadata(dir.path().join("report.png"))

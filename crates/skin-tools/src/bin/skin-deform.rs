@@ -29,7 +29,7 @@ struct Args {
     /// Output path with `####` for the zero-padded frame number.
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
-    /// Scene file, for its [skin] selection.
+    /// Scene file, for its `[skin]` selection.
     #[arg(long)]
     scene: Option<PathBuf>,
 }

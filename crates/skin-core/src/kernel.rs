@@ -1,0 +1,233 @@
+//! The front-scatter kernel (paper 2.2.0, normalised) and its sampling density, in one type.
+//!
+//! The paper weights a sample at distance `d` by `exp(-s d)`; as a plain sum that grows with the
+//! number of samples. Normalised over a plane it becomes the kernel
+//! `R(r) = s^2 / (2 pi) exp(-s r)` per channel, whose estimate converges (a uniformly lit flat
+//! surface gives front = E). Its radial density over a plane, `s^2 r exp(-s r)`, is a Gamma(2)
+//! law in `y = s r`, channel-free once scaled by `s`.
+//!
+//! [`KernelProfile`] keeps the evaluation (`eval`), the radius sampler (`sample_r`) and its
+//! density (`pdf_r`) side by side, as pbrt-v4 keeps `Sample_Sr` and `Pdf_Sr` together: the
+//! pre-pass samplers, the MIS weights and the frame pass all go through it, so the density a
+//! sample was drawn with and the one it is weighted by cannot drift apart.
+//!
+//! Each channel is truncated at its own radius `r_max_c = KERNEL_Y_MAX / s_c` (99.9% of its
+//! mass); the domain of the front integral is the slowest channel's, `r_max`.
+
+use glam::Vec3;
+use std::f32::consts::PI;
+
+/// `y = s * r_max` at which the kernel holds 99.9% of its mass: the root of
+/// `exp(-y) (1 + y) = 0.001`.
+pub const KERNEL_Y_MAX: f32 = 9.233_5;
+
+/// Radius that holds 99.9% of the kernel's mass for the slowest-decaying channel.
+pub fn kernel_radius(s: Vec3) -> f32 {
+    KERNEL_Y_MAX / s.min_element()
+}
+
+/// Fraction of the planar kernel's mass inside radius `r` for one channel:
+/// `F(y) = 1 - exp(-y) (1 + y)`, `y = s r`. In f64 so the 1e-7 scale of a tiny disk is not lost.
+pub fn kernel_mass_within(r: f32, s: f32) -> f64 {
+    mass_y((s as f64) * (r as f64))
+}
+
+/// `F(y) = 1 - exp(-y)(1 + y)`, with the series `y^2/2 - y^3/3` near zero (no cancellation).
+#[inline]
+fn mass_y(y: f64) -> f64 {
+    if y <= 1e-4 {
+        return y * y * (0.5 - y / 3.0);
+    }
+    1.0 - (-y).exp() * (1.0 + y)
+}
+
+/// The kernel of one scene's attenuation, per channel, with its truncation and sampling.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KernelProfile {
+    /// s per channel, per scene unit.
+    pub s: Vec3,
+    /// The domain's radius: the slowest channel's `r_max_c`.
+    pub r_max: f32,
+    /// Per channel truncation radius `KERNEL_Y_MAX / s_c`.
+    pub r_max_c: Vec3,
+    /// `s^2 / (2 pi)`: R at r = 0.
+    norm: Vec3,
+    /// Per channel `s^2 / (2 pi F(s r_max_c))`: the truncated disk density is `disk_norm exp(-s r)`.
+    disk_norm: Vec3,
+    /// Per channel `F(s r_max_c)` (the same for every channel: 0.999, kept for exactness).
+    mass_c: [f64; 3],
+}
+
+impl KernelProfile {
+    pub fn new(s: Vec3) -> KernelProfile {
+        let r_max_c = Vec3::splat(KERNEL_Y_MAX) / s;
+        let norm = s * s * (1.0 / (2.0 * PI));
+        let mass_c: [f64; 3] = std::array::from_fn(|c| kernel_mass_within(r_max_c[c], s[c]));
+        let disk_norm = Vec3::from_array(std::array::from_fn(|c| norm[c] / mass_c[c] as f32));
+        KernelProfile {
+            s,
+            r_max: kernel_radius(s),
+            r_max_c,
+            norm,
+            disk_norm,
+            mass_c,
+        }
+    }
+
+    /// `R(r)` per channel (paper 2.2.0, normalised over the plane).
+    #[inline]
+    pub fn eval(&self, r: f32) -> Vec3 {
+        let s = self.s;
+        self.norm * Vec3::new((-s.x * r).exp(), (-s.y * r).exp(), (-s.z * r).exp())
+    }
+
+    /// A radius for channel `c` from the kernel's radial density truncated at `r_max_c`.
+    ///
+    /// Truncation is done by inverting the truncated CDF `F(y) / F(y_max)` (y = s r) with a
+    /// bracketed Newton iteration, which keeps the stratification of a low-discrepancy `u`
+    /// (rejecting `r > r_max_c` would break it).
+    pub fn sample_r(&self, c: usize, u: f32) -> f32 {
+        let s = self.s[c];
+        let y_max = (s as f64) * (self.r_max_c[c] as f64);
+        let target = (u.clamp(0.0, 1.0) as f64) * self.mass_c[c];
+        let (mut lo, mut hi) = (0.0_f64, y_max);
+        // Initial guess: F(y) ~ y^2/2 near zero.
+        let mut y = (2.0 * target).sqrt().clamp(0.0, y_max);
+        for _ in 0..40 {
+            let g = mass_y(y) - target;
+            if g > 0.0 {
+                hi = y;
+            } else {
+                lo = y;
+            }
+            let dg = y * (-y).exp();
+            let mut next = if dg > 1e-300 {
+                y - g / dg
+            } else {
+                0.5 * (lo + hi)
+            };
+            if !(next > lo && next < hi) {
+                next = 0.5 * (lo + hi);
+            }
+            if (next - y).abs() <= 1e-9 * y.max(1e-30) {
+                y = next;
+                break;
+            }
+            y = next;
+        }
+        ((y / s as f64) as f32).min(self.r_max_c[c])
+    }
+
+    /// Density, in area measure on the sampling disk, of [`Self::sample_r`] combined with a
+    /// uniform angle: `R_c(r) / F(s_c r_max_c)` inside channel `c`'s disk, 0 outside.
+    #[inline]
+    pub fn pdf_r(&self, c: usize, r: f32) -> f32 {
+        if r > self.r_max_c[c] {
+            return 0.0;
+        }
+        self.disk_norm[c] * (-self.s[c] * r).exp()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Integrate R over the plane numerically (2 pi r R(r) dr, Simpson on a fine grid out to where
+    /// exp(-s r) underflows f64 use): must be one per channel within 1e-4.
+    #[test]
+    fn kernel_integrates_to_one_over_a_plane() {
+        let s = Vec3::new(0.27, 0.73, 1.46) * 18.0;
+        let k = KernelProfile::new(s);
+        for c in 0..3 {
+            let sc = s[c] as f64;
+            let r_end = 60.0 / sc;
+            let n = 200_000;
+            let h = r_end / n as f64;
+            let mut sum = 0.0;
+            for i in 0..=n {
+                let r = i as f64 * h;
+                let f = sc * sc / (2.0 * std::f64::consts::PI)
+                    * (-sc * r).exp()
+                    * 2.0
+                    * std::f64::consts::PI
+                    * r;
+                let w = if i == 0 || i == n {
+                    1.0
+                } else if i % 2 == 1 {
+                    4.0
+                } else {
+                    2.0
+                };
+                sum += w * f;
+            }
+            let integral = sum * h / 3.0;
+            assert!((integral - 1.0).abs() < 1e-4, "channel {c}: {integral}");
+            // And the f32 evaluation agrees with the f64 expression it is checked against.
+            let r = 0.3 / s[c];
+            let want = sc * sc / (2.0 * std::f64::consts::PI) * (-sc * r as f64).exp();
+            assert!(((k.eval(r)[c] as f64 - want) / want).abs() < 1e-5);
+        }
+        // r_max holds 99.9% of the mass of the slowest channel.
+        assert!((kernel_mass_within(k.r_max, s.x) - 0.999).abs() < 1e-5);
+    }
+
+    /// Histogram of 200k radii (stratified u) against the truncated radial density
+    /// s^2 r e^{-s r} / F(y_max): each of 40 bins within 1% of its expected mass plus 3 sigma of a
+    /// binomial count (the u are stratified, so the real error is far smaller).
+    #[test]
+    fn radius_sampler_matches_radial_density() {
+        for s in [0.5_f32, 4.0, 50.0] {
+            let k = KernelProfile::new(Vec3::new(s, 2.0 * s, 3.0 * s));
+            let r_max = k.r_max_c[0];
+            let n = 200_000;
+            let bins = 40;
+            let mut hist = vec![0u32; bins];
+            let r_hi = r_max.min(12.0 / s);
+            for i in 0..n {
+                let u = (i as f32 + 0.5) / n as f32;
+                let r = k.sample_r(0, u);
+                assert!(r.is_finite() && (0.0..=r_max).contains(&r));
+                let b = ((r / r_hi) * bins as f32) as usize;
+                if b < bins {
+                    hist[b] += 1;
+                }
+            }
+            let total = kernel_mass_within(r_max, s);
+            for (b, &count) in hist.iter().enumerate() {
+                let a = r_hi * b as f32 / bins as f32;
+                let c = r_hi * (b + 1) as f32 / bins as f32;
+                let p = (kernel_mass_within(c, s) - kernel_mass_within(a, s)) / total;
+                let expect = p * n as f64;
+                let sigma = (expect * (1.0 - p)).sqrt();
+                let err = (count as f64 - expect).abs();
+                assert!(
+                    err <= 0.01 * expect + 3.0 * sigma + 1.0,
+                    "s {s} bin {b}: {count} vs {expect}"
+                );
+            }
+        }
+    }
+
+    /// The density `pdf_r` is the one `sample_r` draws from: it integrates to one over the
+    /// channel's disk (midpoint rule, 1e5 rings) and is zero beyond it.
+    #[test]
+    fn disk_pdf_integrates_to_one_and_matches_the_kernel() {
+        let k = KernelProfile::new(Vec3::new(3.0, 6.0, 9.0));
+        for c in 0..3 {
+            let r_max = k.r_max_c[c];
+            let n = 100_000;
+            let h = r_max / n as f32;
+            let mut sum = 0.0_f64;
+            for i in 0..n {
+                let r = (i as f32 + 0.5) * h;
+                sum += (k.pdf_r(c, r) * 2.0 * PI * r * h) as f64;
+            }
+            assert!((sum - 1.0).abs() < 1e-4, "channel {c}: {sum}");
+            assert_eq!(k.pdf_r(c, r_max * 1.01), 0.0);
+            // Inside the disk the density is R / 0.999.
+            let r = 0.5 / k.s[c];
+            assert!((k.pdf_r(c, r) * 0.999 / k.eval(r)[c] - 1.0).abs() < 1e-4);
+        }
+    }
+}

@@ -1,0 +1,376 @@
+//! One frame or a sequence, phase by phase: the [`Renderer`] holds what stays fixed over a
+//! sequence (the mapped cache, the scene and its maps, the uv resolution once computed) and
+//! evaluates each frame's mesh: resolve, lighting, scatter, image, outputs.
+
+use crate::lighting::{self, Lighting};
+use crate::output;
+use crate::report::{FrameReport, Timings};
+use crate::resolve::Resolution;
+use crate::scatter::{self, FrameSurface, IrradianceMode, PointScatter, ScatterParams};
+use crate::shade::{self, Image, MaterialMaps, ScatterSource};
+use crate::texture::Texture;
+use crate::FrameError;
+use glam::{Vec2, Vec3};
+use skin_core::cache::{CacheView, PointsKind};
+use skin_core::mesh::{load_gltf, GltfExtras, Mesh};
+use skin_core::scene::{Camera, Light, LightKind, Scene};
+use skin_core::uv::layout_fingerprint;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How to evaluate a frame.
+#[derive(Debug, Clone)]
+pub struct FrameSettings {
+    pub irradiance: IrradianceMode,
+    /// Supersampling: spp x spp camera samples per pixel, box filtered.
+    pub spp: u32,
+    pub shadow_res: u32,
+}
+
+impl Default for FrameSettings {
+    fn default() -> Self {
+        FrameSettings {
+            irradiance: IrradianceMode::Vertex,
+            spp: 1,
+            shadow_res: lighting::DEFAULT_SHADOW_RES,
+        }
+    }
+}
+
+/// The files one frame writes (any may be absent).
+#[derive(Debug, Clone, Default)]
+pub struct Outputs {
+    pub image: Option<PathBuf>,
+    pub scatter_map: Option<PathBuf>,
+    pub dump_points: Option<PathBuf>,
+}
+
+/// Everything that stays fixed over a sequence: the mapped cache, the scene, its maps, and the uv
+/// resolution once a frame has computed it.
+pub struct Renderer<'a> {
+    pub cache: CacheView<'a>,
+    pub cache_path: PathBuf,
+    pub scene: Scene,
+    pub settings: FrameSettings,
+    color_map: Option<Texture>,
+    specular_map: Option<Texture>,
+    blocking_map: Option<Texture>,
+    resolution: Option<Resolution>,
+    pub warnings: Vec<String>,
+}
+
+/// One evaluated frame.
+pub struct Frame {
+    pub points: Vec<PointScatter>,
+    pub image: Option<Image>,
+    pub report: FrameReport,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl<'a> Renderer<'a> {
+    pub fn new(
+        cache: CacheView<'a>,
+        cache_path: &Path,
+        scene: Scene,
+        settings: FrameSettings,
+    ) -> Result<Renderer<'a>, FrameError> {
+        let m = &scene.material;
+        let load = |p: &Option<PathBuf>, srgb: bool| {
+            p.as_ref().map(|p| Texture::load(p, srgb)).transpose()
+        };
+        let color_map = load(&m.color_map, true)?;
+        let specular_map = if m.ks > 0.0 {
+            load(&m.specular_map, false)?
+        } else {
+            None
+        };
+        let blocking_map = if m.back {
+            load(&m.blocking_map, false)?
+        } else {
+            None
+        };
+        let mut warnings = Vec::new();
+        // The frame may use another attenuation than the cache was sampled for: fine for the
+        // weights (pdf_uv is independent of s), but samples only reach the cache's r_max.
+        let atten = scene.attenuation_per_unit();
+        let r_cache = cache.header.r_max;
+        let lost = 1.0 - skin_core::kernel::kernel_mass_within(r_cache, atten.min_element());
+        if lost > 0.002 {
+            warnings.push(format!(
+                "the scene's attenuation {:?} per unit spreads the kernel beyond the cache's sampled radius {:.4} (sampled for {:?}): {:.1}% of the kernel's mass is out of reach; re-run skin-prepass with this scene",
+                atten.to_array(),
+                r_cache,
+                cache.header.attenuation,
+                100.0 * lost
+            ));
+        }
+        if scene.material.front && cache.header.front_probes == 0 {
+            warnings.push("the scene has front scatter on but the cache holds no front samples (made with front = false): front is 0".into());
+        }
+        if scene.material.back && cache.header.back_rays == 0 {
+            warnings.push("the scene has back scatter on but the cache holds no back samples (made with back = false): back is 0".into());
+        }
+        Ok(Renderer {
+            cache,
+            cache_path: cache_path.to_path_buf(),
+            scene,
+            settings,
+            color_map,
+            specular_map,
+            blocking_map,
+            resolution: None,
+            warnings,
+        })
+    }
+
+    /// Load a frame mesh and check it against the cache's layout.
+    pub fn load_mesh(&self, path: &Path) -> Result<(Mesh, GltfExtras), FrameError> {
+        let (mesh, extras) = load_gltf(path, &self.scene.skin)?;
+        self.cache.check_layout(
+            &self.cache_path,
+            path,
+            layout_fingerprint(&mesh),
+            mesh.triangles.len(),
+        )?;
+        Ok((mesh, extras))
+    }
+
+    /// Lights: the scene's; else the glTF's KHR_lights_punctual; else a headlight at the camera.
+    pub fn lights(&self, extras: &GltfExtras, camera: &Camera) -> Vec<Light> {
+        if !self.scene.lights.is_empty() {
+            return self.scene.lights.clone();
+        }
+        if !extras.lights.is_empty() {
+            return extras.lights.clone();
+        }
+        vec![Light {
+            kind: LightKind::Point,
+            position: camera.position,
+            shadows: false,
+            ..Light::default()
+        }]
+    }
+
+    pub fn camera(&self, extras: &GltfExtras, mesh: &Mesh) -> Camera {
+        self.scene
+            .camera
+            .clone()
+            .or_else(|| extras.camera.clone())
+            .unwrap_or_else(|| shade::framing_camera(mesh))
+    }
+
+    /// Evaluate one frame on an already loaded mesh; writes nothing.
+    pub fn evaluate(
+        &mut self,
+        mesh: &Mesh,
+        extras: &GltfExtras,
+        label: &str,
+        want_image: bool,
+        timings: Timings,
+    ) -> Frame {
+        let mut t = timings;
+        let scene = &self.scene;
+        let m = &scene.material;
+        let mut computed = Vec::new();
+
+        let t0 = Instant::now();
+        // Every frame has the cache's layout (checked on load), so the first frame's resolution
+        // serves the whole sequence.
+        let resolved_now = self.resolution.is_none();
+        if resolved_now {
+            self.resolution = Some(Resolution::new(&self.cache, mesh));
+        }
+        t.resolve = ms(t0);
+        let camera = self.camera(extras, mesh);
+        let lights = self.lights(extras, &camera);
+        let res = self
+            .resolution
+            .as_ref()
+            .expect("the resolution was computed just above");
+
+        let t0 = Instant::now();
+        let front_on = m.front && self.cache.header.front_probes > 0;
+        let back_on = m.back && self.cache.header.back_rays > 0;
+        // Shadow maps only where a light casts shadows and something will look them up.
+        let lighting = Lighting::new(
+            &lights,
+            mesh,
+            Vec3::from(scene.ambient),
+            m.ka,
+            m.kd,
+            self.settings.shadow_res,
+        );
+        let needs_sample_e = front_on || back_on;
+        let mode = if needs_sample_e {
+            self.settings.irradiance
+        } else {
+            IrradianceMode::Exact
+        };
+        let surf = FrameSurface::new(mesh, &lighting, mode);
+        t.lighting = ms(t0);
+        if lighting.shadow_maps() > 0 {
+            computed.push(format!("{} shadow maps", lighting.shadow_maps()));
+        }
+        computed.push(format!("{} lights", lighting.light_count()));
+
+        let t0 = Instant::now();
+        let params = ScatterParams {
+            s: scene.attenuation_per_unit(),
+            front: front_on,
+            back: back_on,
+            blocking: m.blocking,
+            blocking_map: self.blocking_map.as_ref(),
+        };
+        let points = scatter::scatter_points(&self.cache, res, &surf, &params);
+        t.scatter = ms(t0);
+        if front_on {
+            computed
+                .push(format!("front ({:?} irradiance)", self.settings.irradiance).to_lowercase());
+        }
+        if back_on {
+            computed.push("back".into());
+        }
+        let samples = (if front_on { self.cache.front_len() } else { 0 })
+            + (if back_on { self.cache.back_len() } else { 0 });
+
+        let t0 = Instant::now();
+        let image = if want_image {
+            let spp = self.settings.spp.max(1);
+            let view = shade::camera_view(&camera, mesh, spp);
+            let (ft, bt) = (Vec3::from(m.front_tint), Vec3::from(m.back_tint));
+            let source = if !(front_on || back_on) {
+                ScatterSource::None
+            } else if self.cache.points_kind() == PointsKind::Vertices {
+                ScatterSource::Vertex(shade::vertex_scatter(mesh, &self.cache, &points, ft, bt))
+            } else {
+                let scatter = points
+                    .iter()
+                    .map(|p| skin_core::model::Composition::scatter(p.front, p.back, ft, bt))
+                    .collect();
+                ScatterSource::Texel {
+                    cache: &self.cache,
+                    scatter,
+                    res: self.cache.header.texel_res,
+                }
+            };
+            let maps = MaterialMaps {
+                material: m,
+                color_map: self.color_map.as_ref(),
+                specular_map: self.specular_map.as_ref(),
+            };
+            computed.push(format!(
+                "image {}x{} ({} spp)",
+                camera.width,
+                camera.height,
+                spp * spp
+            ));
+            if m.ks > 0.0 {
+                computed.push("specular".into());
+            }
+            Some(shade::render(
+                mesh,
+                &view,
+                Vec3::from(camera.position),
+                spp,
+                &lighting,
+                &maps,
+                &source,
+                self.cache.tri_chart,
+            ))
+        } else {
+            None
+        };
+        t.raster = ms(t0);
+
+        let unresolved_points = res.point_stats.unresolved;
+        let report = FrameReport {
+            mesh: label.to_string(),
+            points: points.len(),
+            samples,
+            unresolved_samples: res.stats.unresolved,
+            snapped_samples: res.stats.snapped,
+            unresolved_points,
+            resolved_now,
+            timings: t,
+            samples_per_s: samples as f64 / (t.scatter / 1e3).max(1e-9),
+            computed,
+            warnings: self.warnings.clone(),
+        };
+        Frame {
+            points,
+            image,
+            report,
+        }
+    }
+
+    /// Load, evaluate and write one frame.
+    pub fn render_frame(
+        &mut self,
+        mesh_path: &Path,
+        outputs: &Outputs,
+    ) -> Result<FrameReport, FrameError> {
+        let t0 = Instant::now();
+        let (mesh, extras) = self.load_mesh(mesh_path)?;
+        let timings = Timings {
+            load: ms(t0),
+            ..Timings::default()
+        };
+        if let Some(p) = &outputs.image {
+            output::format_of(p)?;
+        }
+        if outputs.scatter_map.is_some() && self.cache.points_kind() == PointsKind::Vertices {
+            return Err(FrameError::Input(format!(
+                "--scatter-map needs a cache of texel points; {} holds vertex points: re-run skin-prepass with --points texels:N",
+                self.cache_path.display()
+            )));
+        }
+        let frame = self.evaluate(
+            &mesh,
+            &extras,
+            &mesh_path.display().to_string(),
+            outputs.image.is_some(),
+            timings,
+        );
+        let t0 = Instant::now();
+        if let (Some(p), Some(img)) = (&outputs.image, &frame.image) {
+            output::write_image(img, p)?;
+        }
+        if let Some(p) = &outputs.scatter_map {
+            output::write_image(&self.scatter_map(&frame.points), p)?;
+        }
+        if let Some(p) = &outputs.dump_points {
+            output::write_points_csv(&frame.points, p)?;
+        }
+        let mut report = frame.report;
+        report.timings.write = ms(t0);
+        Ok(report)
+    }
+
+    /// S over the UV layout (texel points): an N x N image, texel (ix, iy) at row iy; where two
+    /// charts cover a texel (mirrored UVs) the lower chart's point is shown.
+    pub fn scatter_map(&self, points: &[PointScatter]) -> Image {
+        let n = self.cache.header.texel_res.max(1);
+        let m = &self.scene.material;
+        let (ft, bt) = (Vec3::from(m.front_tint), Vec3::from(m.back_tint));
+        let mut pixels = vec![Vec3::ZERO; (n * n) as usize];
+        let mut filled = vec![false; pixels.len()];
+        for (rec, p) in self.cache.points.iter().zip(points) {
+            let uv = Vec2::new(rec.u, rec.v);
+            let ix = ((uv.x * n as f32) as u32).min(n - 1);
+            let iy = ((uv.y * n as f32) as u32).min(n - 1);
+            let i = (iy * n + ix) as usize;
+            if !filled[i] {
+                pixels[i] = skin_core::model::Composition::scatter(p.front, p.back, ft, bt);
+                filled[i] = true;
+            }
+        }
+        Image {
+            width: n,
+            height: n,
+            pixels,
+        }
+    }
+}

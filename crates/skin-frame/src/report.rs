@@ -1,0 +1,64 @@
+//! What a frame job says about itself: milliseconds per phase, sample counts, what it computed,
+//! its warnings; one summary line per frame, or JSON.
+
+/// Milliseconds per phase.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Timings {
+    pub load: f64,
+    pub resolve: f64,
+    pub lighting: f64,
+    pub scatter: f64,
+    pub raster: f64,
+    pub write: f64,
+}
+
+impl Timings {
+    pub fn total(&self) -> f64 {
+        self.load + self.resolve + self.lighting + self.scatter + self.raster + self.write
+    }
+}
+
+/// What one frame computed and how long it took.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FrameReport {
+    pub mesh: String,
+    pub points: usize,
+    pub samples: usize,
+    pub unresolved_samples: u64,
+    pub snapped_samples: u64,
+    pub unresolved_points: u64,
+    /// Whether the uv resolution was computed for this frame (false: reused from an earlier
+    /// frame with the same layout).
+    pub resolved_now: bool,
+    pub timings: Timings,
+    pub samples_per_s: f64,
+    /// What was evaluated: front, back, shadow maps, specular, image, ...
+    pub computed: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+impl FrameReport {
+    /// The one summary line per frame.
+    pub fn summary(&self) -> String {
+        let t = &self.timings;
+        format!(
+            "skin-frame: {}: {} points, {} samples, {} unresolved ({} snapped), {} unresolved points; ms load {:.1} resolve {:.1}{} lighting {:.1} scatter {:.1} raster {:.1} write {:.1} (total {:.1}); {:.2} M samples/s; computed: {}",
+            self.mesh,
+            self.points,
+            self.samples,
+            self.unresolved_samples,
+            self.snapped_samples,
+            self.unresolved_points,
+            t.load,
+            t.resolve,
+            if self.resolved_now { "" } else { " (reused)" },
+            t.lighting,
+            t.scatter,
+            t.raster,
+            t.write,
+            t.total(),
+            self.samples_per_s / 1e6,
+            self.computed.join(", ")
+        )
+    }
+}
