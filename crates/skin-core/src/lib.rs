@@ -4,7 +4,10 @@
 //! - [`kernel`]: the front-scatter kernel R with its radius sampler and density, in one type.
 //! - [`model`]: the shading maths (reflection, front and back scatter, composition), pure functions.
 //! - [`scene`]: the TOML scene file (material, lights, camera).
-//! - [`mesh`]: the triangle mesh and its glTF loading.
+//! - [`mesh`]: the triangle mesh every pass shades.
+//! - [`asset`]: glTF characters: loading (quantised and meshopt-compressed too), materials, and
+//!   playback of their animations (nodes, skins, morph targets).
+//! - [`limits`]: what an input may make the tools allocate.
 //! - [`uv`]: the UV layout: charts, overlaps, fingerprint.
 //! - [`cache`]: the `.skc` UV sample cache, byte for byte as `cache-format.md` specifies.
 //! - [`frames`]: frame lists and `####` frame-number patterns.
@@ -13,11 +16,13 @@
 //! No ray tracing and no rasterising happen here: those belong to the two binaries' crates.
 //! Procedural shapes, deformations and the glTF writer are workbench code (`skin-fixtures`).
 
+pub mod asset;
 pub mod atomic;
 pub mod cache;
 mod error;
 pub mod frames;
 pub mod kernel;
+pub mod limits;
 pub mod mesh;
 pub mod model;
 pub mod scene;

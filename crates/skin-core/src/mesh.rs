@@ -7,9 +7,9 @@
 //! non-indexed mesh such as the Fox still gets smooth normals); tangents are the paper's `dPdu`,
 //! from UV derivatives.
 
-use crate::scene::{Camera, Light, LightKind, SkinSelection};
+use crate::scene::{Camera, Light, SkinSelection};
 use crate::SkinError;
-use glam::{Mat3, Mat4, Vec2, Vec3};
+use glam::{Vec2, Vec3, Vec4};
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -25,6 +25,8 @@ pub struct Primitive {
     pub vertex_count: u32,
     pub first_triangle: u32,
     pub triangle_count: u32,
+    /// The glTF material, an index into [`crate::asset::Character::materials`].
+    pub material: Option<u32>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -39,6 +41,11 @@ pub struct Mesh {
     /// Index into `primitives` for each triangle.
     pub tri_primitive: Vec<u32>,
     pub primitives: Vec<Primitive>,
+    /// TEXCOORD_1, where a material samples a texture with it (else empty).
+    pub uv1: Vec<Vec2>,
+    /// Normal-map tangents (glTF TANGENT: xyz and the bitangent sign in w), where a material has
+    /// a normal texture (else empty).
+    pub normal_tangents: Vec<Vec4>,
 }
 
 /// What a glTF file gives besides the mesh: its punctual lights and first camera.
@@ -125,6 +132,22 @@ impl Mesh {
             ("normals", self.normals.len()),
             ("uvs", self.uvs.len()),
             ("tangents", self.tangents.len()),
+            (
+                "uv1",
+                if self.uv1.is_empty() {
+                    nv
+                } else {
+                    self.uv1.len()
+                },
+            ),
+            (
+                "normal_tangents",
+                if self.normal_tangents.is_empty() {
+                    nv
+                } else {
+                    self.normal_tangents.len()
+                },
+            ),
         ] {
             if len != nv {
                 return Err(SkinError::Mesh(format!(
@@ -251,233 +274,12 @@ impl Mesh {
     }
 }
 
-/// Load every mesh primitive reachable from the glTF's default scene (or its first scene),
-/// with node transforms applied. Skinned meshes are taken in their bind pose (glTF ignores the
-/// node transform of a skinned mesh).
+/// Load the glTF's default scene in its rest pose (the nodes' own transforms, no animation;
+/// skins and morph targets evaluated there), as one mesh with its lights and camera. See
+/// [`crate::asset::Character`] for playback.
 pub fn load_gltf(path: &Path, selection: &SkinSelection) -> Result<(Mesh, GltfExtras), SkinError> {
-    let bytes = std::fs::read(path).map_err(|e| SkinError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let gltf_err = |e: gltf::Error| SkinError::Gltf {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    let gltf = gltf::Gltf::from_slice(&bytes).map_err(gltf_err)?;
-    let buffers =
-        gltf::import_buffers(&gltf.document, path.parent(), gltf.blob.clone()).map_err(gltf_err)?;
-    let doc = &gltf.document;
-    let scene = doc
-        .default_scene()
-        .or_else(|| doc.scenes().next())
-        .ok_or_else(|| SkinError::Gltf {
-            path: path.to_path_buf(),
-            message: "the file has no scene; export it with a scene holding the character".into(),
-        })?;
-
-    let mut mesh = Mesh::default();
-    let mut extras = GltfExtras::default();
-    let mut stack: Vec<(gltf::Node, Mat4)> = scene.nodes().map(|n| (n, Mat4::IDENTITY)).collect();
-    // Depth-first, in document order, so vertex numbering is stable run to run.
-    stack.reverse();
-    while let Some((node, parent)) = stack.pop() {
-        let world = parent * Mat4::from_cols_array_2d(&node.transform().matrix());
-        if let Some(m) = node.mesh() {
-            let xf = if node.skin().is_some() {
-                Mat4::IDENTITY
-            } else {
-                world
-            };
-            for prim in m.primitives() {
-                add_primitive(&mut mesh, path, &m, &prim, xf, &buffers, selection)?;
-            }
-        }
-        if let Some(light) = node.light() {
-            extras.lights.push(convert_light(&light, world));
-        }
-        if extras.camera.is_none() {
-            if let Some(cam) = node.camera() {
-                if let gltf::camera::Projection::Perspective(p) = cam.projection() {
-                    let pos = world.transform_point3(Vec3::ZERO);
-                    let fwd = world
-                        .transform_vector3(Vec3::NEG_Z)
-                        .normalize_or(Vec3::NEG_Z);
-                    let up = world.transform_vector3(Vec3::Y).normalize_or(Vec3::Y);
-                    let aspect = p.aspect_ratio().unwrap_or(1.0);
-                    let height = 512;
-                    extras.camera = Some(Camera {
-                        position: pos.into(),
-                        target: (pos + fwd).into(),
-                        up: up.into(),
-                        fov_deg: p.yfov().to_degrees(),
-                        width: ((height as f32 * aspect).round() as u32).clamp(1, 16384),
-                        height,
-                    });
-                }
-            }
-        }
-        let mut kids: Vec<_> = node.children().map(|c| (c, world)).collect();
-        kids.reverse();
-        stack.extend(kids);
-    }
-    if mesh.triangles.is_empty() {
-        return Err(SkinError::Gltf {
-            path: path.to_path_buf(),
-            message: "the default scene holds no triangles".into(),
-        });
-    }
-    if !mesh.primitives.iter().any(|p| p.is_skin) {
-        return Err(SkinError::Gltf {
-            path: path.to_path_buf(),
-            message:
-                "no primitive is selected as skin; check [skin] meshes/materials in the scene file"
-                    .into(),
-        });
-    }
-    // Normals: computed (welded by position) for primitives that had none, and for any vertex
-    // whose authored normal is broken; authored normals are kept elsewhere.
-    mesh.repair_normals(true);
-    mesh.compute_tangents();
+    let ch = crate::asset::Character::load(path, selection)?;
+    let (mesh, extras) = ch.pose(crate::asset::PoseAt::Rest);
     mesh.validate().map_err(|e| e.in_file(path))?;
     Ok((mesh, extras))
-}
-
-/// Append one primitive. Missing normals are left NaN for [`Mesh::repair_normals`].
-fn add_primitive(
-    mesh: &mut Mesh,
-    path: &Path,
-    m: &gltf::Mesh,
-    prim: &gltf::Primitive,
-    xf: Mat4,
-    buffers: &[gltf::buffer::Data],
-    selection: &SkinSelection,
-) -> Result<(), SkinError> {
-    let mesh_name = m
-        .name()
-        .map(str::to_owned)
-        .unwrap_or_else(|| format!("#{}", m.index()));
-    let material_name = prim
-        .material()
-        .name()
-        .map(str::to_owned)
-        .unwrap_or_default();
-    let label = format!("mesh '{}' primitive {}", mesh_name, prim.index());
-    let is_skin = selection.is_skin(&mesh_name, &material_name);
-    let err = |message: String| SkinError::Gltf {
-        path: path.to_path_buf(),
-        message: format!("{label}: {message}"),
-    };
-    if prim.mode() != gltf::mesh::Mode::Triangles {
-        return Err(err(format!(
-            "mode {:?} is not supported; export triangles",
-            prim.mode()
-        )));
-    }
-    let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-    let positions: Vec<Vec3> = reader
-        .read_positions()
-        .ok_or_else(|| err("has no POSITION attribute".into()))?
-        .map(Vec3::from)
-        .collect();
-    let n = positions.len();
-    let uvs: Vec<Vec2> = match reader.read_tex_coords(0) {
-        Some(t) => t.into_f32().map(Vec2::from).collect(),
-        None if is_skin => {
-            return Err(err("is skin but has no TEXCOORD_0; the UV cache needs a UV layout (unwrap it, or leave it out of [skin] in the scene file)".into()))
-        }
-        None => vec![Vec2::ZERO; n],
-    };
-    if uvs.len() != n {
-        return Err(err(format!(
-            "TEXCOORD_0 has {} entries for {n} positions",
-            uvs.len()
-        )));
-    }
-    let normals: Option<Vec<Vec3>> = reader.read_normals().map(|it| it.map(Vec3::from).collect());
-    let indices: Vec<u32> = match reader.read_indices() {
-        Some(i) => i.into_u32().collect(),
-        None => (0..n as u32).collect(),
-    };
-    if !indices.len().is_multiple_of(3) {
-        return Err(err(format!(
-            "{} indices is not a whole number of triangles",
-            indices.len()
-        )));
-    }
-    if let Some(bad) = indices.iter().position(|&i| i as usize >= n) {
-        return Err(err(format!(
-            "index {} (entry {bad}) is past its {n} vertices",
-            indices[bad]
-        )));
-    }
-    // Reject non-finite input before the transform could hide which vertex it was.
-    for (v, p) in positions.iter().enumerate() {
-        if !p.is_finite() {
-            return Err(SkinError::BadVertex {
-                primitive: label.clone(),
-                vertex: v,
-                what: format!("position {p} is not finite"),
-            }
-            .in_file(path));
-        }
-    }
-    let normal_xf = Mat3::from_mat4(xf).inverse().transpose();
-    let flip = Mat3::from_mat4(xf).determinant() < 0.0;
-    let base = mesh.positions.len() as u32;
-    let first_triangle = mesh.triangles.len() as u32;
-    mesh.positions
-        .extend(positions.iter().map(|p| xf.transform_point3(*p)));
-    match normals {
-        Some(ns) if ns.len() == n => mesh
-            .normals
-            .extend(ns.iter().map(|v| (normal_xf * *v).normalize_or(Vec3::NAN))),
-        _ => mesh.normals.extend(std::iter::repeat_n(Vec3::NAN, n)),
-    }
-    mesh.uvs.extend(uvs);
-    mesh.tangents.extend(std::iter::repeat_n(Vec3::X, n));
-    let prim_index = mesh.primitives.len() as u32;
-    for t in indices.chunks_exact(3) {
-        let tri = if flip {
-            [t[0] + base, t[2] + base, t[1] + base]
-        } else {
-            [t[0] + base, t[1] + base, t[2] + base]
-        };
-        mesh.triangles.push(tri);
-        mesh.tri_primitive.push(prim_index);
-    }
-    mesh.primitives.push(Primitive {
-        label,
-        mesh_name,
-        material_name,
-        is_skin,
-        first_vertex: base,
-        vertex_count: n as u32,
-        first_triangle,
-        triangle_count: (indices.len() / 3) as u32,
-    });
-    Ok(())
-}
-
-fn convert_light(light: &gltf::khr_lights_punctual::Light, world: Mat4) -> Light {
-    use gltf::khr_lights_punctual::Kind;
-    let position = world.transform_point3(Vec3::ZERO);
-    let direction = world
-        .transform_vector3(Vec3::NEG_Z)
-        .normalize_or(Vec3::NEG_Z);
-    let (kind, cone_deg) = match light.kind() {
-        Kind::Directional => (LightKind::Directional, 30.0),
-        Kind::Point => (LightKind::Point, 30.0),
-        Kind::Spot {
-            outer_cone_angle, ..
-        } => (LightKind::Spot, outer_cone_angle.to_degrees()),
-    };
-    Light {
-        kind,
-        position: position.into(),
-        direction: direction.into(),
-        color: light.color(),
-        intensity: light.intensity(),
-        cone_deg,
-        shadows: true,
-    }
 }

@@ -44,8 +44,9 @@ pub struct Material {
     pub preset: Preset,
     /// s per channel in mm^-1; overrides the preset.
     pub attenuation: Option<[f32; 3]>,
-    /// Constant albedo, used where no `color_map` is given. Default [0.8, 0.6, 0.5].
-    pub albedo: [f32; 3],
+    /// Constant albedo, used where no `color_map` is given. When neither is given, the glTF
+    /// material's base colour (factor and texture) is the albedo, else [`DEFAULT_ALBEDO`].
+    pub albedo: Option<[f32; 3]>,
     pub color_map: Option<PathBuf>,
     pub specular_map: Option<PathBuf>,
     pub ka: f32,
@@ -72,7 +73,7 @@ impl Default for Material {
         Material {
             preset: Preset::Skin1,
             attenuation: None,
-            albedo: [0.8, 0.6, 0.5],
+            albedo: None,
             color_map: None,
             specular_map: None,
             ka: 1.0,
@@ -92,7 +93,24 @@ impl Default for Material {
     }
 }
 
+/// The albedo when neither the scene file nor the glTF material gives one.
+pub const DEFAULT_ALBEDO: [f32; 3] = [0.8, 0.6, 0.5];
+
+/// Millimetres per unit of a glTF file when the scene file does not say: glTF's unit is the metre.
+pub const GLTF_MM_PER_UNIT: f32 = 1000.0;
+
 impl Material {
+    /// The constant albedo: the scene's `albedo`, else [`DEFAULT_ALBEDO`].
+    pub fn albedo_or_default(&self) -> Vec3 {
+        Vec3::from(self.albedo.unwrap_or(DEFAULT_ALBEDO))
+    }
+
+    /// Whether the scene file decides the albedo (`albedo` or `color_map`), so the glTF
+    /// material's base colour is not used.
+    pub fn overrides_albedo(&self) -> bool {
+        self.albedo.is_some() || self.color_map.is_some()
+    }
+
     /// s per channel in mm^-1: `attenuation` if given, else the preset's.
     pub fn attenuation_mm(&self) -> Vec3 {
         Vec3::from(
@@ -216,8 +234,10 @@ impl SkinSelection {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Scene {
-    /// Millimetres per scene unit; converts the material's mm^-1 attenuation. Default 1.
-    pub mm_per_unit: f32,
+    /// Millimetres per scene unit; converts the material's mm^-1 attenuation. Default: glTF's
+    /// metre ([`GLTF_MM_PER_UNIT`]). A scan that is not to scale says so here (the shared
+    /// LeePerrySmith head is about 18 mm per unit).
+    pub mm_per_unit: Option<f32>,
     /// La, the ambient light. Default [0.05, 0.05, 0.05].
     pub ambient: [f32; 3],
     pub material: Material,
@@ -231,7 +251,7 @@ pub struct Scene {
 impl Default for Scene {
     fn default() -> Self {
         Scene {
-            mm_per_unit: 1.0,
+            mm_per_unit: None,
             ambient: [0.05, 0.05, 0.05],
             material: Material::default(),
             lights: Vec::new(),
@@ -281,7 +301,7 @@ impl Scene {
             path: origin.to_path_buf(),
             message: format!("`{key}` {why}"),
         };
-        if !(self.mm_per_unit.is_finite() && self.mm_per_unit > 0.0) {
+        if !(self.mm_per_unit().is_finite() && self.mm_per_unit() > 0.0) {
             return Err(bad(
                 "mm_per_unit",
                 "must be a positive number of millimetres per unit",
@@ -356,9 +376,27 @@ impl Scene {
         Ok(())
     }
 
+    /// Millimetres per unit: the scene file's, else glTF's metre.
+    pub fn mm_per_unit(&self) -> f32 {
+        self.mm_per_unit.unwrap_or(GLTF_MM_PER_UNIT)
+    }
+
     /// s per channel, per scene unit.
     pub fn attenuation_per_unit(&self) -> Vec3 {
-        self.material.attenuation_per_unit(self.mm_per_unit)
+        self.material.attenuation_per_unit(self.mm_per_unit())
+    }
+
+    /// A warning when the kernel is as big as the character: the slowest channel's 99.9% radius
+    /// exceeds a quarter of the mesh's bounding-box diagonal, so the units are probably wrong.
+    pub fn units_warning(&self, diagonal: f32) -> Option<String> {
+        let r_max = crate::kernel::kernel_radius(self.attenuation_per_unit());
+        (r_max > 0.25 * diagonal).then(|| {
+            format!(
+                "the scatter kernel reaches {r_max:.4} units (99.9% radius of the slowest channel, at {} mm per unit{}), more than a quarter of the mesh's {diagonal:.4}-unit bounding-box diagonal: the units are probably wrong; set `mm_per_unit` in the scene file",
+                self.mm_per_unit(),
+                if self.mm_per_unit.is_none() { ", glTF's metre" } else { "" }
+            )
+        })
     }
 }
 
@@ -380,7 +418,8 @@ mod tests {
     #[test]
     fn empty_scene_takes_defaults() {
         let s = Scene::from_toml("", Path::new("x.toml")).unwrap();
-        assert_eq!(s.mm_per_unit, 1.0);
+        assert_eq!(s.mm_per_unit(), 1000.0);
+        assert_eq!(s.material.albedo_or_default(), Vec3::from(DEFAULT_ALBEDO));
         assert!(s.material.front && s.material.back);
         assert_eq!(s.material.back_cone_deg, 90.0);
     }

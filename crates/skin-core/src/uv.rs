@@ -381,7 +381,10 @@ mod tests {
                 vertex_count: n as u32,
                 first_triangle: 0,
                 triangle_count: 4,
+                material: None,
             }],
+            uv1: Vec::new(),
+            normal_tangents: Vec::new(),
         };
         m.compute_tangents();
         m

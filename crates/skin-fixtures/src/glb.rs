@@ -93,9 +93,18 @@ pub fn encode_glb(mesh: &Mesh) -> Vec<u8> {
         "bufferViews": views,
         "buffers": [{"byteLength": bin.len()}],
     });
-    let mut js = serde_json::to_vec(&doc).unwrap_or_default();
+    glb_container(&doc, &bin)
+}
+
+/// A .glb container: the JSON document and the binary chunk, each padded to 4 bytes.
+pub fn glb_container(doc: &serde_json::Value, bin: &[u8]) -> Vec<u8> {
+    let mut js = serde_json::to_vec(doc).unwrap_or_default();
     while !js.len().is_multiple_of(4) {
         js.push(b' ');
+    }
+    let mut bin = bin.to_vec();
+    while !bin.len().is_multiple_of(4) {
+        bin.push(0);
     }
     let total = 12 + 8 + js.len() + 8 + bin.len();
     let mut out = Vec::with_capacity(total);

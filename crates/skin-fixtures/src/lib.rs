@@ -6,9 +6,14 @@
 //!   the analytic references that go with them.
 //! - [`deform`]: topology-preserving deformations (twist, bend, squash, bulge, rigid).
 //! - [`glb`]: writing a mesh as binary glTF, and editing a .glb's JSON.
+//! - [`rig`]: rigged characters (skeleton, skin weights, morph targets, animations) as glTF,
+//!   plain, quantised or meshopt-compressed.
+//! - [`subdivide`]: linear and Loop subdivision and vertex renumbering, all keeping the UV layout.
 //! - [`shared`]: the shared fixtures beside the repository, or why a test skips without them.
 
 pub mod deform;
 pub mod glb;
+pub mod rig;
 pub mod shapes;
 pub mod shared;
+pub mod subdivide;

@@ -32,7 +32,10 @@ pub fn mesh_from_parts(
             vertex_count: n as u32,
             first_triangle: 0,
             triangle_count: nt as u32,
+            material: None,
         }],
+        uv1: Vec::new(),
+        normal_tangents: Vec::new(),
     };
     m.repair_normals(true);
     m.compute_tangents();
@@ -252,6 +255,7 @@ pub fn append_part(into: &mut Mesh, part: &Mesh, name: &str) {
         vertex_count: part.positions.len() as u32,
         first_triangle,
         triangle_count: part.triangles.len() as u32,
+        material: None,
     });
 }
 

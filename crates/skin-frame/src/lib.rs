@@ -4,13 +4,14 @@
 //! - [`resolve`]: cached (u,v) to (triangle, barycentrics) on a frame mesh (kiddo kd-tree per chart).
 //! - [`lighting`]: ambient, point, spot and directional lights, shadow maps.
 //! - [`scatter`]: front and back scatter per shading point from the cache.
-//! - [`raster`] and [`shade`]: the camera image.
+//! - [`raster`] and [`shade`]: the camera image; [`materials`]: the glTF materials in it.
 //! - [`output`]: EXR/PNG images, the scatter map, the CSV dump.
 //! - [`renderer`]: one frame or a sequence, phase by phase; [`report`]: its timings and summary.
 //!
 //! Nothing in this crate traces a ray, and no tracer is among its dependencies.
 
 pub mod lighting;
+pub mod materials;
 pub mod output;
 pub mod raster;
 pub mod renderer;

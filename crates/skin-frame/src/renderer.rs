@@ -3,6 +3,7 @@
 //! evaluates each frame's mesh: resolve, lighting, scatter, image, outputs.
 
 use crate::lighting::{self, Lighting};
+use crate::materials::GltfMaterials;
 use crate::output;
 use crate::report::{FrameReport, Timings};
 use crate::resolve::Resolution;
@@ -11,8 +12,9 @@ use crate::shade::{self, Image, MaterialMaps, ScatterSource};
 use crate::texture::Texture;
 use crate::FrameError;
 use glam::{Vec2, Vec3};
+use skin_core::asset::{Character, PoseAt};
 use skin_core::cache::{CacheView, PointsKind};
-use skin_core::mesh::{load_gltf, GltfExtras, Mesh};
+use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::{Camera, Light, LightKind, Scene};
 use skin_core::uv::layout_fingerprint;
 use std::path::{Path, PathBuf};
@@ -55,8 +57,14 @@ pub struct Renderer<'a> {
     color_map: Option<Texture>,
     specular_map: Option<Texture>,
     blocking_map: Option<Texture>,
+    gltf_materials: Option<GltfMaterials>,
     resolution: Option<Resolution>,
     pub warnings: Vec<String>,
+    /// Whether the units warning has been given (once per sequence).
+    units_checked: bool,
+    /// The camera framing the first frame, when neither the scene nor the glTF has one: kept for
+    /// the whole sequence, so the view does not follow the character's bounds frame to frame.
+    framing: Option<Camera>,
 }
 
 /// One evaluated frame.
@@ -121,20 +129,56 @@ impl<'a> Renderer<'a> {
             color_map,
             specular_map,
             blocking_map,
+            gltf_materials: None,
             resolution: None,
             warnings,
+            units_checked: false,
+            framing: None,
         })
     }
 
-    /// Load a frame mesh and check it against the cache's layout.
-    pub fn load_mesh(&self, path: &Path) -> Result<(Mesh, GltfExtras), FrameError> {
-        let (mesh, extras) = load_gltf(path, &self.scene.skin)?;
+    /// Take the character's glTF materials (decoded once; later calls keep the first set).
+    /// Textures that cannot be decoded become warnings.
+    pub fn use_materials(&mut self, ch: &Character) {
+        if self.gltf_materials.is_some() {
+            return;
+        }
+        let (mats, warnings) =
+            GltfMaterials::from_character(ch, crate::texture::MAX_TEXTURE_PIXELS);
+        self.warnings.extend(warnings);
+        if !self.scene.material.overrides_albedo() || mats.list.iter().any(|m| m.normal.is_some()) {
+            self.gltf_materials = Some(mats);
+        }
+    }
+
+    /// Refuse a mesh whose UV layout is not the cache's.
+    pub fn check_layout(&self, mesh: &Mesh, path: &Path) -> Result<(), FrameError> {
         self.cache.check_layout(
             &self.cache_path,
             path,
-            layout_fingerprint(&mesh),
+            layout_fingerprint(mesh),
             mesh.triangles.len(),
         )?;
+        Ok(())
+    }
+
+    /// Load a character for playback: its rest pose must have the cache's UV layout (every pose
+    /// then does: posing moves positions only).
+    pub fn load_character(&mut self, path: &Path) -> Result<(Character, Mesh), FrameError> {
+        let ch = Character::load(path, &self.scene.skin)?;
+        let (mesh, _) = ch.pose(PoseAt::Rest);
+        self.check_layout(&mesh, path)?;
+        self.use_materials(&ch);
+        Ok((ch, mesh))
+    }
+
+    /// Load a frame mesh (a glTF in its rest pose) and check it against the cache's layout.
+    pub fn load_mesh(&mut self, path: &Path) -> Result<(Mesh, GltfExtras), FrameError> {
+        let ch = Character::load(path, &self.scene.skin)?;
+        let (mesh, extras) = ch.pose(PoseAt::Rest);
+        mesh.validate().map_err(|e| e.in_file(path))?;
+        self.check_layout(&mesh, path)?;
+        self.use_materials(&ch);
         Ok((mesh, extras))
     }
 
@@ -154,12 +198,13 @@ impl<'a> Renderer<'a> {
         }]
     }
 
-    pub fn camera(&self, extras: &GltfExtras, mesh: &Mesh) -> Camera {
-        self.scene
-            .camera
+    pub fn camera(&mut self, extras: &GltfExtras, mesh: &Mesh) -> Camera {
+        if let Some(c) = self.scene.camera.clone().or_else(|| extras.camera.clone()) {
+            return c;
+        }
+        self.framing
+            .get_or_insert_with(|| shade::framing_camera(mesh))
             .clone()
-            .or_else(|| extras.camera.clone())
-            .unwrap_or_else(|| shade::framing_camera(mesh))
     }
 
     /// Evaluate one frame on an already loaded mesh; writes nothing.
@@ -172,6 +217,14 @@ impl<'a> Renderer<'a> {
         timings: Timings,
     ) -> Frame {
         let mut t = timings;
+        if !self.units_checked {
+            self.units_checked = true;
+            let (lo, hi) = mesh.bounds();
+            if let Some(w) = self.scene.units_warning((hi - lo).length()) {
+                self.warnings.push(w);
+            }
+        }
+        let camera = self.camera(extras, mesh);
         let scene = &self.scene;
         let m = &scene.material;
         let mut computed = Vec::new();
@@ -184,7 +237,6 @@ impl<'a> Renderer<'a> {
             self.resolution = Some(Resolution::new(&self.cache, mesh));
         }
         t.resolve = ms(t0);
-        let camera = self.camera(extras, mesh);
         let lights = self.lights(extras, &camera);
         let res = self
             .resolution
@@ -260,6 +312,7 @@ impl<'a> Renderer<'a> {
                 material: m,
                 color_map: self.color_map.as_ref(),
                 specular_map: self.specular_map.as_ref(),
+                gltf: self.gltf_materials.as_ref(),
             };
             computed.push(format!(
                 "image {}x{} ({} spp)",
@@ -288,6 +341,8 @@ impl<'a> Renderer<'a> {
         let unresolved_points = res.point_stats.unresolved;
         let report = FrameReport {
             mesh: label.to_string(),
+            frame: None,
+            time_s: None,
             points: points.len(),
             samples,
             unresolved_samples: res.stats.unresolved,
@@ -318,6 +373,24 @@ impl<'a> Renderer<'a> {
             load: ms(t0),
             ..Timings::default()
         };
+        self.render(
+            &mesh,
+            &extras,
+            &mesh_path.display().to_string(),
+            outputs,
+            timings,
+        )
+    }
+
+    /// Evaluate a mesh (already checked against the cache's layout) and write its outputs.
+    pub fn render(
+        &mut self,
+        mesh: &Mesh,
+        extras: &GltfExtras,
+        label: &str,
+        outputs: &Outputs,
+        timings: Timings,
+    ) -> Result<FrameReport, FrameError> {
         if let Some(p) = &outputs.image {
             output::format_of(p)?;
         }
@@ -327,13 +400,7 @@ impl<'a> Renderer<'a> {
                 self.cache_path.display()
             )));
         }
-        let frame = self.evaluate(
-            &mesh,
-            &extras,
-            &mesh_path.display().to_string(),
-            outputs.image.is_some(),
-            timings,
-        );
+        let frame = self.evaluate(mesh, extras, label, outputs.image.is_some(), timings);
         let t0 = Instant::now();
         if let (Some(p), Some(img)) = (&outputs.image, &frame.image) {
             output::write_image(img, p)?;

@@ -5,6 +5,8 @@
 #[derive(Debug, Clone, Copy, Default, serde::Serialize)]
 pub struct Timings {
     pub load: f64,
+    /// Evaluating the animation at the frame's time (nodes, morphs, skins).
+    pub playback: f64,
     pub resolve: f64,
     pub lighting: f64,
     pub scatter: f64,
@@ -14,7 +16,13 @@ pub struct Timings {
 
 impl Timings {
     pub fn total(&self) -> f64 {
-        self.load + self.resolve + self.lighting + self.scatter + self.raster + self.write
+        self.load
+            + self.playback
+            + self.resolve
+            + self.lighting
+            + self.scatter
+            + self.raster
+            + self.write
     }
 }
 
@@ -22,6 +30,10 @@ impl Timings {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct FrameReport {
     pub mesh: String,
+    /// The frame number, in a sequence.
+    pub frame: Option<u32>,
+    /// The animation time the frame was posed at (frame / fps), with `--animation`.
+    pub time_s: Option<f32>,
     pub points: usize,
     pub samples: usize,
     pub unresolved_samples: u64,
@@ -42,14 +54,20 @@ impl FrameReport {
     pub fn summary(&self) -> String {
         let t = &self.timings;
         format!(
-            "skin-frame: {}: {} points, {} samples, {} unresolved ({} snapped), {} unresolved points; ms load {:.1} resolve {:.1}{} lighting {:.1} scatter {:.1} raster {:.1} write {:.1} (total {:.1}); {:.2} M samples/s; computed: {}",
+            "skin-frame: {}{}: {} points, {} samples, {} unresolved ({} snapped), {} unresolved points; ms load {:.1} playback {:.1} resolve {:.1}{} lighting {:.1} scatter {:.1} raster {:.1} write {:.1} (total {:.1}); {:.2} M samples/s; computed: {}",
             self.mesh,
+            match (self.frame, self.time_s) {
+                (Some(f), Some(t)) => format!(" frame {f} (t = {t:.4} s)"),
+                (Some(f), None) => format!(" frame {f}"),
+                _ => String::new(),
+            },
             self.points,
             self.samples,
             self.unresolved_samples,
             self.snapped_samples,
             self.unresolved_points,
             t.load,
+            t.playback,
             t.resolve,
             if self.resolved_now { "" } else { " (reused)" },
             t.lighting,

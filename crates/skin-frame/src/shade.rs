@@ -8,6 +8,7 @@
 //! pixel's own chart (so mirrored halves do not bleed into each other).
 
 use crate::lighting::Lighting;
+use crate::materials::{perturb, GltfMaterials};
 use crate::raster::{look_at, perspective, rasterize, View};
 use crate::scatter::PointScatter;
 use crate::texture::Texture;
@@ -71,6 +72,8 @@ pub struct MaterialMaps<'a> {
     pub material: &'a Material,
     pub color_map: Option<&'a Texture>,
     pub specular_map: Option<&'a Texture>,
+    /// The glTF materials: albedo where the scene file gives none, and normal maps.
+    pub gltf: Option<&'a GltfMaterials>,
 }
 
 /// Where S comes from at a pixel.
@@ -181,7 +184,7 @@ pub fn render(
     let (clip, depth) = view.project(&mesh.positions, &mesh.triangles);
     let g = rasterize(&clip, &depth, view.width, view.height);
     let m = maps.material;
-    let albedo_c = Vec3::from(m.albedo);
+    let albedo_c = m.albedo_or_default();
     let w = view.width as usize;
     let mut hi = vec![Vec3::ZERO; g.tri.len()];
     hi.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
@@ -202,10 +205,32 @@ pub fn render(
             let uv = ua * b.x + ub * b.y + uc * b.z;
             let v = (eye - p).normalize_or(Vec3::Z);
             let mut n = mesh.shading_normal(t, b);
+            let gm = maps.gltf.and_then(|g| g.of_triangle(mesh, t));
+            let [i0, i1, i2] = mesh.triangles[t];
+            let uv1 = if mesh.uv1.is_empty() {
+                uv
+            } else {
+                let u = &mesh.uv1;
+                u[i0 as usize] * b.x + u[i1 as usize] * b.y + u[i2 as usize] * b.z
+            };
+            // A normal map bends the normal of the reflection terms only (D, Is, Fresnel); S
+            // comes from the shading points, whose geometry it never touches.
+            if let Some((nm, scale)) = gm.and_then(|g| g.normal.as_ref()) {
+                if !mesh.normal_tangents.is_empty() {
+                    let nt = &mesh.normal_tangents;
+                    let tan = nt[i0 as usize] * b.x + nt[i1 as usize] * b.y + nt[i2 as usize] * b.z;
+                    let tan = tan.truncate().extend(nt[i0 as usize].w);
+                    n = perturb(n, tan, nm.sample(uv, uv1), *scale);
+                }
+            }
             if n.dot(v) < 0.0 {
                 n = -n; // the back of a thin surface (an ear) seen from behind
             }
-            let albedo = maps.color_map.map_or(albedo_c, |c| c.sample(uv));
+            let albedo = match (maps.color_map, gm) {
+                (Some(c), _) => c.sample(uv),
+                (None, Some(g)) if !m.overrides_albedo() => g.albedo(uv, uv1),
+                _ => albedo_c,
+            };
             let ks = m.ks * maps.specular_map.map_or(1.0, |s| s.sample(uv).x);
             let mut direct = Vec3::ZERO;
             let mut spec = Vec3::ZERO;

@@ -13,6 +13,7 @@ pub struct TextureError {
     pub message: String,
 }
 
+#[derive(Clone)]
 pub struct Texture {
     pub width: u32,
     pub height: u32,
@@ -27,12 +28,50 @@ fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
+/// The most pixels a texture may have before it is decoded (`--max-image-pixels` raises it).
+pub const MAX_TEXTURE_PIXELS: u64 = 1 << 28;
+
 impl Texture {
     pub fn load(path: &Path, srgb: bool) -> Result<Texture, TextureError> {
-        let img = image::open(path).map_err(|e| TextureError {
+        let bytes = std::fs::read(path).map_err(|e| TextureError {
             path: path.to_path_buf(),
             message: format!("{e}; give a PNG the scene file's path points to"),
         })?;
+        Texture::decode(&bytes, srgb, path, MAX_TEXTURE_PIXELS)
+    }
+
+    /// Decode an encoded image (PNG or JPEG), refusing one of more than `max_pixels` before its
+    /// pixels are allocated. `name` names it in errors.
+    pub fn decode(
+        bytes: &[u8],
+        srgb: bool,
+        name: &Path,
+        max_pixels: u64,
+    ) -> Result<Texture, TextureError> {
+        let err = |m: String| TextureError {
+            path: name.to_path_buf(),
+            message: m,
+        };
+        let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| err(e.to_string()))?;
+        let (w, h) = reader
+            .into_dimensions()
+            .map_err(|e| err(format!("{e}; only PNG and JPEG images are read")))?;
+        if w as u64 * h as u64 > max_pixels {
+            return Err(err(format!(
+                "{w} x {h} pixels, more than the limit of {max_pixels}; raise it with --max-image-pixels if the image is genuine"
+            )));
+        }
+        let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| err(e.to_string()))?;
+        let mut limits = image::Limits::default();
+        limits.max_alloc = Some(max_pixels.saturating_mul(16));
+        reader.limits(limits);
+        let img = reader
+            .decode()
+            .map_err(|e| err(format!("{e}; only PNG and JPEG images are read")))?;
         let rgb = img.to_rgb32f();
         let (width, height) = rgb.dimensions();
         let texels = rgb

@@ -24,7 +24,7 @@ fn setup(dir: &Path, points: skin_core::cache::PointsKind) -> (PathBuf, PathBuf)
         skin_fixtures::glb::write_glb(&d, &dir.join(format!("f.{f:04}.glb"))).unwrap();
     }
     let scene = skin_core::scene::Scene {
-        mm_per_unit: 20.0,
+        mm_per_unit: Some(20.0),
         ..Default::default()
     };
     let layout = skin_core::uv::UvLayout::analyse(&mesh, 256);

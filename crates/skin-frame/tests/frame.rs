@@ -83,7 +83,7 @@ fn lights_unshadowed() -> Vec<Light> {
 
 fn bust_scene() -> Scene {
     let mut s = Scene {
-        mm_per_unit: 90.0,
+        mm_per_unit: Some(90.0),
         lights: lights_unshadowed(),
         ..Scene::default()
     };
@@ -172,7 +172,7 @@ fn front_and_back_are_glued_to_the_surface() {
     let mut scaled = mesh.clone();
     scaled.positions.iter_mut().for_each(|p| *p *= k);
     let mut scaled_scene = scene.clone();
-    scaled_scene.mm_per_unit /= k;
+    scaled_scene.mm_per_unit = Some(scene.mm_per_unit() / k);
     for l in &mut scaled_scene.lights {
         l.position = (Vec3::from(l.position) * k).into();
     }
@@ -206,7 +206,7 @@ fn front_and_back_are_glued_to_the_surface() {
 fn flat_plane_front_equals_e() {
     let mesh = shapes::plane(8.0, 32);
     let mut scene = Scene {
-        mm_per_unit: 1.0,
+        mm_per_unit: Some(1.0),
         ambient: [0.1, 0.1, 0.1],
         ..Scene::default()
     };
@@ -270,7 +270,7 @@ fn shadow_edge_profile_matches_half_plane_quadrature() {
     shapes::append_part(&mut mesh, &blocker, "blocker");
     mesh.primitives[1].is_skin = false;
     let mut scene = Scene {
-        mm_per_unit: 1.0,
+        mm_per_unit: Some(1.0),
         ambient: [0.0, 0.0, 0.0],
         ..Scene::default()
     };
@@ -354,7 +354,7 @@ fn slab_back_scatter_is_e_times_e2() {
     let t = 0.2_f32;
     let mesh = shapes::slab(20.0 * t, t, 24);
     let mut scene = Scene {
-        mm_per_unit: 1.0,
+        mm_per_unit: Some(1.0),
         ambient: [0.0, 0.0, 0.0],
         ..Scene::default()
     };
@@ -406,7 +406,7 @@ fn slab_back_scatter_is_e_times_e2() {
 fn non_uniform_stretch_is_weighted_by_the_frames_area() {
     let rest = shapes::plane(4.0, 64);
     let mut scene = Scene {
-        mm_per_unit: 1.0,
+        mm_per_unit: Some(1.0),
         ambient: [1.0, 1.0, 1.0],
         ..Scene::default()
     };

@@ -28,7 +28,7 @@ impl Cache {
 /// A scene lit only by ambient light of 1: E = 1 everywhere, so front is the kernel's integral.
 fn uniform_scene(s: [f32; 3]) -> Scene {
     let mut sc = Scene {
-        mm_per_unit: 1.0,
+        mm_per_unit: Some(1.0),
         ambient: [1.0, 1.0, 1.0],
         ..Scene::default()
     };
@@ -133,7 +133,7 @@ fn slabs_thin_and_thick_match_e2() {
     let mesh = shapes::slab(200.0 * t, t, 8);
     for st in [0.01_f32, 0.1, 10.0, 30.0] {
         let mut scene = Scene {
-            mm_per_unit: 1.0,
+            mm_per_unit: Some(1.0),
             ambient: [0.0; 3],
             ..Scene::default()
         };
@@ -409,7 +409,7 @@ fn seams_and_poles_of_a_uv_sphere() {
 fn mirrored_uvs_resolve_to_the_right_half() {
     let mesh = shapes::bust();
     let scene = Scene {
-        mm_per_unit: 90.0,
+        mm_per_unit: Some(90.0),
         ..Scene::default()
     };
     let layout = UvLayout::analyse(&mesh, 512);

@@ -74,7 +74,7 @@ fn main() {
         return;
     }
     let scene = Scene {
-        mm_per_unit: 18.0,
+        mm_per_unit: Some(18.0),
         ..Scene::default()
     };
     let (mesh, _) = skin_core::mesh::load_gltf(&head, &scene.skin).expect("loading the head");

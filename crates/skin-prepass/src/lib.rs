@@ -56,7 +56,7 @@ impl PrepassParams {
             sampler: FrontSampler::Mis,
             seed: 0,
             quantised: true,
-            mm_per_unit: scene.mm_per_unit,
+            mm_per_unit: scene.mm_per_unit(),
             attenuation: scene.attenuation_per_unit(),
             back_cone_deg: scene.material.back_cone_deg,
             front_enabled: scene.material.front,

@@ -21,9 +21,16 @@ struct Args {
     /// Where to write the cache (.skc). Written atomically: an existing file is replaced whole.
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
-    /// Scene file (TOML): material, lights, camera. Defaults apply where absent.
+    /// Scene file (TOML): material, lights, camera, units. Defaults apply where absent.
     #[arg(long)]
     scene: Option<PathBuf>,
+    /// Take the rest pose from this animation of the glTF (its name or index), at --time.
+    /// Default: the default scene with the nodes' own transforms and no animation.
+    #[arg(long)]
+    animation: Option<String>,
+    /// Seconds into --animation for the rest pose.
+    #[arg(long, default_value_t = 0.0)]
+    time: f32,
     /// Shading points: `vertices` (one per mesh vertex) or `texels:N` (covered texels of an N x N grid).
     #[arg(long, default_value = "vertices")]
     points: PointsKind,
@@ -137,7 +144,29 @@ fn run() -> Result<()> {
         .build()
         .context("starting the worker threads")?;
 
-    let (mesh, _extras) = skin_core::mesh::load_gltf(&args.rest, &scene.skin)?;
+    if !args.time.is_finite() {
+        bail!("--time {}: expected a number of seconds", args.time);
+    }
+    if args.animation.is_none() && args.time != 0.0 {
+        bail!("--time needs --animation: the time of which animation?");
+    }
+    let character = skin_core::asset::Character::load(&args.rest, &scene.skin)?;
+    for note in &character.notes {
+        eprintln!("skin-prepass: note: {note}");
+    }
+    let at = match &args.animation {
+        Some(a) => skin_core::asset::PoseAt::Animation {
+            index: character.find_animation(a)?,
+            time: args.time,
+        },
+        None => skin_core::asset::PoseAt::Rest,
+    };
+    let (mesh, _extras) = character.pose(at);
+    mesh.validate().map_err(|e| e.in_file(&args.rest))?;
+    let (lo, hi) = mesh.bounds();
+    if let Some(w) = scene.units_warning((hi - lo).length()) {
+        eprintln!("skin-prepass: warning: {w}");
+    }
     let mut params = PrepassParams::from_scene(&scene);
     params.points = args.points;
     params.front_probes = args.front;

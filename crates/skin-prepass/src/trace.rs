@@ -313,6 +313,7 @@ mod tests {
             vertex_count: m.positions.len() as u32,
             first_triangle: 0,
             triangle_count: m.triangles.len() as u32,
+            material: None,
         });
         m.compute_tangents();
         m

@@ -308,3 +308,118 @@ fn fox_without_normals_gets_welded_smooth_normals() {
     ]);
     assert!(Cache::open(&cache).unwrap().view().unwrap().front_len() > 0);
 }
+
+/// The rest pose can be a frame of an animation (`--animation Walk --time 0.3`); an animation
+/// that does not exist is refused listing those that do; `--time` without `--animation` is a
+/// usage error.
+#[test]
+fn rest_pose_from_an_animation_frame() {
+    let Some(fox) = skin_fixtures::shared::fixture("Fox/Fox.glb") else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("rest.skc"), dir.path().join("walk.skc"));
+    let f = fox.to_str().unwrap();
+    let common = ["--front", "8", "--back", "4"];
+    run_ok(&[&[f, "-o", a.to_str().unwrap()][..], &common].concat());
+    run_ok(
+        &[
+            &[
+                f,
+                "-o",
+                b.to_str().unwrap(),
+                "--animation",
+                "Walk",
+                "--time",
+                "0.3",
+            ][..],
+            &common,
+        ]
+        .concat(),
+    );
+    // Same layout (posing moves positions only), other positions: other samples.
+    let (ca, cb) = (Cache::open(&a).unwrap(), Cache::open(&b).unwrap());
+    let (va, vb) = (ca.view().unwrap(), cb.view().unwrap());
+    assert_eq!(va.header.uv_fingerprint, vb.header.uv_fingerprint);
+    assert_ne!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let err = run_err(&[f, "-o", a.to_str().unwrap(), "--animation", "Trot"]);
+    assert!(
+        err.contains("no animation named `Trot`")
+            && err.contains("'Survey'")
+            && err.contains("'Run'"),
+        "{err}"
+    );
+    let err = run_err(&[f, "-o", a.to_str().unwrap(), "--time", "0.5"]);
+    assert!(err.contains("--time needs --animation"), "{err}");
+}
+
+/// The morph sphere has no TEXCOORD_0: the pre-pass refuses it, naming the attribute and the
+/// primitive, and writes nothing.
+#[test]
+fn a_mesh_without_uvs_is_refused() {
+    let Some(sphere) =
+        skin_fixtures::shared::fixture("AnimatedMorphSphere/AnimatedMorphSphere.gltf")
+    else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("s.skc");
+    let err = run_err(&[sphere.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    assert!(
+        err.contains("TEXCOORD_0")
+            && err.contains("primitive 0")
+            && err.contains("AnimatedMorphSphere.gltf"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
+
+/// A metre-scale character (glTF's default unit) needs no scene file; a mesh far too small for
+/// its units gets the warning naming the kernel's reach and the diagonal.
+#[test]
+fn units_default_to_metres_and_a_kernel_as_big_as_the_mesh_warns() {
+    let dir = tempfile::tempdir().unwrap();
+    // A 2-unit sphere read as 2 m: the kernel (r_max 0.034 m at skin1) is small: no warning.
+    let big = write_mesh(dir.path(), "m.glb", &shapes::uv_sphere(1.0, 24, 12));
+    let out = dir.path().join("m.skc");
+    let o = bin()
+        .args([
+            big.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--front",
+            "4",
+            "--back",
+            "2",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("units are probably wrong"));
+    let v = Cache::open(&out).unwrap();
+    assert_eq!(v.view().unwrap().header.mm_per_unit, 1000.0);
+    // The same sphere at 0.01 mm per unit: r_max = 9.23 / (0.27 * 0.01) = 3419 units.
+    let scene = dir.path().join("tiny.toml");
+    std::fs::write(&scene, "mm_per_unit = 0.01\n").unwrap();
+    let o = bin()
+        .args([
+            big.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--front",
+            "4",
+            "--back",
+            "2",
+            "--scene",
+            scene.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("units are probably wrong")
+            && err.contains("0.01 mm per unit")
+            && err.contains("diagonal"),
+        "{err}"
+    );
+}

@@ -1,4 +1,4 @@
-//! `skin-deform REST.glb --kind twist|bend|squash|bulge|rigid --magnitude M --frames N -o OUT.####.glb`
+//! `skin-deform REST.glb --kind twist|bend|squash|bulge|rigid --magnitude M --frames LIST -o OUT.####.glb`
 //!
 //! Writes a topology-preserving deformation sequence of any glTF: frame f (1..=N) is the rest pose
 //! deformed with magnitude `M * f / N`. Triangles and uvs are untouched, so every frame fits the
@@ -24,8 +24,10 @@ struct Args {
     /// Magnitude at the last frame (twist/bend/rigid: fraction of 90 degrees; squash: fraction of height).
     #[arg(long)]
     magnitude: f32,
-    #[arg(long, default_value_t = 1)]
-    frames: u32,
+    /// Frames to write: `8` (frame 8 only), `1-8`, `1-24x4`, `1,5,9-12`. Frame f has magnitude
+    /// M * f / F, F the last frame listed.
+    #[arg(long, default_value = "1")]
+    frames: String,
     /// Output path with `####` for the zero-padded frame number.
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
@@ -52,10 +54,9 @@ fn run() -> Result<()> {
             args.magnitude
         );
     }
-    if args.frames == 0 {
-        bail!("--frames 0: give at least one frame");
-    }
-    if args.frames > 1 && !args.output.to_string_lossy().contains('#') {
+    let frames = skin_core::frames::parse_frame_list(&args.frames).map_err(anyhow::Error::msg)?;
+    let last = frames.iter().copied().max().unwrap_or(1).max(1);
+    if frames.len() > 1 && !args.output.to_string_lossy().contains('#') {
         bail!(
             "-o {}: a sequence needs `####` in the path for the frame number",
             args.output.display()
@@ -66,8 +67,8 @@ fn run() -> Result<()> {
         None => Scene::default(),
     };
     let (rest, _) = skin_core::mesh::load_gltf(&args.rest, &scene.skin)?;
-    for f in 1..=args.frames {
-        let m = args.magnitude * f as f32 / args.frames as f32;
+    for &f in &frames {
+        let m = args.magnitude * f as f32 / last as f32;
         let frame = Deformer::new(args.kind, m, &rest).deform(&rest);
         let path = skin_frame::frame_path(&args.output, f);
         skin_fixtures::glb::write_glb(&frame, &path)?;
