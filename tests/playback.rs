@@ -150,33 +150,26 @@ fn morph_plane() -> Rig {
 }
 
 /// A morph target at weight 0.5 gives the midpoint of base and target; with no animation the
-/// mesh's default weight (0.25) applies.
+/// mesh's default weight (0.25) applies. The plane is not skinned, so a quantised copy is
+/// dequantised by its node's matrix: there positions match within 3e-5 (i16 over the 2-unit
+/// extent, the delta on the same scale).
 #[test]
 fn morph_target_at_half_weight_is_the_midpoint() {
     let dir = tempfile::tempdir().unwrap();
     let r = morph_plane();
-    let p = write(
-        dir.path(),
-        "morph.glb",
-        &rig::encode_rig(&r, Encoding::default()),
-    );
-    let ch = load(&p);
-    let mid: Vec<Vec3> = r
-        .mesh
-        .positions
-        .iter()
-        .zip(&r.morphs[0].dp)
-        .map(|(p, d)| *p + *d * 0.5)
-        .collect();
-    assert!(worst(&pose(&ch, "grow", 1.0), &mid) < 1e-6);
-    let quarter: Vec<Vec3> = r
-        .mesh
-        .positions
-        .iter()
-        .zip(&r.morphs[0].dp)
-        .map(|(p, d)| *p + *d * 0.25)
-        .collect();
-    assert!(worst(&ch.pose(PoseAt::Rest).0.positions, &quarter) < 1e-6);
+    for (enc, tol) in [
+        (Encoding::default(), 1e-6),
+        (Encoding { quantise: true, meshopt: false }, 3e-5),
+        (Encoding { quantise: true, meshopt: true }, 3e-5),
+    ] {
+        let p = write(dir.path(), "morph.glb", &rig::encode_rig(&r, enc));
+        let ch = load(&p);
+        let mid: Vec<Vec3> = r.mesh.positions.iter().zip(&r.morphs[0].dp).map(|(p, d)| *p + *d * 0.5).collect();
+        let e = worst(&pose(&ch, "grow", 1.0), &mid);
+        assert!(e < tol, "{enc:?}: {e}");
+        let quarter: Vec<Vec3> = r.mesh.positions.iter().zip(&r.morphs[0].dp).map(|(p, d)| *p + *d * 0.25).collect();
+        assert!(worst(&ch.pose(PoseAt::Rest).0.positions, &quarter) < tol, "{enc:?}");
+    }
 }
 
 /// STEP, LINEAR and CUBICSPLINE translation channels on one joint that carries the whole mesh:
