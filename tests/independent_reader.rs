@@ -1,7 +1,8 @@
 //! A second `.skc` reader, written from `cache-format.md` alone: plain byte offsets, its own
 //! CRC-32 and FNV-1a, no type from the project's crates. It parses caches the pre-pass writes
 //! (quantised and full precision) and must agree with `skin_core::cache` on every field and
-//! every decoded sample. If the document and the code drift apart, this test fails.
+//! every decoded sample, and refuse what the document says a reader refuses. If the document and
+//! the code drift apart, this test fails.
 
 mod reader {
     pub fn u16_at(b: &[u8], o: usize) -> u16 {
@@ -15,9 +16,6 @@ mod reader {
     }
     pub fn f32_at(b: &[u8], o: usize) -> f32 {
         f32::from_bits(u32_at(b, o))
-    }
-    pub fn f64_at(b: &[u8], o: usize) -> f64 {
-        f64::from_bits(u64_at(b, o))
     }
 
     /// CRC-32, reflected polynomial 0xEDB88320, init and final XOR 0xFFFFFFFF, bit by bit.
@@ -45,15 +43,18 @@ mod reader {
         h
     }
 
-    #[derive(Debug)]
+    #[derive(Debug, Clone, Copy)]
     pub struct Section {
         pub record_size: usize,
         pub offset: usize,
         pub length: usize,
     }
 
-    /// (u, v, chart, vertex, front_first, front_count, back_first, back_count)
-    pub type Point = (f32, f32, u32, u32, u32, u32, u32, u32);
+    /// A point: (u, v, chart, vertex, tri, b1, b2, front_first, front_count, back_first, back_count).
+    pub type Point = (f32, f32, u32, u32, u32, f32, f32, u32, u32, u32, u32);
+
+    /// A sample: (tri, b1, b2, pdf_uv, u, v, chart), uv computed from RTUV as the document says.
+    pub type Sample = (u32, f64, f64, f64, f64, f64, u32);
 
     #[derive(Debug)]
     pub struct Parsed {
@@ -63,41 +64,39 @@ mod reader {
         pub front_probes: u32,
         pub back_rays: u32,
         pub seed: u64,
-        pub fingerprint: u64,
+        pub topology_hash: u64,
         pub point_count: u32,
         pub chart_count: u32,
         pub triangle_count: u32,
         pub attenuation: [f32; 3],
         pub r_max: f32,
+        pub back_cone_deg: f32,
         pub points: Vec<Point>,
-        /// (uv_min, uv_max)
-        pub charts: Vec<([f32; 2], [f32; 2])>,
         pub tri_chart: Vec<u32>,
-        /// (u, v, chart, pdf_uv)
-        pub front: Vec<(f64, f64, u32, f32)>,
-        pub back: Vec<(f64, f64, u32)>,
+        pub front: Vec<Sample>,
+        pub back: Vec<Sample>,
     }
 
     pub fn parse(b: &[u8]) -> Result<Parsed, String> {
-        if b.len() < 144 || &b[0..8] != b"SKINCACH" {
+        if b.len() < 16 || &b[0..8] != b"SKINCACH" {
             return Err("not a cache".into());
         }
-        if u32_at(b, 12) != 0x0102_0304 || u32_at(b, 16) != 144 {
-            return Err("bad endian mark or header size".into());
-        }
         let version = u32_at(b, 8);
-        if version != 1 {
+        if version != 2 {
             return Err(format!("version {version}"));
         }
-        let mut header = b[0..144].to_vec();
-        header[128..132].fill(0);
-        if crc32(&header) != u32_at(b, 128) {
+        if b.len() < 160 || u32_at(b, 12) != 0x0102_0304 || u32_at(b, 16) != 160 {
+            return Err("bad endian mark or header size".into());
+        }
+        let mut header = b[0..160].to_vec();
+        header[144..148].fill(0);
+        if crc32(&header) != u32_at(b, 144) {
             return Err("header crc".into());
         }
         let n = u32_at(b, 44) as usize;
         let mut sections = std::collections::HashMap::new();
         for i in 0..n {
-            let e = 144 + 32 * i;
+            let e = 160 + 32 * i;
             if e + 32 > b.len() {
                 return Err("table".into());
             }
@@ -119,123 +118,139 @@ mod reader {
             }
             sections.insert(tag, s);
         }
-        let sec = |t: &str| sections.get(t).ok_or(format!("no {t}"));
-        let flags = u32_at(b, 20);
-        let quantised = flags & 1 != 0;
-        let pts = sec("PNTS")?;
-        let points = (0..pts.length / 32)
+        let quantised = u32_at(b, 20) & 1 != 0;
+        let sec = |t: &str, size: usize| -> Result<Section, String> {
+            let s = *sections.get(t).ok_or(format!("no {t}"))?;
+            if s.record_size != size {
+                return Err(format!("{t} record size {}", s.record_size));
+            }
+            Ok(s)
+        };
+        let triangle_count = u32_at(b, 96);
+        let pts = sec("PNTS", 48)?;
+        let points: Vec<Point> = (0..pts.length / 48)
             .map(|i| {
-                let o = pts.offset + 32 * i;
+                let o = pts.offset + 48 * i;
                 (
                     f32_at(b, o),
                     f32_at(b, o + 4),
                     u32_at(b, o + 8),
                     u32_at(b, o + 12),
                     u32_at(b, o + 16),
-                    u32_at(b, o + 20),
-                    u32_at(b, o + 24),
+                    f32_at(b, o + 20),
+                    f32_at(b, o + 24),
                     u32_at(b, o + 28),
+                    u32_at(b, o + 32),
+                    u32_at(b, o + 36),
+                    u32_at(b, o + 40),
                 )
             })
             .collect();
-        let ch = sec("CHRT")?;
-        let charts: Vec<([f32; 2], [f32; 2])> = (0..ch.length / 24)
-            .map(|i| {
-                let o = ch.offset + 24 * i;
-                (
-                    [f32_at(b, o), f32_at(b, o + 4)],
-                    [f32_at(b, o + 8), f32_at(b, o + 12)],
-                )
-            })
-            .collect();
-        let tc = sec("TCHR")?;
-        let tri_chart = (0..tc.length / 4)
+        let tc = sec("TCHR", 4)?;
+        let tri_chart: Vec<u32> = (0..tc.length / 4)
             .map(|i| u32_at(b, tc.offset + 4 * i))
             .collect();
-        let (lmin, lstep) = (f32_at(b, 120), f32_at(b, 124));
-        let unq =
-            |q: u16, lo: f32, hi: f32| lo as f64 + (q as f64 / 65535.0) * (hi as f64 - lo as f64);
-        let fr = sec("FRNT")?;
-        let bk = sec("BACK")?;
-        let (front, back) = if quantised {
-            if fr.record_size != 8 || bk.record_size != 6 {
-                return Err("record sizes".into());
+        let ruv = sec("RTUV", 24)?;
+        if tri_chart.len() != triangle_count as usize || ruv.length / 24 != triangle_count as usize
+        {
+            return Err("triangle tables disagree with the header".into());
+        }
+        let rest_uv = |t: usize, k: usize| f32_at(b, ruv.offset + 24 * t + 4 * k) as f64;
+        let set = |t: &str,
+                   bar: &str,
+                   pdf: &str,
+                   lmin: f32,
+                   lstep: f32,
+                   count: u64|
+         -> Result<Vec<Sample>, String> {
+            let (bs, ps) = if quantised { (4, 2) } else { (8, 4) };
+            let (ts, bsec, psec) = (sec(t, 4)?, sec(bar, bs)?, sec(pdf, ps)?);
+            let n = ts.length / 4;
+            if n as u64 != count || bsec.length / bs != n || psec.length / ps != n {
+                return Err(format!("{t} counts"));
             }
-            let front = (0..fr.length / 8)
+            (0..n)
                 .map(|i| {
-                    let o = fr.offset + 8 * i;
-                    let c = u16_at(b, o + 4) as usize;
-                    let (lo, hi) = charts[c];
-                    let pdf = (lmin + u16_at(b, o + 6) as f32 * lstep).exp2();
-                    (
-                        unq(u16_at(b, o), lo[0], hi[0]),
-                        unq(u16_at(b, o + 2), lo[1], hi[1]),
-                        c as u32,
-                        pdf,
-                    )
+                    let tri = u32_at(b, ts.offset + 4 * i);
+                    if tri >= triangle_count || tri_chart[tri as usize] == u32::MAX {
+                        return Err(format!("{t} sample {i} off every chart"));
+                    }
+                    let (b1, b2, p) = if quantised {
+                        (
+                            u16_at(b, bsec.offset + 4 * i) as f64 / 65535.0,
+                            u16_at(b, bsec.offset + 4 * i + 2) as f64 / 65535.0,
+                            2f64.powf(
+                                lmin as f64 + u16_at(b, psec.offset + 2 * i) as f64 * lstep as f64,
+                            ),
+                        )
+                    } else {
+                        (
+                            f32_at(b, bsec.offset + 8 * i) as f64,
+                            f32_at(b, bsec.offset + 8 * i + 4) as f64,
+                            f32_at(b, psec.offset + 4 * i) as f64,
+                        )
+                    };
+                    let t = tri as usize;
+                    let u = rest_uv(t, 0)
+                        + b1 * (rest_uv(t, 2) - rest_uv(t, 0))
+                        + b2 * (rest_uv(t, 4) - rest_uv(t, 0));
+                    let v = rest_uv(t, 1)
+                        + b1 * (rest_uv(t, 3) - rest_uv(t, 1))
+                        + b2 * (rest_uv(t, 5) - rest_uv(t, 1));
+                    Ok((tri, b1, b2, p, u, v, tri_chart[t]))
                 })
-                .collect();
-            let back = (0..bk.length / 6)
-                .map(|i| {
-                    let o = bk.offset + 6 * i;
-                    let c = u16_at(b, o + 4) as usize;
-                    let (lo, hi) = charts[c];
-                    (
-                        unq(u16_at(b, o), lo[0], hi[0]),
-                        unq(u16_at(b, o + 2), lo[1], hi[1]),
-                        c as u32,
-                    )
-                })
-                .collect();
-            (front, back)
-        } else {
-            if fr.record_size != 24 || bk.record_size != 24 {
-                return Err("record sizes".into());
-            }
-            let front = (0..fr.length / 24)
-                .map(|i| {
-                    let o = fr.offset + 24 * i;
-                    (
-                        f64_at(b, o),
-                        f64_at(b, o + 8),
-                        u32_at(b, o + 16),
-                        f32_at(b, o + 20),
-                    )
-                })
-                .collect();
-            let back = (0..bk.length / 24)
-                .map(|i| {
-                    let o = bk.offset + 24 * i;
-                    (f64_at(b, o), f64_at(b, o + 8), u32_at(b, o + 16))
-                })
-                .collect();
-            (front, back)
+                .collect()
         };
+        let front = set(
+            "FTRI",
+            "FBAR",
+            "FPDF",
+            f32_at(b, 128),
+            f32_at(b, 132),
+            u64_at(b, 72),
+        )?;
+        let back = set(
+            "BTRI",
+            "BBAR",
+            "BPDF",
+            f32_at(b, 136),
+            f32_at(b, 140),
+            u64_at(b, 80),
+        )?;
+        for p in &points {
+            if (p.7 + p.8) as usize > front.len()
+                || (p.9 + p.10) as usize > back.len()
+                || p.4 >= triangle_count
+            {
+                return Err("point out of range".into());
+            }
+        }
         Ok(Parsed {
             version,
-            flags,
+            flags: u32_at(b, 20),
             sampler: u32_at(b, 24),
             front_probes: u32_at(b, 36),
             back_rays: u32_at(b, 40),
             seed: u64_at(b, 48),
-            fingerprint: u64_at(b, 56),
-            point_count: u32_at(b, 80),
-            chart_count: u32_at(b, 84),
-            triangle_count: u32_at(b, 88),
-            attenuation: [f32_at(b, 100), f32_at(b, 104), f32_at(b, 108)],
-            r_max: f32_at(b, 112),
+            topology_hash: u64_at(b, 56),
+            point_count: u32_at(b, 88),
+            chart_count: u32_at(b, 92),
+            triangle_count,
+            attenuation: [f32_at(b, 108), f32_at(b, 112), f32_at(b, 116)],
+            r_max: f32_at(b, 120),
+            back_cone_deg: f32_at(b, 124),
             points,
-            charts,
             tri_chart,
             front,
             back,
         })
     }
 
-    /// The fingerprint from a vertex count and a triangle list:
-    /// ([i0, i1, i2], is_skin, [u0, v0, u1, v1, u2, v2]) per triangle.
-    pub fn fingerprint(vertices: u32, tris: &[([u32; 3], bool, [f32; 6])]) -> u64 {
-        let mut bytes = vertices.to_le_bytes().to_vec();
+    /// The topology hash from a vertex count and a triangle list:
+    /// (corner indices, skin, corner uvs u0 v0 u1 v1 u2 v2).
+    pub fn topology_hash(vertices: u32, tris: &[([u32; 3], bool, [f32; 6])]) -> u64 {
+        let mut bytes = Vec::new();
+        bytes.extend_from_slice(&vertices.to_le_bytes());
         bytes.extend_from_slice(&(tris.len() as u32).to_le_bytes());
         for (idx, skin, uv) in tris {
             for i in idx {
@@ -252,10 +267,10 @@ mod reader {
     }
 }
 
-use skin_core::cache::AlignedBuf;
+use skin_core::cache::{AlignedBuf, PointsKind};
 use skin_core::uv::UvLayout;
 use skin_fixtures::shapes;
-use skin_prepass::{cache_contents, run, PointsKind, PrepassParams};
+use skin_prepass::{cache_contents, run, PrepassParams};
 use std::path::Path;
 
 fn make_cache(quantised: bool, points: PointsKind) -> (Vec<u8>, skin_core::mesh::Mesh) {
@@ -303,9 +318,9 @@ fn independent_reader_agrees_with_the_crate() {
             (h.point_count, h.chart_count, h.triangle_count)
         );
         assert_eq!(ours.attenuation, h.attenuation);
-        assert_eq!(ours.r_max, h.r_max);
-        assert_eq!(ours.fingerprint, h.uv_fingerprint);
-        // The fingerprint recomputed from the mesh's own arrays, as the document defines it.
+        assert_eq!((ours.r_max, ours.back_cone_deg), (h.r_max, h.back_cone_deg));
+        assert_eq!(ours.topology_hash, h.topology_hash);
+        // The topology hash recomputed from the mesh's own arrays, as the document defines it.
         let tris: Vec<([u32; 3], bool, [f32; 6])> = mesh
             .triangles
             .iter()
@@ -326,8 +341,8 @@ fn independent_reader_agrees_with_the_crate() {
             })
             .collect();
         assert_eq!(
-            reader::fingerprint(mesh.positions.len() as u32, &tris),
-            ours.fingerprint
+            reader::topology_hash(mesh.positions.len() as u32, &tris),
+            ours.topology_hash
         );
         assert_eq!(ours.points.len(), theirs.points.len());
         for (a, b) in ours.points.iter().zip(theirs.points) {
@@ -338,6 +353,9 @@ fn independent_reader_agrees_with_the_crate() {
                     b.v,
                     b.chart,
                     b.vertex,
+                    b.tri,
+                    b.b1,
+                    b.b2,
                     b.front_first,
                     b.front_count,
                     b.back_first,
@@ -346,51 +364,50 @@ fn independent_reader_agrees_with_the_crate() {
             );
         }
         assert_eq!(ours.tri_chart, theirs.tri_chart);
-        assert_eq!(ours.charts.len(), theirs.charts.len());
         assert!(!ours.front.is_empty() && !ours.back.is_empty());
-        assert_eq!(ours.front.len(), theirs.front_len());
-        for (i, f) in ours.front.iter().enumerate() {
-            let s = theirs.front(i);
-            assert_eq!(f.2, s.chart);
-            assert!(
-                close(f.0, s.uv.x, 1e-6) && close(f.1, s.uv.y, 1e-6),
-                "front {i}: {f:?} vs {s:?}"
-            );
-            assert!(
-                close(f.3 as f64, s.pdf_uv as f64, 1e-6),
-                "front {i}: pdf {} vs {}",
-                f.3,
-                s.pdf_uv
-            );
-        }
-        assert_eq!(ours.back.len(), theirs.back_len());
-        for (i, bk) in ours.back.iter().enumerate() {
-            let s = theirs.back(i);
-            assert_eq!(bk.2, s.chart);
-            assert!(close(bk.0, s.uv.x, 1e-6) && close(bk.1, s.uv.y, 1e-6));
-        }
-        // Every point's samples are in range, as the document promises a validated file is.
-        for p in &ours.points {
-            assert!(
-                (p.4 + p.5) as usize <= ours.front.len() && (p.6 + p.7) as usize <= ours.back.len()
-            );
+        for (set, s) in [(&ours.front, &theirs.front), (&ours.back, &theirs.back)] {
+            assert_eq!(set.len(), s.len());
+            for (i, f) in set.iter().enumerate() {
+                let d = s.get(i);
+                let (uv, chart) = theirs.sample_uv(s, i);
+                assert_eq!(f.0, d.tri);
+                assert_eq!(f.6, chart);
+                assert!(
+                    close(f.1, d.b1 as f64, 1e-6) && close(f.2, d.b2 as f64, 1e-6),
+                    "{i}: {f:?} vs {d:?}"
+                );
+                assert!(
+                    close(f.3, d.pdf_uv as f64, 1e-6),
+                    "{i}: pdf {} vs {}",
+                    f.3,
+                    d.pdf_uv
+                );
+                // f32 or f64 decoding of the barycentrics: the uvs agree to f32 rounding.
+                assert!(
+                    (f.4 - uv.x).abs() < 1e-7 && (f.5 - uv.y).abs() < 1e-7,
+                    "{i}: uv {} {} vs {uv}",
+                    f.4,
+                    f.5
+                );
+                // The sample lies where it says: its uv is inside its rest triangle's uvs.
+                assert!(f.1 >= 0.0 && f.2 >= 0.0 && f.1 + f.2 <= 1.0 + 1e-6);
+            }
         }
     }
 }
 
 /// The checks the document lists, made by the independent reader itself: a flipped byte inside
-/// a section (its CRC), in the header (the header CRC) or a truncated file is refused, and the
-/// crate refuses the same bytes.
+/// a section (its CRC), in the header (the header CRC), a truncated file, and an older version are
+/// refused, and the crate refuses the same bytes.
 #[test]
 fn independent_reader_checks_what_the_document_says() {
     assert_eq!(reader::crc32(b"123456789"), 0xCBF4_3926);
     let (bytes, _) = make_cache(true, PointsKind::Vertices);
-    // Find the FRNT section through the table, as the document lays it out.
     let n = reader::u32_at(&bytes, 44) as usize;
     let frnt = (0..n)
-        .map(|i| 144 + 32 * i)
-        .find(|&e| &bytes[e..e + 4] == b"FRNT")
-        .expect("no FRNT entry in the section table");
+        .map(|i| 160 + 32 * i)
+        .find(|&e| &bytes[e..e + 4] == b"FBAR")
+        .expect("no FBAR entry in the section table");
     let offset = reader::u64_at(&bytes, frnt + 8) as usize;
     let length = reader::u64_at(&bytes, frnt + 16) as usize;
     assert!(length > 16);
@@ -399,13 +416,13 @@ fn independent_reader_checks_what_the_document_says() {
         bad[at] ^= 0x04;
         let e = reader::parse(&bad).err();
         assert!(
-            e.as_deref().is_some_and(|e| e.contains("FRNT crc")),
+            e.as_deref().is_some_and(|e| e.contains("FBAR crc")),
             "flip at {at}: {e:?}"
         );
         assert!(AlignedBuf::new(&bad).view(Path::new("x")).is_err());
     }
     let mut bad_header = bytes.clone();
-    bad_header[96] ^= 1;
+    bad_header[100] ^= 1;
     assert_eq!(
         reader::parse(&bad_header).err().as_deref(),
         Some("header crc")
@@ -414,4 +431,8 @@ fn independent_reader_checks_what_the_document_says() {
     let truncated = &bytes[..offset + length / 2];
     assert!(reader::parse(truncated).is_err());
     assert!(AlignedBuf::new(truncated).view(Path::new("x")).is_err());
+    let mut old = bytes.clone();
+    old[8..12].copy_from_slice(&1u32.to_le_bytes());
+    assert!(reader::parse(&old).is_err());
+    assert!(AlignedBuf::new(&old).view(Path::new("x")).is_err());
 }

@@ -159,16 +159,43 @@ fn morph_target_at_half_weight_is_the_midpoint() {
     let r = morph_plane();
     for (enc, tol) in [
         (Encoding::default(), 1e-6),
-        (Encoding { quantise: true, meshopt: false }, 3e-5),
-        (Encoding { quantise: true, meshopt: true }, 3e-5),
+        (
+            Encoding {
+                quantise: true,
+                meshopt: false,
+            },
+            3e-5,
+        ),
+        (
+            Encoding {
+                quantise: true,
+                meshopt: true,
+            },
+            3e-5,
+        ),
     ] {
         let p = write(dir.path(), "morph.glb", &rig::encode_rig(&r, enc));
         let ch = load(&p);
-        let mid: Vec<Vec3> = r.mesh.positions.iter().zip(&r.morphs[0].dp).map(|(p, d)| *p + *d * 0.5).collect();
+        let mid: Vec<Vec3> = r
+            .mesh
+            .positions
+            .iter()
+            .zip(&r.morphs[0].dp)
+            .map(|(p, d)| *p + *d * 0.5)
+            .collect();
         let e = worst(&pose(&ch, "grow", 1.0), &mid);
         assert!(e < tol, "{enc:?}: {e}");
-        let quarter: Vec<Vec3> = r.mesh.positions.iter().zip(&r.morphs[0].dp).map(|(p, d)| *p + *d * 0.25).collect();
-        assert!(worst(&ch.pose(PoseAt::Rest).0.positions, &quarter) < tol, "{enc:?}");
+        let quarter: Vec<Vec3> = r
+            .mesh
+            .positions
+            .iter()
+            .zip(&r.morphs[0].dp)
+            .map(|(p, d)| *p + *d * 0.25)
+            .collect();
+        assert!(
+            worst(&ch.pose(PoseAt::Rest).0.positions, &quarter) < tol,
+            "{enc:?}"
+        );
     }
 }
 

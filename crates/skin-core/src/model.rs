@@ -112,15 +112,105 @@ impl Composition {
     }
 }
 
-/// Direction uniform in solid angle inside the cone of half-angle `cone` (radians) around `axis`,
-/// and the cone's solid angle. Used for back-scatter rays (paper 3.2.0: the cone around -N).
-pub fn sample_cone(u1: f32, u2: f32, axis: Vec3, cone: f32) -> Vec3 {
-    let cos_max = cone.cos();
-    let cos_t = 1.0 - u1 * (1.0 - cos_max);
-    let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
-    let phi = 2.0 * PI * u2;
-    let (t1, t2) = axis.any_orthonormal_pair();
-    (t1 * (sin_t * phi.cos()) + t2 * (sin_t * phi.sin()) + axis * cos_t).normalize()
+/// The back-scatter cone of paper 3.2.0: directions within `half_angle` of -N, sampled uniformly
+/// in solid angle. One type for both ends of the cache: the pre-pass draws rays with
+/// [`BackCone::sample`] and records each hit's density; the frame pass asks whether a deformed
+/// hit is still inside the cone ([`BackCone::contains`]) and reweights it by the same density.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BackCone {
+    pub half_angle: f32,
+    cos_max: f32,
+}
+
+impl BackCone {
+    /// The cone of `half_angle_deg` degrees (in (0, 90]).
+    pub fn new(half_angle_deg: f32) -> BackCone {
+        let half_angle = half_angle_deg.to_radians();
+        BackCone {
+            half_angle,
+            cos_max: half_angle.cos(),
+        }
+    }
+
+    /// Its solid angle, `2 pi (1 - cos half_angle)`.
+    pub fn solid_angle(&self) -> f32 {
+        2.0 * PI * (1.0 - self.cos_max)
+    }
+
+    /// The density of [`Self::sample`] in solid angle: `1 / solid_angle` inside, 0 outside.
+    pub fn pdf(&self) -> f32 {
+        1.0 / self.solid_angle()
+    }
+
+    /// Direction uniform in solid angle inside the cone around `axis` (unit), from two uniform
+    /// numbers.
+    pub fn sample(&self, u1: f32, u2: f32, axis: Vec3) -> Vec3 {
+        let cos_t = 1.0 - u1 * (1.0 - self.cos_max);
+        let sin_t = (1.0 - cos_t * cos_t).max(0.0).sqrt();
+        let phi = 2.0 * PI * u2;
+        let (t1, t2) = axis.any_orthonormal_pair();
+        (t1 * (sin_t * phi.cos()) + t2 * (sin_t * phi.sin()) + axis * cos_t).normalize()
+    }
+
+    /// The density, in area measure on the surface a ray hits at distance `d` with
+    /// `cos = |Ng . w|`, of rays uniform in the cone: `(1/Omega) max(cos, COS_FLOOR) / d^2`.
+    ///
+    /// The floor makes the frame pass's reweighting (the ratio of this density at the frame and
+    /// at rest) robust at grazing incidence: rounding in a hit's position changes a cosine of 0.01
+    /// by 1e-4 relative, and a grazing rest hit that a deformation turns face-on would otherwise
+    /// take a weight of 100. Floored at 0.1 (within 6 degrees of grazing), weights stay within
+    /// 10x of the rest's and rounding below 1e-5; the change is a bias only on the few grazing
+    /// hits, which carry little light (it is the true Jacobian everywhere else).
+    #[inline]
+    pub fn area_density(&self, cos: f32, d2: f32) -> f32 {
+        self.pdf() * cos.max(Self::COS_FLOOR) / d2
+    }
+
+    /// See [`Self::area_density`].
+    pub const COS_FLOOR: f32 = 0.1;
+
+    /// [`Self::area_density`] of a hit at `x` (on a triangle of geometric normal `ng` and longest
+    /// edge `edge`) of a ray from `p`, computed from the two points; hits closer than
+    /// [`Self::NEAR_FLOOR`] of the edge are contacts (distance floored there, cosine 1). The pre-pass (at rest) and the frame pass (on the deformed
+    /// surface) call this same function with the same interpolation of `x`, so at rest the
+    /// frame's reweighting is 1 to rounding; the floor keeps hits where two surfaces nearly touch
+    /// (an ear pressed into the head: hits 4e-4 units away, whose f32 distance is good to 1e-3
+    /// relative) from turning rounding into weight. None for `x == p`.
+    #[inline]
+    pub fn hit_density(&self, p: Vec3, x: Vec3, ng: Vec3, edge: f32) -> Option<(f32, Vec3)> {
+        let d = x - p;
+        let d2 = d.length_squared();
+        if d2.is_nan() || d2 <= 0.0 {
+            return None;
+        }
+        let dir = d / d2.sqrt();
+        let floor = Self::NEAR_FLOOR * edge;
+        if d2 < floor * floor {
+            // Contact: the direction of a sub-floor offset is rounding, so neither it nor the
+            // cosine enters the density.
+            return Some((self.area_density(1.0, floor * floor), dir));
+        }
+        Some((self.area_density(ng.dot(dir).abs(), d2), dir))
+    }
+
+    /// See [`Self::hit_density`]: hits closer than this fraction of the hit triangle's longest
+    /// edge are contacts, whose density is that of a face-on hit at that distance.
+    pub const NEAR_FLOOR: f32 = 0.05;
+
+    /// Whether unit direction `dir` lies in the cone around `axis`.
+    #[inline]
+    pub fn contains(&self, dir: Vec3, axis: Vec3) -> bool {
+        dir.dot(axis) >= self.cos_max
+    }
+
+    /// Whether a cached hit, seen from a deformed frame along `dir`, still counts: inside the
+    /// cone around the frame's `axis`, with a slack of 1e-3 in the cosine (0.08 degrees at the
+    /// rim of a hemisphere) so that a ray drawn at the cone's edge is not dropped by the rounding
+    /// of a rigidly moved frame's normals.
+    #[inline]
+    pub fn keeps(&self, dir: Vec3, axis: Vec3) -> bool {
+        dir.dot(axis) >= self.cos_max - 1e-3
+    }
 }
 
 #[cfg(test)]
@@ -178,20 +268,33 @@ mod tests {
         assert!((blinn(n, v, l, 10.0) - 1.0).abs() < 1e-5);
     }
 
+    /// Sampled directions are unit, inside the cone, and uniform in solid angle: the fraction
+    /// within half the cone's angle is that cap's share of the solid angle (stratified u, 4096
+    /// directions: within 1/4096 plus rounding).
     #[test]
-    fn cone_directions_stay_inside_the_cone() {
+    fn cone_directions_stay_inside_the_cone_uniformly() {
         let axis = Vec3::new(0.3, -0.8, 0.2).normalize();
-        let cone = 0.5_f32;
-        for i in 0..1000 {
-            let d = sample_cone(
-                (i as f32 + 0.5) / 1000.0,
-                (i * 7 % 1000) as f32 / 1000.0,
+        let cone = BackCone::new(50.0);
+        let n = 4096;
+        let mut inner = 0;
+        for i in 0..n {
+            let d = cone.sample(
+                (i as f32 + 0.5) / n as f32,
+                (i * 7 % n) as f32 / n as f32,
                 axis,
-                cone,
             );
-            assert!(d.dot(axis) >= cone.cos() - 1e-5);
+            assert!(cone.contains(d, axis) || d.dot(axis) >= cone.half_angle.cos() - 1e-5);
             assert!((d.length() - 1.0).abs() < 1e-5);
+            if d.dot(axis) >= (cone.half_angle / 2.0).cos() {
+                inner += 1;
+            }
         }
+        let want = (1.0 - (cone.half_angle / 2.0).cos()) / (1.0 - cone.half_angle.cos());
+        assert!(
+            (inner as f32 / n as f32 - want).abs() < 2.0 / n as f32,
+            "{inner} vs {want}"
+        );
+        assert!((BackCone::new(90.0).solid_angle() - 2.0 * PI).abs() < 1e-5);
     }
 
     #[test]

@@ -12,8 +12,14 @@
 //! among that chart's triangles, so a uv never resolves to the wrong half of a face.
 //!
 //! Chart numbering is deterministic (charts in order of their first triangle), and the cache
-//! stores the triangle-to-chart table, so the frame pass never has to recompute it on a deformed
-//! mesh where welding by position might differ.
+//! stores the triangle-to-chart table, so a frame mesh with the rest pose's triangles never
+//! recomputes it.
+//!
+//! A frame mesh with other triangles (re-tessellated, subdivided, renumbered) is matched chart by
+//! chart ([`match_charts`]): each of its charts must be one of the cache's, with the same UV
+//! orientation, UV box, UV area and UV centroid within [`MATCH_TOLERANCE`] of the layout's
+//! extent; charts whose UVs are identical (stacked islands) are told apart by their 3-D
+//! centroids. Anything else is refused, naming what differs and which chart.
 
 use crate::mesh::Mesh;
 use glam::{Vec2, Vec3};
@@ -35,7 +41,21 @@ pub struct Chart {
     pub uv_max: Vec2,
     pub flags: u32,
     pub triangle_count: u32,
+    /// UV area covered (sum of the triangles' |signed UV area|).
+    pub uv_area: f32,
+    /// Area-weighted UV centroid.
+    pub uv_centroid: Vec2,
+    /// UV-area-weighted 3-D centroid (of the mesh the layout was analysed on).
+    pub centroid: Vec3,
+    /// The chart's lowest triangle index (names it in messages).
+    pub first_triangle: u32,
 }
+
+/// Relative tolerance of chart matching, as a fraction of the layout's UV extent (boxes and
+/// centroids) or of the chart's UV area (areas). A re-tessellation whose new vertices take
+/// interpolated uvs reproduces them to float rounding (1e-7); moving a chart by a texel of a
+/// 4k map (2.4e-4) is a different layout.
+pub const MATCH_TOLERANCE: f32 = 1e-4;
 
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct LayoutStats {
@@ -55,7 +75,8 @@ pub struct UvLayout {
     /// Chart per triangle, [`NO_CHART`] for non-skin and zero-area triangles.
     pub tri_chart: Vec<u32>,
     pub charts: Vec<Chart>,
-    pub fingerprint: u64,
+    /// [`topology_hash`] of the mesh.
+    pub topology_hash: u64,
     pub stats: LayoutStats,
 }
 
@@ -84,13 +105,12 @@ impl Default for Fnv64 {
     }
 }
 
-/// The UV-layout fingerprint (cache-format.md): FNV-1a 64 over the vertex count and the triangle
-/// count, then for each triangle its three vertex indices, its skin flag and (skin triangles) the
-/// f32 bits of its three corner uvs. Positions and normals do not enter it: every deformation of
-/// the character shares its rest pose's fingerprint. The indices do, because vertex shading
-/// points are addressed by vertex index: a re-exported mesh whose vertices were renumbered is
-/// another layout for the cache, even with the same uvs.
-pub fn layout_fingerprint(mesh: &Mesh) -> u64 {
+/// The topology hash (cache-format.md): FNV-1a 64 over the vertex count and the triangle count,
+/// then for each triangle its three vertex indices, its skin flag and (skin triangles) the f32
+/// bits of its three corner uvs. Positions and normals do not enter it: every pose of a character
+/// shares its rest pose's hash. A frame mesh with the cache's hash has the rest pose's very
+/// triangles, so samples address it by (triangle, barycentrics) with no lookup.
+pub fn topology_hash(mesh: &Mesh) -> u64 {
     let mut h = Fnv64::new();
     h.write_u32(mesh.positions.len() as u32);
     h.write_u32(mesh.triangles.len() as u32);
@@ -108,6 +128,157 @@ pub fn layout_fingerprint(mesh: &Mesh) -> u64 {
         }
     }
     h.0
+}
+
+/// FNV-1a 64 of the chart table: the count, then each chart's flags and UV box (f32 bits).
+pub fn layout_hash(charts: &[Chart]) -> u64 {
+    let mut h = Fnv64::new();
+    h.write_u32(charts.len() as u32);
+    for c in charts {
+        h.write_u32(c.flags & CHART_FLIPPED);
+        for v in [c.uv_min.x, c.uv_min.y, c.uv_max.x, c.uv_max.y] {
+            h.write_u32(v.to_bits());
+        }
+    }
+    h.0
+}
+
+/// What a chart of another mesh is compared by (a cache's chart records give the same).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChartSignature {
+    pub uv_min: Vec2,
+    pub uv_max: Vec2,
+    pub flipped: bool,
+    pub uv_area: f32,
+    pub uv_centroid: Vec2,
+    pub centroid: Vec3,
+}
+
+impl From<&Chart> for ChartSignature {
+    fn from(c: &Chart) -> Self {
+        ChartSignature {
+            uv_min: c.uv_min,
+            uv_max: c.uv_max,
+            flipped: c.flags & CHART_FLIPPED != 0,
+            uv_area: c.uv_area,
+            uv_centroid: c.uv_centroid,
+            centroid: c.centroid,
+        }
+    }
+}
+
+/// Map every chart of a frame mesh's layout to the cache chart it is (`frame chart -> cache
+/// chart`), or say what differs: the chart counts, or the first chart of either side that has no
+/// counterpart (its index, UV box, area and orientation, and the nearest candidate).
+pub fn match_charts(cache: &[ChartSignature], frame: &UvLayout) -> Result<Vec<u32>, String> {
+    let describe = |s: &ChartSignature| {
+        format!(
+            "uv box ({:.5}, {:.5})-({:.5}, {:.5}), uv area {:.6}{}",
+            s.uv_min.x,
+            s.uv_min.y,
+            s.uv_max.x,
+            s.uv_max.y,
+            s.uv_area,
+            if s.flipped { ", mirrored" } else { "" }
+        )
+    };
+    let mut lo = Vec2::splat(f32::INFINITY);
+    let mut hi = Vec2::splat(f32::NEG_INFINITY);
+    for c in cache {
+        lo = lo.min(c.uv_min);
+        hi = hi.max(c.uv_max);
+    }
+    let extent = (hi - lo).max_element().max(1e-6);
+    let tol = MATCH_TOLERANCE * extent;
+    // How far apart two charts are, in units of the tolerance; None when they cannot match.
+    let distance = |a: &ChartSignature, b: &ChartSignature| -> Option<f32> {
+        if a.flipped != b.flipped {
+            return None;
+        }
+        let box_d = (a.uv_min - b.uv_min)
+            .abs()
+            .max_element()
+            .max((a.uv_max - b.uv_max).abs().max_element());
+        let cen_d = (a.uv_centroid - b.uv_centroid).abs().max_element();
+        let area_d = (a.uv_area - b.uv_area).abs()
+            / (MATCH_TOLERANCE * a.uv_area.max(b.uv_area) + tol * tol);
+        let d = (box_d / tol).max(cen_d / tol).max(area_d);
+        (d <= 1.0).then_some(d)
+    };
+    let frame_sig: Vec<ChartSignature> = frame.charts.iter().map(ChartSignature::from).collect();
+    // Candidate pairs, best first; identical UVs (distance ties) broken by 3-D centroid.
+    let mut pairs: Vec<(f32, f32, usize, usize)> = Vec::new();
+    for (fi, f) in frame_sig.iter().enumerate() {
+        for (ci, c) in cache.iter().enumerate() {
+            if let Some(d) = distance(f, c) {
+                pairs.push((d, f.centroid.distance(c.centroid), fi, ci));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| {
+        a.0.total_cmp(&b.0)
+            .then(a.1.total_cmp(&b.1))
+            .then(a.2.cmp(&b.2))
+            .then(a.3.cmp(&b.3))
+    });
+    // A near-tie in UV between candidates of one frame chart is decided by 3-D distance.
+    let mut map = vec![u32::MAX; frame_sig.len()];
+    let mut taken = vec![false; cache.len()];
+    let mut groups: Vec<Vec<(f32, f32, usize, usize)>> = Vec::new();
+    for p in pairs {
+        match groups.last_mut() {
+            Some(g) if (p.0 - g[0].0).abs() < 1e-3 => g.push(p),
+            _ => groups.push(vec![p]),
+        }
+    }
+    for mut g in groups {
+        g.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.2.cmp(&b.2)).then(a.3.cmp(&b.3)));
+        for (_, _, fi, ci) in g {
+            if map[fi] == u32::MAX && !taken[ci] {
+                map[fi] = ci as u32;
+                taken[ci] = true;
+            }
+        }
+    }
+    if let Some(fi) = map.iter().position(|&m| m == u32::MAX) {
+        let f = &frame_sig[fi];
+        let nearest = cache
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.flipped == f.flipped)
+            .min_by(|a, b| {
+                let da = (a.1.uv_centroid - f.uv_centroid).length();
+                let db = (b.1.uv_centroid - f.uv_centroid).length();
+                da.total_cmp(&db)
+            });
+        let count = if frame_sig.len() != cache.len() {
+            format!(
+                "the mesh has {} UV charts, the cache {}; ",
+                frame_sig.len(),
+                cache.len()
+            )
+        } else {
+            String::new()
+        };
+        return Err(format!(
+            "{count}chart {fi} of the mesh (first triangle {}, {}) matches no chart of the cache{}",
+            frame.charts[fi].first_triangle,
+            describe(f),
+            nearest.map_or(String::new(), |(ci, c)| format!(
+                "; the nearest is cache chart {ci} ({})",
+                describe(c)
+            ))
+        ));
+    }
+    if let Some(ci) = taken.iter().position(|&t| !t) {
+        return Err(format!(
+            "the mesh has {} UV charts, the cache {}; cache chart {ci} ({}) is missing from the mesh",
+            frame_sig.len(),
+            cache.len(),
+            describe(&cache[ci])
+        ));
+    }
+    Ok(map)
 }
 
 /// Whether triangle `t`'s UV triangle has (numerically) no area.
@@ -141,9 +312,18 @@ impl UnionFind {
 }
 
 impl UvLayout {
-    /// Analyse the mesh's layout: charts, flags, fingerprint, and overlaps on a
+    /// The charts only (no overlap raster): what matching a frame mesh to a cache needs.
+    pub fn charts_only(mesh: &Mesh) -> UvLayout {
+        UvLayout::analyse_with(mesh, None)
+    }
+
+    /// Analyse the mesh's layout: charts, flags, topology hash, and overlaps on a
     /// `grid x grid` raster of the layout's bounding box.
     pub fn analyse(mesh: &Mesh, grid: u32) -> UvLayout {
+        UvLayout::analyse_with(mesh, Some(grid))
+    }
+
+    fn analyse_with(mesh: &Mesh, grid: Option<u32>) -> UvLayout {
         let nt = mesh.triangles.len();
         let mut stats = LayoutStats::default();
         // Canonical vertex ids: welded by exact position and uv.
@@ -214,16 +394,32 @@ impl UvLayout {
                     uv_max: Vec2::splat(f32::NEG_INFINITY),
                     flags: if orient[t] { CHART_FLIPPED } else { 0 },
                     triangle_count: 0,
+                    uv_area: 0.0,
+                    uv_centroid: Vec2::ZERO,
+                    centroid: Vec3::ZERO,
+                    first_triangle: t as u32,
                 });
                 next
             });
             tri_chart[t] = c;
             let ch = &mut charts[c as usize];
-            for uv in mesh.triangle_uvs(t) {
+            let uvs = mesh.triangle_uvs(t);
+            for uv in uvs {
                 ch.uv_min = ch.uv_min.min(uv);
                 ch.uv_max = ch.uv_max.max(uv);
             }
             ch.triangle_count += 1;
+            let a = mesh.triangle_uv_area(t).abs();
+            ch.uv_area += a;
+            ch.uv_centroid += (uvs[0] + uvs[1] + uvs[2]) * (a / 3.0);
+            let [p0, p1, p2] = mesh.triangle_positions(t);
+            ch.centroid += (p0 + p1 + p2) * (a / 3.0);
+        }
+        for ch in &mut charts {
+            if ch.uv_area > 0.0 {
+                ch.uv_centroid /= ch.uv_area;
+                ch.centroid /= ch.uv_area;
+            }
         }
         stats.charts = charts.len() as u32;
         stats.flipped_charts = charts
@@ -233,10 +429,12 @@ impl UvLayout {
         let mut layout = UvLayout {
             tri_chart,
             charts,
-            fingerprint: layout_fingerprint(mesh),
+            topology_hash: topology_hash(mesh),
             stats,
         };
-        layout.find_overlaps(mesh, grid.max(1));
+        if let Some(grid) = grid {
+            layout.find_overlaps(mesh, grid.max(1));
+        }
         layout
     }
 
@@ -414,23 +612,107 @@ mod tests {
         assert_eq!(l.stats.zero_area_triangles, 1);
     }
 
+    fn signatures(l: &UvLayout) -> Vec<ChartSignature> {
+        l.charts.iter().map(ChartSignature::from).collect()
+    }
+
+    /// Chart matching: the same layout on a renumbered mesh maps every chart to itself (the
+    /// mirrored halves by their orientation, never swapped); a moved chart is refused, naming it.
     #[test]
-    fn fingerprint_ignores_positions_but_not_uvs_or_numbering() {
+    fn charts_match_by_layout_and_moved_ones_are_refused() {
+        let m = mirrored_strip();
+        let l = UvLayout::analyse(&m, 64);
+        let sig = signatures(&l);
+        // Renumber: reverse the vertex order.
+        let mut r = m.clone();
+        let n = r.positions.len() as u32;
+        r.positions.reverse();
+        r.normals.reverse();
+        r.uvs.reverse();
+        r.tangents.reverse();
+        r.triangles
+            .iter_mut()
+            .for_each(|t| *t = t.map(|v| n - 1 - v));
+        let lr = UvLayout::analyse(&r, 64);
+        assert_ne!(topology_hash(&m), topology_hash(&r));
+        let map = match_charts(&sig, &lr).unwrap();
+        for t in 0..m.triangles.len() {
+            assert_eq!(
+                map[lr.tri_chart[t] as usize], l.tri_chart[t],
+                "triangle {t}"
+            );
+        }
+        // Move one chart's uvs by 1% of the layout: refused, naming the chart and its box.
+        let mut moved = m.clone();
+        for v in [2usize, 5] {
+            moved.uvs[v].y += 0.01;
+        }
+        let e = match_charts(&sig, &UvLayout::analyse(&moved, 64)).unwrap_err();
+        assert!(
+            e.contains("matches no chart of the cache") && e.contains("uv box"),
+            "{e}"
+        );
+        // One chart fewer (a half deleted): the counts are named.
+        let mut half = m.clone();
+        half.triangles.truncate(2);
+        half.tri_primitive.truncate(2);
+        half.primitives[0].triangle_count = 2;
+        let e = match_charts(&sig, &UvLayout::analyse(&half, 64)).unwrap_err();
+        assert!(e.contains("the mesh has 1 UV charts, the cache 2"), "{e}");
+    }
+
+    /// Two charts with identical UVs and orientation (stacked islands: two quads 5 units apart
+    /// sharing one UV square) are told apart by where they are in 3-D, whatever the order.
+    #[test]
+    fn identical_charts_are_matched_by_position() {
+        let mut m = mirrored_strip();
+        let quad = |x0: f32| {
+            [
+                Vec3::new(x0, 0.0, 0.0),
+                Vec3::new(x0 + 1.0, 0.0, 0.0),
+                Vec3::new(x0 + 1.0, 1.0, 0.0),
+                Vec3::new(x0, 1.0, 0.0),
+            ]
+        };
+        m.positions = [quad(0.0), quad(5.0)].concat();
+        m.uvs = [[Vec2::ZERO, Vec2::X, Vec2::ONE, Vec2::Y]; 2].concat();
+        m.normals = vec![Vec3::Z; 8];
+        m.tangents = vec![Vec3::X; 8];
+        m.triangles = vec![[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]];
+        m.primitives[0].vertex_count = 8;
+        let l = UvLayout::analyse(&m, 64);
+        assert_eq!(l.charts.len(), 2);
+        let sig = signatures(&l);
+        let mut r = m.clone();
+        r.triangles = vec![[4, 5, 6], [4, 6, 7], [0, 1, 2], [0, 2, 3]];
+        let lr = UvLayout::analyse(&r, 64);
+        let map = match_charts(&sig, &lr).unwrap();
+        for (t, tri) in r.triangles.iter().enumerate() {
+            let orig = m.triangles.iter().position(|x| x == tri).unwrap();
+            assert_eq!(
+                map[lr.tri_chart[t] as usize], l.tri_chart[orig],
+                "triangle {t}"
+            );
+        }
+    }
+
+    #[test]
+    fn topology_hash_ignores_positions_but_not_uvs_or_numbering() {
         let m = mirrored_strip();
         let mut moved = m.clone();
         moved
             .positions
             .iter_mut()
             .for_each(|p| *p = *p * 3.0 + Vec3::ONE);
-        assert_eq!(layout_fingerprint(&m), layout_fingerprint(&moved));
+        assert_eq!(topology_hash(&m), topology_hash(&moved));
         let mut other = m.clone();
         other.uvs[2].x += 1e-6;
-        assert_ne!(layout_fingerprint(&m), layout_fingerprint(&other));
+        assert_ne!(topology_hash(&m), topology_hash(&other));
         // The same triangles with their corners listed from another vertex: same uvs per corner
         // set, other indices order.
         let mut renumbered = m.clone();
         renumbered.triangles[0].rotate_left(1);
-        assert_ne!(layout_fingerprint(&m), layout_fingerprint(&renumbered));
+        assert_ne!(topology_hash(&m), topology_hash(&renumbered));
     }
 
     #[test]

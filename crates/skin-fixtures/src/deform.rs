@@ -1,6 +1,6 @@
 //! Topology-preserving deformations with a magnitude knob: twist (a head turn), bend,
 //! squash-stretch, a local bulge (a cheek puff), and rigid motion. Positions move; triangles and
-//! uvs never change, so every deformed frame keeps its rest pose's UV-layout fingerprint and the
+//! uvs never change, so every deformed frame keeps its rest pose's topology hash and the
 //! cache stays valid. Normals are carried by the deformation's Jacobian (inverse transpose,
 //! by central differences), so authored normals keep their detail.
 
@@ -168,8 +168,8 @@ mod tests {
             let d = Deformer::new(kind, 0.3, &m).deform(&m);
             assert_eq!(d.triangles, m.triangles);
             assert_eq!(
-                skin_core::uv::layout_fingerprint(&d),
-                skin_core::uv::layout_fingerprint(&m)
+                skin_core::uv::topology_hash(&d),
+                skin_core::uv::topology_hash(&m)
             );
             assert!(d.positions.iter().all(|p| p.is_finite()));
             // Normals still point out of the deformed surface.

@@ -199,6 +199,48 @@ impl Lighting {
         }
     }
 
+    /// E(x) and a signature of how each shadowed light sees x: two bits per light (the first 16
+    /// shadowed lights), 0 unlit, 1 partly lit (inside a shadow map's filter: a shadow edge), 2
+    /// fully lit. Three vertices with the same signature and no partly lit light have visibility
+    /// that vertex interpolation reproduces; any other triangle straddles a shadow edge.
+    pub fn irradiance_and_signature(&self, x: Vec3, n: Vec3) -> (Vec3, u32) {
+        let mut direct = Vec3::ZERO;
+        let mut sig = 0u32;
+        let mut k = 0;
+        for (i, s) in self.lights.iter().enumerate() {
+            let (l, spot) = s.light.toward(x);
+            let shadowed = !s.shadow.is_empty();
+            let class = if spot <= 0.0 || n.dot(l) <= 0.0 {
+                0
+            } else {
+                let v = self.visibility(i, x, n, l);
+                if v > 0.0 {
+                    direct += s.light.radiance() * (v * spot) * n.dot(l);
+                }
+                if v >= 1.0 {
+                    2
+                } else if v > 0.0 {
+                    1
+                } else {
+                    0
+                }
+            };
+            if shadowed && k < 16 {
+                sig |= class << (2 * k);
+                k += 1;
+            }
+        }
+        (
+            skin_core::model::illumination(self.ka, self.ambient, self.kd, direct),
+            sig,
+        )
+    }
+
+    /// Whether a signature from [`Self::irradiance_and_signature`] has a partly lit light.
+    pub fn signature_has_edge(sig: u32) -> bool {
+        (0..16).any(|k| (sig >> (2 * k)) & 3 == 1)
+    }
+
     /// E(x) = ka La + kd sum_l Lp_l V_l max(0, N.L_l) (the paper's ambient and diffuse functions).
     pub fn irradiance(&self, x: Vec3, n: Vec3) -> Vec3 {
         let mut direct = Vec3::ZERO;

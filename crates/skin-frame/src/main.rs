@@ -52,7 +52,9 @@ struct Args {
     /// CSV of every shading point: u,v,x,y,z,front_r,front_g,front_b,back_r,back_g,back_b.
     #[arg(long)]
     dump_points: Option<PathBuf>,
-    /// E at sample points: `vertex` (at mesh vertices, interpolated) or `exact` (at every sample).
+    /// E at sample points: `vertex` (at mesh vertices, interpolated; exact where that is poor:
+    /// across shadow edges, and for back hits close to P), `exact` (at every sample), or
+    /// `vertex-only` (interpolated everywhere, for comparison).
     #[arg(long, default_value = "vertex")]
     irradiance: String,
     /// Supersampling: N x N camera samples per pixel.
@@ -87,7 +89,8 @@ fn run() -> Result<()> {
     let irradiance = match args.irradiance.as_str() {
         "vertex" => IrradianceMode::Vertex,
         "exact" => IrradianceMode::Exact,
-        other => bail!("--irradiance `{other}`: expected `vertex` or `exact`"),
+        "vertex-only" => IrradianceMode::VertexOnly,
+        other => bail!("--irradiance `{other}`: expected `vertex`, `exact` or `vertex-only`"),
     };
     if !(1..=8).contains(&args.spp) {
         bail!("--spp {}: expected 1 to 8", args.spp);
@@ -159,6 +162,7 @@ fn run() -> Result<()> {
         irradiance,
         spp: args.spp,
         shadow_res: args.shadow_res,
+        ..FrameSettings::default()
     };
     let mut renderer = Renderer::new(view, &args.cache, scene, settings)?;
     let list: Vec<Option<u32>> = match &frames {

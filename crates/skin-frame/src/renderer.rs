@@ -6,8 +6,10 @@ use crate::lighting::{self, Lighting};
 use crate::materials::GltfMaterials;
 use crate::output;
 use crate::report::{FrameReport, Timings};
-use crate::resolve::Resolution;
-use crate::scatter::{self, FrameSurface, IrradianceMode, PointScatter, ScatterParams};
+use crate::resolve::{Addressing, Resolution};
+use crate::scatter::{
+    self, BackWeighting, FrameSurface, IrradianceMode, PointScatter, ScatterParams,
+};
 use crate::shade::{self, Image, MaterialMaps, ScatterSource};
 use crate::texture::Texture;
 use crate::FrameError;
@@ -16,7 +18,7 @@ use skin_core::asset::{Character, PoseAt};
 use skin_core::cache::{CacheView, PointsKind};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::{Camera, Light, LightKind, Scene};
-use skin_core::uv::layout_fingerprint;
+use skin_core::uv::topology_hash;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -24,6 +26,8 @@ use std::time::Instant;
 #[derive(Debug, Clone)]
 pub struct FrameSettings {
     pub irradiance: IrradianceMode,
+    /// How back hits are weighted under deformation.
+    pub back_weighting: BackWeighting,
     /// Supersampling: spp x spp camera samples per pixel, box filtered.
     pub spp: u32,
     pub shadow_res: u32,
@@ -33,6 +37,7 @@ impl Default for FrameSettings {
     fn default() -> Self {
         FrameSettings {
             irradiance: IrradianceMode::Vertex,
+            back_weighting: BackWeighting::Reweighted,
             spp: 1,
             shadow_res: lighting::DEFAULT_SHADOW_RES,
         }
@@ -58,7 +63,11 @@ pub struct Renderer<'a> {
     specular_map: Option<Texture>,
     blocking_map: Option<Texture>,
     gltf_materials: Option<GltfMaterials>,
-    resolution: Option<Resolution>,
+    /// The addressing of the last frame mesh's layout, keyed by its topology hash: frames with
+    /// the same triangles reuse it; a frame with other triangles (re-diced) gets its own.
+    resolution: Option<(u64, Resolution)>,
+    /// A resolution computed before the frame that uses it (on load): reported by that frame.
+    fresh_resolution: bool,
     pub warnings: Vec<String>,
     /// Whether the units warning has been given (once per sequence).
     units_checked: bool,
@@ -131,6 +140,7 @@ impl<'a> Renderer<'a> {
             blocking_map,
             gltf_materials: None,
             resolution: None,
+            fresh_resolution: false,
             warnings,
             units_checked: false,
             framing: None,
@@ -151,15 +161,23 @@ impl<'a> Renderer<'a> {
         }
     }
 
-    /// Refuse a mesh whose UV layout is not the cache's.
-    pub fn check_layout(&self, mesh: &Mesh, path: &Path) -> Result<(), FrameError> {
-        self.cache.check_layout(
-            &self.cache_path,
-            path,
-            layout_fingerprint(mesh),
-            mesh.triangles.len(),
-        )?;
-        Ok(())
+    /// Address the cache on `mesh` (once per layout: frames with the rest pose's triangles
+    /// reuse it), or refuse a mesh whose UV layout is not the cache's. Returns whether the
+    /// resolution was computed now.
+    pub fn prepare(&mut self, mesh: &Mesh, path: &Path) -> Result<bool, FrameError> {
+        let hash = topology_hash(mesh);
+        if self.resolution.as_ref().is_some_and(|(h, _)| *h == hash) {
+            return Ok(false);
+        }
+        let r = Resolution::new(&self.cache, mesh, &self.cache_path, path)?;
+        self.resolution = Some((hash, r));
+        self.fresh_resolution = true;
+        Ok(true)
+    }
+
+    /// The current resolution, if a frame has been prepared.
+    pub fn resolution(&self) -> Option<&Resolution> {
+        self.resolution.as_ref().map(|(_, r)| r)
     }
 
     /// Load a character for playback: its rest pose must have the cache's UV layout (every pose
@@ -167,7 +185,7 @@ impl<'a> Renderer<'a> {
     pub fn load_character(&mut self, path: &Path) -> Result<(Character, Mesh), FrameError> {
         let ch = Character::load(path, &self.scene.skin)?;
         let (mesh, _) = ch.pose(PoseAt::Rest);
-        self.check_layout(&mesh, path)?;
+        self.prepare(&mesh, path)?;
         self.use_materials(&ch);
         Ok((ch, mesh))
     }
@@ -177,7 +195,6 @@ impl<'a> Renderer<'a> {
         let ch = Character::load(path, &self.scene.skin)?;
         let (mesh, extras) = ch.pose(PoseAt::Rest);
         mesh.validate().map_err(|e| e.in_file(path))?;
-        self.check_layout(&mesh, path)?;
         self.use_materials(&ch);
         Ok((mesh, extras))
     }
@@ -215,7 +232,7 @@ impl<'a> Renderer<'a> {
         label: &str,
         want_image: bool,
         timings: Timings,
-    ) -> Frame {
+    ) -> Result<Frame, FrameError> {
         let mut t = timings;
         if !self.units_checked {
             self.units_checked = true;
@@ -225,23 +242,21 @@ impl<'a> Renderer<'a> {
             }
         }
         let camera = self.camera(extras, mesh);
+        let t0 = Instant::now();
+        // Frames with the same triangles share one resolution (the whole sequence, for posed
+        // frames); prepare() refuses a mesh whose layout is not the cache's.
+        self.prepare(mesh, Path::new(label))?;
+        let resolved_now = std::mem::take(&mut self.fresh_resolution);
+        t.resolve = ms(t0);
         let scene = &self.scene;
         let m = &scene.material;
         let mut computed = Vec::new();
-
-        let t0 = Instant::now();
-        // Every frame has the cache's layout (checked on load), so the first frame's resolution
-        // serves the whole sequence.
-        let resolved_now = self.resolution.is_none();
-        if resolved_now {
-            self.resolution = Some(Resolution::new(&self.cache, mesh));
-        }
-        t.resolve = ms(t0);
         let lights = self.lights(extras, &camera);
-        let res = self
-            .resolution
-            .as_ref()
-            .expect("the resolution was computed just above");
+        let Some((_, res)) = self.resolution.as_ref() else {
+            return Err(FrameError::Input(
+                "internal: no resolution after prepare".into(),
+            ));
+        };
 
         let t0 = Instant::now();
         let front_on = m.front && self.cache.header.front_probes > 0;
@@ -275,6 +290,10 @@ impl<'a> Renderer<'a> {
             back: back_on,
             blocking: m.blocking,
             blocking_map: self.blocking_map.as_ref(),
+            back_cone: skin_core::model::BackCone::new(
+                self.cache.header.back_cone_deg.clamp(1e-3, 90.0),
+            ),
+            back_weighting: self.settings.back_weighting,
         };
         let points = scatter::scatter_points(&self.cache, res, &surf, &params);
         t.scatter = ms(t0);
@@ -296,7 +315,18 @@ impl<'a> Renderer<'a> {
             let source = if !(front_on || back_on) {
                 ScatterSource::None
             } else if self.cache.points_kind() == PointsKind::Vertices {
-                ScatterSource::Vertex(shade::vertex_scatter(mesh, &self.cache, &points, ft, bt))
+                match (&res.addressing, &res.corners) {
+                    (Addressing::ByUv, Some(corners)) => {
+                        ScatterSource::Corners(shade::corner_scatter(corners, &points, ft, bt))
+                    }
+                    _ => ScatterSource::Vertex(shade::vertex_scatter(
+                        mesh,
+                        &self.cache,
+                        &points,
+                        ft,
+                        bt,
+                    )),
+                }
             } else {
                 let scatter = points
                     .iter()
@@ -331,7 +361,7 @@ impl<'a> Renderer<'a> {
                 &lighting,
                 &maps,
                 &source,
-                self.cache.tri_chart,
+                &res.tri_chart,
             ))
         } else {
             None
@@ -354,11 +384,11 @@ impl<'a> Renderer<'a> {
             computed,
             warnings: self.warnings.clone(),
         };
-        Frame {
+        Ok(Frame {
             points,
             image,
             report,
-        }
+        })
     }
 
     /// Load, evaluate and write one frame.
@@ -400,7 +430,7 @@ impl<'a> Renderer<'a> {
                 self.cache_path.display()
             )));
         }
-        let frame = self.evaluate(mesh, extras, label, outputs.image.is_some(), timings);
+        let frame = self.evaluate(mesh, extras, label, outputs.image.is_some(), timings)?;
         let t0 = Instant::now();
         if let (Some(p), Some(img)) = (&outputs.image, &frame.image) {
             output::write_image(img, p)?;

@@ -1,24 +1,30 @@
-//! From a cached (u,v) to a point on the frame mesh (the paper's getPoint, 4.4): per chart, a
-//! uniform grid over the chart's UV box lists the triangles overlapping each cell; barycentrics
-//! in UV pick the one that contains the uv, and the same barycentrics on the frame's positions
-//! give the surface point. Uvs that no triangle contains fall back to a kd-tree (kiddo) over the
-//! triangles' UV centroids, which finds the nearest triangles to snap to.
+//! From the cache's samples to points of the frame mesh (the paper's getPoint, 4.4).
 //!
-//! Why a grid first: on LeePerrySmith (1.09 M samples) resolving through the kd-tree alone took
-//! 838 ms (nearest-8 centroids, then a radius search), most of a frame's time; the grid answers
-//! in one cell of a few triangles. Every lookup is restricted to the sample's chart, so mirrored halves
-//! of a face, which share uvs, never swap.
+//! A cached sample is a (u,v) on the rest pose's UV layout, stored as the rest triangle and
+//! barycentrics that give it. Two ways to find it on a frame mesh:
+//! - **same topology** (the frame's topology hash is the cache's: the rest triangles, moved):
+//!   the rest (triangle, barycentrics) are the frame's, with no lookup (a decode of the records);
+//! - **by (u,v)** (any other tessellation with the cache's UV charts: subdivided, renumbered,
+//!   re-exported): the frame's charts are matched to the cache's ([`skin_core::uv::match_charts`]),
+//!   then each sample's uv is looked up among the frame triangles of its chart: a uniform grid
+//!   over the chart's UV box lists the triangles overlapping each cell; barycentrics in UV pick
+//!   the one that contains the uv. Uvs that no triangle contains (a hair outside a chart's border,
+//!   from the other tessellation's rounding) snap to the nearest triangle found by a kd-tree
+//!   (kiddo) over the triangles' UV centroids, within [`SNAP_STEPS`] 16-bit steps of the chart's
+//!   box; beyond that they are unresolved, counted, and contribute nothing.
 //!
-//! The result depends only on the UV layout, never on positions: frames that share a layout
-//! resolve once and reuse it (`Resolution`).
+//! Every lookup is restricted to the sample's chart, so mirrored halves of a face, which share
+//! uvs, never swap. The result depends only on the UV layout, never on positions: frames that
+//! share a layout resolve once and reuse it ([`Resolution`]).
+//!
+//! Vertex shading points on another tessellation also need S at the frame's own surface: every
+//! corner of every frame triangle finds the rest UV triangle (of its chart) containing its uv,
+//! and S there is the barycentric mix of the three cached points at that rest triangle's corners
+//! (`corners`): the cached points' own UV triangulation, never across a seam or a mirror line.
 //!
 //! Hard cases:
 //! - a uv on a shared edge is inside both triangles: the one with the larger smallest barycentric
 //!   wins, ties to the lower index (deterministic);
-//! - a uv just outside every triangle of its chart (a quantised uv on the chart's border, a
-//!   rounding in the exporter) snaps to the nearest point of the nearest triangle if it is within
-//!   [`SNAP_STEPS`] quantisation steps of the chart's UV box; beyond that it is unresolved and
-//!   counted, and the sample contributes nothing;
 //! - zero-area UV triangles belong to no chart and are never candidates; flipped triangles are
 //!   their own charts.
 
@@ -26,12 +32,14 @@ use glam::{DVec2, Vec2, Vec3};
 use kiddo::immutable::float::kdtree::ImmutableKdTree;
 use kiddo::SquaredEuclidean;
 use rayon::prelude::*;
-use skin_core::cache::CacheView;
+use skin_core::cache::{CacheView, Samples, NO_POINT};
 use skin_core::mesh::Mesh;
-use skin_core::uv::NO_CHART;
+use skin_core::uv::{match_charts, topology_hash, ChartSignature, UvLayout, NO_CHART};
+use skin_core::SkinError;
+use std::path::Path;
 
-/// Snap tolerance, in 16-bit quantisation steps of the chart's UV box: 8 times the largest
-/// rounding error of a quantised uv (half a step).
+/// Snap tolerance, in 16-bit steps of the chart's UV box (6e-5 of it): far above the rounding of
+/// a re-tessellation's interpolated uvs (1e-7), far below a texel.
 pub const SNAP_STEPS: f32 = 4.0;
 
 /// A uv resolved to a triangle of the frame mesh and barycentrics in it.
@@ -187,7 +195,7 @@ pub enum Lookup {
 }
 
 impl UvIndex {
-    /// Build from the frame mesh's uvs and the cache's triangle-to-chart table.
+    /// Build from a mesh's uvs and the cache chart of each of its triangles.
     pub fn new(
         mesh: &Mesh,
         tri_chart: &[u32],
@@ -197,6 +205,17 @@ impl UvIndex {
         let tri_uv: Vec<[Vec2; 3]> = (0..mesh.triangles.len())
             .map(|t| mesh.triangle_uvs(t))
             .collect();
+        UvIndex::from_uvs(tri_uv, tri_chart, chart_count, chart_extent)
+    }
+
+    /// Build from UV triangles (the cache's rest UV triangles, or a frame mesh's) and the chart of
+    /// each.
+    pub fn from_uvs(
+        tri_uv: Vec<[Vec2; 3]>,
+        tri_chart: &[u32],
+        chart_count: usize,
+        chart_extent: &[f32],
+    ) -> UvIndex {
         let mut members: Vec<Vec<u32>> = vec![Vec::new(); chart_count];
         for (t, &c) in tri_chart.iter().enumerate() {
             if c != NO_CHART && (c as usize) < chart_count {
@@ -362,100 +381,246 @@ impl ResolveStats {
     }
 }
 
-/// Every cached uv resolved on one UV layout: reused by all frames that share it.
+/// A sample set on the frame mesh, struct of arrays in the cache's order: the frame triangle
+/// (`u32::MAX`: unresolved), the barycentrics (b1, b2) there, and `1 / pdf_uv`.
+#[derive(Debug, Clone, Default)]
+pub struct SampleSet {
+    pub tri: Vec<u32>,
+    pub bary: Vec<[f32; 2]>,
+    pub inv_pdf: Vec<f32>,
+}
+
+/// How the frame mesh was addressed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Addressing {
+    /// The rest pose's triangles: samples used as they are.
+    SameTopology,
+    /// Another tessellation of the same UV charts: every uv looked up.
+    ByUv,
+}
+
+/// A frame-triangle corner's S: up to three cached points and their weights.
+pub type CornerWeights = [(u32, f32); 3];
+
+/// Every cached point and sample on one frame mesh's layout: reused by all frames that share it.
 pub struct Resolution {
+    pub addressing: Addressing,
     pub points: Vec<Resolved>,
-    pub front: Vec<Resolved>,
-    pub back: Vec<Resolved>,
+    pub front: SampleSet,
+    pub back: SampleSet,
     /// How the front and back samples resolved.
     pub stats: ResolveStats,
-    /// How the shading points resolved (texel points are looked up by uv, vertex points are not).
+    /// How the shading points resolved.
     pub point_stats: ResolveStats,
-    pub fingerprint: u64,
+    /// The cache chart of every frame triangle (`NO_CHART` for none).
+    pub tri_chart: Vec<u32>,
+    /// Vertex caches on another tessellation: per frame triangle, per corner, the cached points
+    /// S is interpolated from (see the module comment). None on the rest topology, where S is
+    /// per vertex.
+    pub corners: Option<Vec<[CornerWeights; 3]>>,
+}
+
+/// Decode a sample set for the rest topology: the records as they are, densities inverted.
+fn decode_same(s: &Samples) -> SampleSet {
+    let n = s.len();
+    let idx: Vec<usize> = (0..n).collect();
+    let bary = idx.par_iter().with_min_len(4096).map(|&i| {
+        let (b1, b2) = s.bary(i);
+        [b1, b2]
+    });
+    let inv_pdf = idx.par_iter().with_min_len(4096).map(|&i| 1.0 / s.pdf(i));
+    SampleSet {
+        tri: s.tri.to_vec(),
+        bary: bary.collect(),
+        inv_pdf: inv_pdf.collect(),
+    }
 }
 
 impl Resolution {
-    /// Resolve every point and sample of `cache` on `mesh` (whose layout the caller has checked).
-    /// Vertex points need no lookup: they are the mesh's vertices.
-    pub fn new(cache: &CacheView, mesh: &Mesh) -> Resolution {
+    /// Address every point and sample of `cache` on `mesh`, or refuse a mesh whose UV layout is
+    /// not the cache's (`mesh_path` and `cache_path` name the files in the error).
+    pub fn new(
+        cache: &CacheView,
+        mesh: &Mesh,
+        cache_path: &Path,
+        mesh_path: &Path,
+    ) -> Result<Resolution, SkinError> {
+        let same = topology_hash(mesh) == cache.header.topology_hash
+            && mesh.triangles.len() == cache.header.triangle_count as usize;
+        if same {
+            return Ok(Resolution::same_topology(cache));
+        }
+        let layout = UvLayout::charts_only(mesh);
+        let sig: Vec<ChartSignature> = cache
+            .charts
+            .iter()
+            .map(|c| ChartSignature {
+                uv_min: Vec2::from(c.uv_min),
+                uv_max: Vec2::from(c.uv_max),
+                flipped: c.flags & skin_core::uv::CHART_FLIPPED != 0,
+                uv_area: c.uv_area,
+                uv_centroid: Vec2::from(c.uv_centroid),
+                centroid: Vec3::from(c.rest_centroid),
+            })
+            .collect();
+        let map = match_charts(&sig, &layout).map_err(|detail| SkinError::LayoutMismatch {
+            cache: cache_path.to_path_buf(),
+            mesh: mesh_path.to_path_buf(),
+            detail: format!("the mesh's UV layout is not the cache's: {detail}"),
+        })?;
+        let tri_chart: Vec<u32> = layout
+            .tri_chart
+            .iter()
+            .map(|&c| {
+                if c == NO_CHART {
+                    NO_CHART
+                } else {
+                    map[c as usize]
+                }
+            })
+            .collect();
+        Ok(Resolution::by_uv(cache, mesh, tri_chart))
+    }
+
+    /// The rest topology: records decoded, nothing looked up.
+    fn same_topology(cache: &CacheView) -> Resolution {
+        let points = cache
+            .points
+            .iter()
+            .map(|p| Resolved {
+                tri: p.tri,
+                b1: p.b1,
+                b2: p.b2,
+            })
+            .collect::<Vec<_>>();
+        let (front, back) = rayon::join(|| decode_same(&cache.front), || decode_same(&cache.back));
+        let n = (front.tri.len() + back.tri.len()) as u64;
+        Resolution {
+            addressing: Addressing::SameTopology,
+            point_stats: ResolveStats {
+                inside: points.len() as u64,
+                ..Default::default()
+            },
+            points,
+            front,
+            back,
+            stats: ResolveStats {
+                inside: n,
+                ..Default::default()
+            },
+            tri_chart: cache.tri_chart.to_vec(),
+            corners: None,
+        }
+    }
+
+    /// Another tessellation: every point and sample looked up by its (u,v) in its chart.
+    fn by_uv(cache: &CacheView, mesh: &Mesh, tri_chart: Vec<u32>) -> Resolution {
         let extent: Vec<f32> = cache
             .charts
             .iter()
             .map(|c| (c.uv_max[0] - c.uv_min[0]).max(c.uv_max[1] - c.uv_min[1]))
             .collect();
-        let index = UvIndex::new(mesh, cache.tri_chart, cache.charts.len(), &extent);
-        // Vertex points: any incident triangle of the vertex, with the vertex's barycentric 1.
-        let mut vtx_tri = vec![(u32::MAX, 0u8); mesh.positions.len()];
-        for (t, tri) in mesh.triangles.iter().enumerate() {
-            for (k, &v) in tri.iter().enumerate() {
-                if vtx_tri[v as usize].0 == u32::MAX {
-                    vtx_tri[v as usize] = (t as u32, k as u8);
-                }
-            }
-        }
+        let index = UvIndex::new(mesh, &tri_chart, cache.charts.len(), &extent);
         let chunk = 4096;
         let points: Vec<(Resolved, Lookup)> = cache
             .points
             .par_iter()
-            .with_min_len(chunk)
+            .with_min_len(256)
             .map(|p| {
-                if p.vertex != u32::MAX {
-                    match vtx_tri.get(p.vertex as usize) {
-                        Some(&(t, k)) if t != u32::MAX => {
-                            let mut b = [0.0f32; 3];
-                            b[k as usize] = 1.0;
-                            (
-                                Resolved {
-                                    tri: t,
-                                    b1: b[1],
-                                    b2: b[2],
-                                },
-                                Lookup::Inside,
-                            )
-                        }
-                        _ => (Resolved::NONE, Lookup::Unresolved),
-                    }
-                } else {
-                    index.lookup(DVec2::new(p.u as f64, p.v as f64), p.chart)
-                }
+                index.lookup(
+                    cache.rest_uv_at(p.tri, p.b1, p.b2),
+                    cache.tri_chart[p.tri as usize],
+                )
             })
             .collect();
-        let front: Vec<(Resolved, Lookup)> = (0..cache.front_len())
-            .into_par_iter()
-            .with_min_len(chunk)
-            .map(|i| {
-                let (uv, chart) = cache.front_uv(i);
-                index.lookup(uv, chart)
-            })
-            .collect();
-        let back: Vec<(Resolved, Lookup)> = (0..cache.back_len())
-            .into_par_iter()
-            .with_min_len(chunk)
-            .map(|i| {
-                let s = cache.back(i);
-                index.lookup(s.uv, s.chart)
-            })
-            .collect();
-        let mut stats = ResolveStats::default();
-        let split = |v: Vec<(Resolved, Lookup)>, stats: &mut ResolveStats| -> Vec<Resolved> {
-            let s = v.par_iter().fold(ResolveStats::default, |mut a, (_, l)| {
-                a.add(*l);
-                a
-            });
-            *stats = stats.merge(s.reduce(ResolveStats::default, ResolveStats::merge));
-            v.into_iter().map(|(r, _)| r).collect()
+        let resolve_set = |s: &Samples| -> (SampleSet, ResolveStats) {
+            let out: Vec<(Resolved, Lookup, f32)> = (0..s.len())
+                .into_par_iter()
+                .with_min_len(chunk)
+                .map(|i| {
+                    let (uv, chart) = cache.sample_uv(s, i);
+                    let (r, l) = index.lookup(uv, chart);
+                    (r, l, 1.0 / s.pdf(i))
+                })
+                .collect();
+            let mut st = ResolveStats::default();
+            let mut set = SampleSet {
+                tri: Vec::with_capacity(out.len()),
+                bary: Vec::with_capacity(out.len()),
+                inv_pdf: Vec::with_capacity(out.len()),
+            };
+            for (r, l, ip) in out {
+                st.add(l);
+                set.tri.push(r.tri);
+                set.bary.push([r.b1, r.b2]);
+                set.inv_pdf.push(ip);
+            }
+            (set, st)
         };
+        let ((front, fs), (back, bs)) =
+            rayon::join(|| resolve_set(&cache.front), || resolve_set(&cache.back));
         let mut point_stats = ResolveStats::default();
-        let points = split(points, &mut point_stats);
-        let front = split(front, &mut stats);
-        let back = split(back, &mut stats);
+        let points: Vec<Resolved> = points
+            .into_iter()
+            .map(|(r, l)| {
+                point_stats.add(l);
+                r
+            })
+            .collect();
+        // S at the frame's own corners, from the cached points' UV triangulation (vertex caches).
+        let corners = (!cache.rest_points.is_empty()).then(|| {
+            let rest_uv: Vec<[Vec2; 3]> = cache
+                .rest_uv
+                .iter()
+                .map(|u| {
+                    [
+                        Vec2::new(u[0], u[1]),
+                        Vec2::new(u[2], u[3]),
+                        Vec2::new(u[4], u[5]),
+                    ]
+                })
+                .collect();
+            let rest_index =
+                UvIndex::from_uvs(rest_uv, cache.tri_chart, cache.charts.len(), &extent);
+            (0..mesh.triangles.len())
+                .into_par_iter()
+                .with_min_len(256)
+                .map(|t| {
+                    let chart = tri_chart[t];
+                    let uvs = mesh.triangle_uvs(t);
+                    std::array::from_fn(|k| {
+                        if chart == NO_CHART {
+                            return [(NO_POINT, 0.0); 3];
+                        }
+                        let (r, _) = rest_index.lookup(uvs[k].as_dvec2(), chart);
+                        if !r.is_resolved() {
+                            return [(NO_POINT, 0.0); 3];
+                        }
+                        let pts = cache.rest_points[r.tri as usize];
+                        let b = r.bary();
+                        let mut w = [(pts[0], b.x), (pts[1], b.y), (pts[2], b.z)];
+                        let sum: f32 = w.iter().filter(|x| x.0 != NO_POINT).map(|x| x.1).sum();
+                        for x in &mut w {
+                            x.1 = if x.0 == NO_POINT || sum <= 0.0 {
+                                0.0
+                            } else {
+                                x.1 / sum
+                            };
+                        }
+                        w
+                    })
+                })
+                .collect()
+        });
         Resolution {
+            addressing: Addressing::ByUv,
             points,
             front,
             back,
-            stats,
+            stats: fs.merge(bs),
             point_stats,
-            fingerprint: cache.header.uv_fingerprint,
+            tri_chart,
+            corners,
         }
     }
 }
@@ -463,7 +628,6 @@ impl Resolution {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use skin_core::uv::UvLayout;
     use skin_fixtures::shapes;
 
     fn index_for(mesh: &Mesh) -> (UvIndex, UvLayout) {

@@ -9,7 +9,22 @@
 //! over sample points) ignores. `s` is the scene's attenuation at frame time, which may differ
 //! from the one the cache was sampled for.
 //!
-//! Back, per point (paper 3.2): `back(P') = Kb(uv) 1/M sum E(x'_w) exp(-s |P' - x'_w|)`.
+//! Back, per point (paper 3.2): `back(P') = Kb(uv) 1/M sum_hits E(x') exp(-s |P' - x'|) w`.
+//! Under deformation a cached hit counts only if the direction from P' to x' is still inside the
+//! cone around -N'; it is then reweighted by the change of variables from the rest pose's
+//! density to the frame's: the rest rays were uniform in solid angle, which on the surface they
+//! hit is the area density `(1/Omega) |cos theta| / d^2` (cached as `pdf_uv` with dA/dUV), so
+//! `w = (1/Omega) |cos theta'| / d'^2 (dA'/dUV) / pdf_uv`, exactly 1 at rest. This keeps the
+//! estimate of the frame's cone integral unbiased over the surface the rest rays reached (a hit
+//! that leaves the cone is a miss; surface newly exposed to the cone is not sampled). The
+//! alternative, the paper's plain mean (w = 1 for hits still in the cone), is biased by the
+//! deformation's change of solid angle; [`BackWeighting::Plain`] keeps it for comparison.
+//!
+//! Irradiance at the samples ([`IrradianceMode::Vertex`], the default): E from the frame's
+//! vertices, interpolated, except where interpolation is poor, where E is evaluated at the
+//! sample itself: on triangles that straddle a shadow edge (their vertices see a shadowed light
+//! differently, or partly), for front and back; and for back hits closer to P' than three of
+//! their triangle's edge lengths (a thin ear, where the far side's E is what back scatter shows).
 
 use crate::lighting::Lighting;
 use crate::resolve::{Resolution, Resolved};
@@ -19,15 +34,28 @@ use rayon::prelude::*;
 use skin_core::cache::CacheView;
 use skin_core::kernel::KernelProfile;
 use skin_core::mesh::Mesh;
-use skin_core::model::{back_scatter_sample, front_scatter_sample};
+use skin_core::model::{back_scatter_sample, front_scatter_sample, BackCone};
 
 /// Where E(x) at a sample point comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum IrradianceMode {
-    /// Evaluated at the mesh's vertices, interpolated at each sample (default).
+    /// Evaluated at the mesh's vertices, interpolated at each sample, and evaluated exactly where
+    /// interpolation is poor (see the module comment). The default.
     Vertex,
     /// Evaluated at every sample point.
     Exact,
+    /// Vertex interpolation everywhere, even where it is poor (for comparison).
+    VertexOnly,
+}
+
+/// How back hits are weighted under deformation (see the module comment).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackWeighting {
+    /// The change of variables from the rest density: unbiased. The default.
+    #[default]
+    Reweighted,
+    /// The paper's plain mean over hits still inside the cone.
+    Plain,
 }
 
 /// The frame mesh's geometry as the scatter needs it.
@@ -35,38 +63,70 @@ pub struct FrameSurface<'a> {
     pub mesh: &'a Mesh,
     /// dA/dUV per triangle (0 for zero-UV-area triangles, which no sample lies on).
     pub area_per_uv: Vec<f32>,
+    /// Geometric normal per triangle.
+    pub face_normal: Vec<Vec3>,
+    /// Longest edge per triangle.
+    pub edge: Vec<f32>,
+    /// Triangles across which vertex-interpolated E is poor (a shadow edge).
+    pub shadow_edge: Vec<bool>,
     pub lighting: &'a Lighting,
-    /// E at every vertex, in `IrradianceMode::Vertex`.
+    pub mode: IrradianceMode,
+    /// E at every vertex, in the vertex modes.
     pub vertex_e: Option<Vec<Vec3>>,
 }
 
 impl<'a> FrameSurface<'a> {
     pub fn new(mesh: &'a Mesh, lighting: &'a Lighting, mode: IrradianceMode) -> FrameSurface<'a> {
-        let area_per_uv = (0..mesh.triangles.len())
+        let nt = mesh.triangles.len();
+        let per_tri: Vec<(f32, Vec3, f32)> = (0..nt)
             .into_par_iter()
+            .with_min_len(1024)
             .map(|t| {
                 let uva = mesh.triangle_uv_area(t).abs();
-                if uva > 0.0 {
-                    mesh.triangle_area(t) / uva
-                } else {
-                    0.0
-                }
+                let [a, b, c] = mesh.triangle_positions(t);
+                let cr = (b - a).cross(c - a);
+                let area = 0.5 * cr.length();
+                let edge = (b - a).length().max((c - b).length()).max((a - c).length());
+                (
+                    if uva > 0.0 { area / uva } else { 0.0 },
+                    cr.normalize_or(Vec3::Z),
+                    edge,
+                )
             })
             .collect();
-        let vertex_e = match mode {
-            IrradianceMode::Vertex => Some(
-                mesh.positions
+        let (vertex_e, shadow_edge) = match mode {
+            IrradianceMode::Exact => (None, vec![false; nt]),
+            IrradianceMode::Vertex | IrradianceMode::VertexOnly => {
+                let es: Vec<(Vec3, u32)> = mesh
+                    .positions
                     .par_iter()
+                    .with_min_len(1024)
                     .zip(&mesh.normals)
-                    .map(|(p, n)| lighting.irradiance(*p, *n))
-                    .collect(),
-            ),
-            IrradianceMode::Exact => None,
+                    .map(|(p, n)| lighting.irradiance_and_signature(*p, *n))
+                    .collect();
+                let edge: Vec<bool> = if mode == IrradianceMode::Vertex {
+                    mesh.triangles
+                        .par_iter()
+                        .with_min_len(1024)
+                        .map(|t| {
+                            let s = t.map(|v| es[v as usize].1);
+                            s[0] != s[1] || s[1] != s[2] || Lighting::signature_has_edge(s[0])
+                        })
+                        .collect()
+                } else {
+                    vec![false; nt]
+                };
+                (Some(es.into_iter().map(|x| x.0).collect()), edge)
+            }
         };
         FrameSurface {
             mesh,
-            area_per_uv,
+            area_per_uv: per_tri.iter().map(|x| x.0).collect(),
+            face_normal: per_tri.iter().map(|x| x.1).collect(),
+            edge: per_tri.iter().map(|x| x.2).collect(),
+            shadow_edge,
             lighting,
+            mode,
             vertex_e,
         }
     }
@@ -78,15 +138,16 @@ impl<'a> FrameSurface<'a> {
         (self.mesh.point_at(t, b), self.mesh.shading_normal(t, b))
     }
 
+    /// E at a sample; `exact` forces evaluation at the sample in the vertex modes.
     #[inline]
-    fn irradiance(&self, r: Resolved, x: Vec3, n: Vec3) -> Vec3 {
+    fn irradiance(&self, r: Resolved, x: Vec3, n: Vec3, exact: bool) -> Vec3 {
         match &self.vertex_e {
-            Some(e) => {
+            Some(e) if !(exact || self.shadow_edge[r.tri as usize]) => {
                 let [i, j, k] = self.mesh.triangles[r.tri as usize];
                 let b = r.bary();
                 e[i as usize] * b.x + e[j as usize] * b.y + e[k as usize] * b.z
             }
-            None => self.lighting.irradiance(x, n),
+            _ => self.lighting.irradiance(x, n),
         }
     }
 }
@@ -112,6 +173,8 @@ pub struct ScatterParams<'a> {
     /// Kb = blocking * blocking_map(uv).
     pub blocking: f32,
     pub blocking_map: Option<&'a Texture>,
+    pub back_cone: BackCone,
+    pub back_weighting: BackWeighting,
 }
 
 /// Front and back of every cached shading point on this frame.
@@ -125,6 +188,8 @@ pub fn scatter_points(
     let m = cache.header.back_rays;
     let s = params.s;
     let kernel = KernelProfile::new(s);
+    let cone = params.back_cone;
+    let thin = surf.mode == IrradianceMode::Vertex;
     cache
         .points
         .par_iter()
@@ -146,33 +211,68 @@ pub fn scatter_points(
             let (p, n) = surf.point(pr);
             let mut front = Vec3::ZERO;
             if params.front && k > 0 {
-                let range = rec.front_first as usize..(rec.front_first + rec.front_count) as usize;
-                for j in range {
-                    let r = res.front[j];
-                    if !r.is_resolved() {
+                let f = &res.front;
+                for j in rec.front_first as usize..(rec.front_first + rec.front_count) as usize {
+                    let tri = f.tri[j];
+                    if tri == u32::MAX {
                         continue;
                     }
+                    let r = Resolved {
+                        tri,
+                        b1: f.bary[j][0],
+                        b2: f.bary[j][1],
+                    };
                     let (x, nx) = surf.point(r);
                     if n.dot(nx) <= 0.0 {
                         continue; // outside the domain on this frame: skip the lighting too
                     }
-                    let pdf_uv = cache.front_pdf(j);
-                    let w = surf.area_per_uv[r.tri as usize] / pdf_uv;
-                    front +=
-                        front_scatter_sample(p, n, x, nx, surf.irradiance(r, x, nx), &kernel, w);
+                    let w = surf.area_per_uv[tri as usize] * f.inv_pdf[j];
+                    front += front_scatter_sample(
+                        p,
+                        n,
+                        x,
+                        nx,
+                        surf.irradiance(r, x, nx, false),
+                        &kernel,
+                        w,
+                    );
                 }
                 front /= k as f32;
             }
             let mut back = Vec3::ZERO;
             if params.back && m > 0 {
-                let range = rec.back_first as usize..(rec.back_first + rec.back_count) as usize;
-                for j in range {
-                    let r = res.back[j];
-                    if !r.is_resolved() {
+                let b = &res.back;
+                for j in rec.back_first as usize..(rec.back_first + rec.back_count) as usize {
+                    let tri = b.tri[j];
+                    if tri == u32::MAX {
                         continue;
                     }
+                    let r = Resolved {
+                        tri,
+                        b1: b.bary[j][0],
+                        b2: b.bary[j][1],
+                    };
                     let (x, nx) = surf.point(r);
-                    back += back_scatter_sample(p, x, surf.irradiance(r, x, nx), s);
+                    let Some((density, dir)) = cone.hit_density(
+                        p,
+                        x,
+                        surf.face_normal[tri as usize],
+                        surf.edge[tri as usize],
+                    ) else {
+                        continue;
+                    };
+                    if !cone.keeps(dir, -n) {
+                        continue; // the deformation took the hit out of P's cone: a miss
+                    }
+                    let w = match params.back_weighting {
+                        BackWeighting::Reweighted => {
+                            density * surf.area_per_uv[tri as usize] * b.inv_pdf[j]
+                        }
+                        BackWeighting::Plain => 1.0,
+                    };
+                    let d = p.distance(x);
+                    let near = thin && d < 3.0 * surf.edge[tri as usize];
+                    back += back_scatter_sample(p, x, surf.irradiance(r, x, nx, near), s) * w;
                 }
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);
                 back *= kb / m as f32;

@@ -78,8 +78,12 @@ pub struct MaterialMaps<'a> {
 
 /// Where S comes from at a pixel.
 pub enum ScatterSource<'a> {
-    /// S per mesh vertex (vertex points); vertices without a point have S = 0 and are not skin.
+    /// S per mesh vertex (vertex points on the rest topology); vertices without a point have
+    /// S = 0 and are not skin.
     Vertex(Vec<Vec3>),
+    /// S per corner of every frame triangle (vertex points on another tessellation, mapped
+    /// through the cached points' UV triangulation).
+    Corners(Vec<[Vec3; 3]>),
     /// Texel points: the cache's point list (sorted by texel, then chart) and S per point.
     Texel {
         cache: &'a CacheView<'a>,
@@ -97,6 +101,10 @@ impl ScatterSource<'_> {
             ScatterSource::Vertex(sv) => {
                 let [i, j, k] = mesh.triangles[tri];
                 Some(sv[i as usize] * b.x + sv[j as usize] * b.y + sv[k as usize] * b.z)
+            }
+            ScatterSource::Corners(c) => {
+                let c = &c[tri];
+                Some(c[0] * b.x + c[1] * b.y + c[2] * b.z)
             }
             ScatterSource::Texel {
                 cache,
@@ -169,7 +177,31 @@ pub fn vertex_scatter(
     sv
 }
 
-/// Render the frame. `tri_chart` is the cache's triangle-to-chart table.
+/// S at every corner of every frame triangle from the corners' cached points and weights.
+pub fn corner_scatter(
+    corners: &[[crate::resolve::CornerWeights; 3]],
+    points: &[PointScatter],
+    front_tint: Vec3,
+    back_tint: Vec3,
+) -> Vec<[Vec3; 3]> {
+    let sv: Vec<Vec3> = points
+        .iter()
+        .map(|p| skin_core::model::Composition::scatter(p.front, p.back, front_tint, back_tint))
+        .collect();
+    corners
+        .par_iter()
+        .map(|tri| {
+            tri.map(|w| {
+                w.iter()
+                    .filter(|(p, _)| *p != skin_core::cache::NO_POINT)
+                    .map(|&(p, x)| sv[p as usize] * x)
+                    .sum()
+            })
+        })
+        .collect()
+}
+
+/// Render the frame. `tri_chart` is the cache chart of every frame triangle.
 #[allow(clippy::too_many_arguments)]
 pub fn render(
     mesh: &Mesh,

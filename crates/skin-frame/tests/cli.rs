@@ -159,7 +159,8 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     assert!(
         e.contains("other.glb")
             && e.contains("c.skc")
-            && e.contains("fingerprint")
+            && e.contains("UV layout is not the cache's")
+            && e.contains("uv area")
             && e.contains("re-run skin-prepass"),
         "{e}"
     );

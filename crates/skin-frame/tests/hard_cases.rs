@@ -82,13 +82,15 @@ fn shade(cache: &Cache, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> Vec
         },
     )
     .unwrap();
-    let f = r.evaluate(
-        mesh,
-        &GltfExtras::default(),
-        "hard",
-        true,
-        Default::default(),
-    );
+    let f = r
+        .evaluate(
+            mesh,
+            &GltfExtras::default(),
+            "hard",
+            true,
+            Default::default(),
+        )
+        .expect("the frame evaluates");
     let img = f.image.unwrap();
     assert!(img.pixels.iter().all(|p| p.is_finite()), "non-finite pixel");
     for p in &f.points {
@@ -368,7 +370,9 @@ fn zero_area_and_flipped_uv_triangles() {
     let scene = uniform_scene([2.0; 3]);
     let c = cache_for(&mesh, &scene, 64, 1, None, true);
     assert!(c.counters.degenerate_uv > 0);
-    let r = Resolution::new(&c.view(), &mesh);
+    // On a renumbered copy every sample is looked up by uv: none may be lost.
+    let renumbered = skin_fixtures::subdivide::shuffle_vertices(&mesh, 11);
+    let r = Resolution::new(&c.view(), &renumbered, Path::new("c"), Path::new("m")).unwrap();
     assert_eq!(r.stats.unresolved, 0);
     let out = shade(&c, &scene, &mesh, IrradianceMode::Vertex);
     assert!(out.iter().all(|p| p.front.x <= 1.5));
@@ -434,17 +438,28 @@ fn mirrored_uvs_resolve_to_the_right_half() {
         .unwrap();
     let buf = AlignedBuf::new(&bytes);
     let view = buf.view(Path::new("x")).unwrap();
-    let r = Resolution::new(&view, &mesh);
+    // A renumbered copy forces every sample through its (u,v): the two ears share their uvs,
+    // so only the chart keeps a sample on its own ear.
+    let frame = skin_fixtures::subdivide::shuffle_vertices(&mesh, 5);
+    let r = Resolution::new(&view, &frame, Path::new("x"), Path::new("m")).unwrap();
+    assert_eq!(r.addressing, skin_frame::resolve::Addressing::ByUv);
     let mut ear_samples = 0;
     for (i, h) in res.front.iter().enumerate() {
-        let side = |t: u32| mesh.triangle_positions(t as usize)[0].x.signum();
+        let rr = skin_frame::resolve::Resolved {
+            tri: r.front.tri[i],
+            b1: r.front.bary[i][0],
+            b2: r.front.bary[i][1],
+        };
+        assert!(rr.is_resolved(), "sample {i} unresolved");
+        let got = frame.point_at(rr.tri as usize, rr.bary());
+        let want = mesh.point_at(h.tri as usize, h.bary);
         assert_eq!(
-            side(r.front[i].tri),
-            side(h.tri),
+            got.x.signum(),
+            want.x.signum(),
             "sample {i} resolved to the other side"
         );
         if ear_tris(h.tri) {
-            assert_eq!(r.front[i].tri, h.tri, "ear sample {i}");
+            assert!(got.distance(want) < 1e-5, "ear sample {i}: {got} vs {want}");
             ear_samples += 1;
         }
     }
@@ -522,7 +537,7 @@ fn stretched_and_collapsed_triangles() {
     frame.positions[cc as usize] = p;
     frame.repair_normals(false);
     frame.compute_tangents();
-    let r = Resolution::new(&c.view(), &frame);
+    let r = Resolution::new(&c.view(), &frame, Path::new("c"), Path::new("m")).unwrap();
     assert_eq!(r.stats.unresolved, 0);
     let out = shade(&c, &scene, &frame, IrradianceMode::Vertex);
     assert!(!out.is_empty());

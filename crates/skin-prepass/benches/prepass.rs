@@ -108,7 +108,7 @@ fn main() {
             c.front.len(),
             c.back.len(),
             nbytes as f64 / samples as f64,
-            skin_core::cache::front_record_size(p.quantised)
+            skin_core::cache::sample_record_size(p.quantised)
         );
         println!("  accuracy at the same K=64: sphere (s rho = 3, 6, 12) mean-over-96-points relative error {:.4} (worst channel)", sphere_error(sampler, 64));
     }

@@ -208,7 +208,7 @@ fn run() -> Result<()> {
 
     let c = &result.counters;
     let quantised = params.quantised;
-    let front_record = skin_core::cache::front_record_size(quantised);
+    let front_record = skin_core::cache::sample_record_size(quantised);
     let nsamples = contents.front.len() + contents.back.len();
     let bytes_per_sample = if nsamples > 0 {
         bytes.len() as f64 / nsamples as f64

@@ -83,7 +83,7 @@ pub fn run_points(
         face_normals: &normals,
     };
     let kernel = params.kernel();
-    let cone = params.back_cone_deg.to_radians();
+    let cone = skin_core::model::BackCone::new(params.back_cone_deg);
     let (k, m) = (params.effective_front(), params.effective_back());
 
     struct Chunk {
@@ -135,7 +135,7 @@ pub fn run_points(
                 }
                 c.fr.push((f0, c.front.len() as u32 - f0));
                 let b0 = c.back.len() as u32;
-                back_cone(&surf, &fr, cone, m, seed, &mut c.back, &mut c.cnt);
+                back_cone(&surf, &fr, &cone, m, seed, &mut c.back, &mut c.cnt);
                 c.br.push((b0, c.back.len() as u32 - b0));
             }
             progress(pts.len() as u64);

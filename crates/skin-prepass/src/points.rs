@@ -18,7 +18,9 @@ pub struct ShadingPoint {
     pub chart: u32,
     /// Mesh vertex, or u32::MAX for a texel point.
     pub vertex: u32,
+    /// The rest triangle the point lies on, and its barycentrics there.
     pub tri: u32,
+    pub bary: Vec3,
 }
 
 /// Place the shading points (each point's uv first, as cacheFrontScatter does).
@@ -47,6 +49,12 @@ pub fn shading_points(mesh: &Mesh, layout: &UvLayout, mode: PointsKind) -> Vec<S
                     continue; // not on a skin triangle
                 }
                 let tri = if charted != u32::MAX { charted } else { any };
+                let corner = mesh.triangles[tri as usize]
+                    .iter()
+                    .position(|&c| c as usize == v)
+                    .unwrap_or(0);
+                let mut bary = Vec3::ZERO;
+                bary[corner] = 1.0;
                 out.push(ShadingPoint {
                     p: mesh.positions[v],
                     n: mesh.normals[v],
@@ -55,6 +63,7 @@ pub fn shading_points(mesh: &Mesh, layout: &UvLayout, mode: PointsKind) -> Vec<S
                     chart: layout.tri_chart[tri as usize],
                     vertex: v as u32,
                     tri,
+                    bary,
                 });
             }
             out
@@ -90,6 +99,7 @@ pub fn shading_points(mesh: &Mesh, layout: &UvLayout, mode: PointsKind) -> Vec<S
                             chart,
                             vertex: u32::MAX,
                             tri: t as u32,
+                            bary: b,
                         });
                     },
                 );

@@ -1,40 +1,35 @@
-//! From rest-pose hits to cache records: each front hit's uv, chart and density in UV-area
-//! measure (`pdf_uv = pdf_area * dA/dUV`), each back hit's uv and chart; and the precision
-//! the records need.
+//! From rest-pose hits to cache records: each hit's rest triangle and barycentrics (its (u,v)
+//! address) and density in UV-area measure (`pdf_uv = pdf_area * dA/dUV`), the charts with the
+//! signatures other tessellations are matched by, the rest UV triangles; and the precision the
+//! records need.
 
 use crate::pass::PrepassResult;
 use crate::PrepassParams;
-use glam::{DVec2, Vec3};
+use glam::Vec3;
 use rayon::prelude::*;
-use skin_core::cache::{CacheContents, PointRecord, Sample};
+use skin_core::cache::{CacheContents, ChartRecord, PointRecord, PointsKind, Sample, NO_POINT};
 use skin_core::mesh::Mesh;
 use skin_core::uv::{UvLayout, NO_CHART};
 
-/// Distance, in scene units, by which 16-bit quantised uvs move a sample on `mesh`, for all but 1%
-/// of the surface: half a quantisation step of the chart's UV box on each axis (sqrt(2)/2 of a
-/// step in all) times the triangle's largest length-per-uv edge stretch, taken at the 99th
-/// percentile by 3-D area (samples land in proportion to area; a scan's few near-degenerate UV
-/// triangles would otherwise decide alone).
+/// Distance, in scene units, by which 16-bit quantised barycentrics move a sample on `mesh`,
+/// for all but 1% of the surface: half a step (1/131070) on each of the two stored weights,
+/// times the triangle's longest edge (sqrt(2)/2 of a step along the worst direction), taken at
+/// the 99th percentile by 3-D area (samples land in proportion to area; a scan's few huge
+/// triangles would otherwise decide alone). LeePerrySmith: about 4e-7 units.
 pub fn quantisation_error(mesh: &Mesh, layout: &UvLayout) -> f32 {
     let mut items: Vec<(f32, f32)> = Vec::new(); // (error, area)
     for t in 0..mesh.triangles.len() {
-        let c = layout.tri_chart[t];
-        if c == NO_CHART {
+        if layout.tri_chart[t] == NO_CHART {
             continue;
         }
-        let ch = &layout.charts[c as usize];
-        let step =
-            (ch.uv_max - ch.uv_min).max_element() / 65535.0 * std::f32::consts::FRAC_1_SQRT_2;
         let p = mesh.triangle_positions(t);
-        let uv = mesh.triangle_uvs(t);
-        let mut stretch = 0.0f32;
-        for k in 0..3 {
-            let duv = uv[(k + 1) % 3].distance(uv[k]);
-            if duv > 0.0 {
-                stretch = stretch.max(p[(k + 1) % 3].distance(p[k]) / duv);
-            }
-        }
-        items.push((step * stretch, mesh.triangle_area(t)));
+        let edge = (0..3)
+            .map(|k| p[k].distance(p[(k + 1) % 3]))
+            .fold(0.0f32, f32::max);
+        items.push((
+            edge / 65535.0 * std::f32::consts::FRAC_1_SQRT_2,
+            mesh.triangle_area(t),
+        ));
     }
     items.sort_by(|a, b| a.0.total_cmp(&b.0));
     let total: f32 = items.iter().map(|i| i.1).sum();
@@ -52,9 +47,9 @@ pub fn quantisation_error(mesh: &Mesh, layout: &UvLayout) -> f32 {
 /// at most `e` (above), which changes the fastest channel's `exp(-s r)` by a factor `exp(+-s e)`:
 /// zero-mean noise of relative size `s e / sqrt(3)` per sample, plus a bias of order
 /// `(s e)^2 / 2`. Quantised records are used while `s_max * e <= 0.1` (noise at most 6% per
-/// sample, far below the Monte Carlo noise of any K, bias at most 0.5%). LeePerrySmith at 18 mm
-/// per unit: 0.011. A kernel narrower than the step (s = 1e6 per unit on a 2-unit plane: ~10)
-/// makes the weights explode (front reaches 19 where it should be 1) and needs full precision.
+/// sample, far below the Monte Carlo noise of any K, bias at most 0.5%). A kernel narrower than
+/// a triangle's 1/65535 (s = 1e6 per unit on a 2-unit plane of 8 quads: s e = 5) needs full
+/// precision.
 pub fn quantisation_safe(mesh: &Mesh, layout: &UvLayout, s: Vec3) -> bool {
     s.max_element() * quantisation_error(mesh, layout) <= 0.1
 }
@@ -64,16 +59,26 @@ pub fn area_per_uv(mesh: &Mesh, t: usize) -> f32 {
     mesh.triangle_area(t) / mesh.triangle_uv_area(t).abs()
 }
 
-/// The hit's uv, in f64 and in the affine form `uv0 + b1 (uv1 - uv0) + b2 (uv2 - uv0)`, which does
-/// not depend on the first weight: inverting it in f64 (the frame pass's resolution) gives back the
-/// pre-pass's own `(b1, b2)`, so a full-precision cache resolves to the traced hit bit for bit.
-fn interpolate_uv(mesh: &Mesh, t: usize, b: Vec3) -> DVec2 {
-    let [a, bb, c] = mesh.triangle_uvs(t).map(|v| v.as_dvec2());
-    a + (bb - a) * b.y as f64 + (c - a) * b.z as f64
+/// The cache's chart records: the layout's charts with the signature a frame mesh's charts are
+/// matched by.
+pub fn chart_records(layout: &UvLayout) -> Vec<ChartRecord> {
+    layout
+        .charts
+        .iter()
+        .map(|c| ChartRecord {
+            uv_min: c.uv_min.into(),
+            uv_max: c.uv_max.into(),
+            flags: c.flags,
+            triangle_count: c.triangle_count,
+            uv_area: c.uv_area,
+            uv_centroid: c.uv_centroid.into(),
+            rest_centroid: c.centroid.into(),
+        })
+        .collect()
 }
 
-/// Turn rest-pose hits into cache contents: each front hit's uv, chart and
-/// `pdf_uv = pdf_area * dA/dUV`, each back hit's uv and chart.
+/// Turn rest-pose hits into cache contents: each front hit's rest triangle, barycentrics and
+/// `pdf_uv = pdf_area * dA/dUV`, each back hit's the same with its ray's density.
 pub fn cache_contents(
     mesh: &Mesh,
     layout: &UvLayout,
@@ -83,28 +88,24 @@ pub fn cache_contents(
     let front: Vec<Sample> = result
         .front
         .par_iter()
-        .map(|h| {
-            let t = h.tri as usize;
-            Sample {
-                uv: interpolate_uv(mesh, t, h.bary),
-                chart: layout.tri_chart[t],
-                pdf_uv: h.pdf_area * area_per_uv(mesh, t),
-            }
+        .map(|h| Sample {
+            tri: h.tri,
+            b1: h.bary.y,
+            b2: h.bary.z,
+            pdf_uv: h.pdf_area * area_per_uv(mesh, h.tri as usize),
         })
         .collect();
     let back: Vec<Sample> = result
         .back
         .par_iter()
-        .map(|h| {
-            let t = h.tri as usize;
-            Sample {
-                uv: interpolate_uv(mesh, t, h.bary),
-                chart: layout.tri_chart[t],
-                pdf_uv: 1.0,
-            }
+        .map(|h| Sample {
+            tri: h.tri,
+            b1: h.bary.y,
+            b2: h.bary.z,
+            pdf_uv: h.pdf_area * area_per_uv(mesh, h.tri as usize),
         })
         .collect();
-    let point_records = result
+    let point_records: Vec<PointRecord> = result
         .points
         .iter()
         .enumerate()
@@ -113,13 +114,41 @@ pub fn cache_contents(
             v: p.uv.y,
             chart: p.chart,
             vertex: p.vertex,
+            tri: p.tri,
+            b1: p.bary.y,
+            b2: p.bary.z,
             front_first: result.front_ranges[i].0,
             front_count: result.front_ranges[i].1,
             back_first: result.back_ranges[i].0,
             back_count: result.back_ranges[i].1,
+            reserved: 0,
         })
         .collect();
+    let rest_uv: Vec<[f32; 6]> = (0..mesh.triangles.len())
+        .map(|t| {
+            let [a, b, c] = mesh.triangle_uvs(t);
+            [a.x, a.y, b.x, b.y, c.x, c.y]
+        })
+        .collect();
+    // Vertex points: the point at each corner, for S interpolated over the points' own UV
+    // triangulation on another tessellation.
+    let rest_points = match params.points {
+        PointsKind::Vertices => {
+            let mut point_of = vec![NO_POINT; mesh.positions.len()];
+            for (i, p) in result.points.iter().enumerate() {
+                if p.vertex != u32::MAX {
+                    point_of[p.vertex as usize] = i as u32;
+                }
+            }
+            mesh.triangles
+                .iter()
+                .map(|t| t.map(|v| point_of[v as usize]))
+                .collect()
+        }
+        PointsKind::Texels(_) => Vec::new(),
+    };
     let kernel = params.kernel();
+    let charts = chart_records(layout);
     CacheContents {
         quantised: params.quantised,
         sampler: params.sampler_kind(),
@@ -127,7 +156,8 @@ pub fn cache_contents(
         front_probes: params.effective_front(),
         back_rays: params.effective_back(),
         seed: params.seed,
-        uv_fingerprint: layout.fingerprint,
+        topology_hash: layout.topology_hash,
+        layout_hash: skin_core::uv::layout_hash(&layout.charts),
         triangle_count: mesh.triangles.len() as u32,
         vertex_count: mesh.positions.len() as u32,
         mm_per_unit: params.mm_per_unit,
@@ -137,8 +167,10 @@ pub fn cache_contents(
         front_enabled: params.front_enabled,
         back_enabled: params.back_enabled,
         point_records,
-        charts: layout.charts.clone(),
+        charts,
         tri_chart: layout.tri_chart.clone(),
+        rest_uv,
+        rest_points,
         front,
         back,
     }

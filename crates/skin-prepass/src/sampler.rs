@@ -9,7 +9,7 @@
 use crate::trace::{HitList, Tracer};
 use glam::Vec3;
 use skin_core::kernel::KernelProfile;
-use skin_core::model::sample_cone;
+use skin_core::model::BackCone;
 use skin_core::uv::NO_CHART;
 use skin_core::{mesh::Mesh, uv::UvLayout};
 use std::f32::consts::PI;
@@ -64,11 +64,14 @@ pub struct FrontHit {
     pub pdf_area: f32,
 }
 
-/// A back ray's skin hit.
+/// A back ray's skin hit, and the density in area measure with which the cone's uniform rays
+/// produce it: `(1/Omega) |ng . w| / t^2` (solid angle carried onto the surface it hit; the
+/// cosine floored, see [`BackCone::area_density`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BackHit {
     pub tri: u32,
     pub bary: Vec3,
+    pub pdf_area: f32,
 }
 
 /// Why samples were kept or not, summed over points. Every probe or ray lands in exactly one
@@ -343,13 +346,13 @@ pub fn front_paper(
 }
 
 /// Back-scatter rays of one point (paper 3.2.0): `m` directions uniform in solid angle in the cone
-/// of half-angle `cone` around -N, from P; the first hit is kept if it is skin and addressable.
-/// Misses and other surfaces are not stored: they count as zero in the mean over all `m` rays.
+/// around -N, from P; the first hit is kept if it is skin and addressable. Misses and other
+/// surfaces are not stored: they count as zero in the mean over all `m` rays.
 #[allow(clippy::too_many_arguments)]
 pub fn back_cone(
     surf: &Surface,
     fr: &ShadingBasis,
-    cone: f32,
+    cone: &BackCone,
     m: u32,
     seed: u32,
     out: &mut Vec<BackHit>,
@@ -358,21 +361,31 @@ pub fn back_cone(
     let eps = surf.tracer.epsilon;
     for i in 0..m {
         // Dimensions 8.. keep the back rays independent of the front probes of the same point.
-        let w = sample_cone(rng(i, 8, seed), rng(i, 9, seed), -fr.n, cone);
+        let w = cone.sample(rng(i, 8, seed), rng(i, 9, seed), -fr.n);
         cnt.back_rays += 1;
         cnt.rays += 1;
         match surf.tracer.closest(fr.p, w, eps, f32::INFINITY) {
             None => cnt.miss += 1,
             Some(h) => {
                 let t = h.tri as usize;
+                let x = surf.point_on(h.tri, h.bary);
+                let [a, b, c] = surf.mesh.triangle_positions(t);
+                let edge = (b - a).length().max((c - b).length()).max((a - c).length());
+                let pdf_area = cone
+                    .hit_density(fr.p, x, surf.face_normals[t], edge)
+                    .map_or(0.0, |d| d.0);
                 if !surf.mesh.is_skin_triangle(t) {
                     cnt.other_surface += 1;
                 } else if surf.layout.tri_chart[t] == NO_CHART {
                     cnt.degenerate_uv += 1;
+                } else if !(pdf_area.is_finite() && pdf_area > 0.0) {
+                    // A hit grazing its triangle edge-on has no density to reweight by.
+                    cnt.out_of_range += 1;
                 } else {
                     out.push(BackHit {
                         tri: h.tri,
                         bary: h.bary,
+                        pdf_area,
                     });
                     cnt.back_kept += 1;
                 }

@@ -269,7 +269,13 @@ fn lee_perry_smith_runs_and_keeps_its_front_samples() {
     let cache = Cache::open(&cache).unwrap();
     let v = cache.view().unwrap();
     assert_eq!(v.front_len() as f64, kept);
-    assert!(st["bytes_per_sample"].as_f64().unwrap() <= 8.0);
+    // 10 B per sample (rest triangle, barycentrics, density) plus the tables (points, charts,
+    // rest uvs and corner points): at most 12 B per sample overall at K = 64 (issue 8's budget).
+    assert!(
+        st["bytes_per_sample"].as_f64().unwrap() <= 12.0,
+        "{}",
+        st["bytes_per_sample"]
+    );
 }
 
 /// The Fox: non-indexed, no normals. The loader welds by position, so split vertices that share a
@@ -340,7 +346,7 @@ fn rest_pose_from_an_animation_frame() {
     // Same layout (posing moves positions only), other positions: other samples.
     let (ca, cb) = (Cache::open(&a).unwrap(), Cache::open(&b).unwrap());
     let (va, vb) = (ca.view().unwrap(), cb.view().unwrap());
-    assert_eq!(va.header.uv_fingerprint, vb.header.uv_fingerprint);
+    assert_eq!(va.header.topology_hash, vb.header.topology_hash);
     assert_ne!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
     let err = run_err(&[f, "-o", a.to_str().unwrap(), "--animation", "Trot"]);
     assert!(

@@ -77,6 +77,7 @@ fn main() {
             false,
             Timings::default(),
         )
+        .expect("the frame evaluates")
         .points
         .iter()
         .map(|p| p.front)
@@ -95,13 +96,15 @@ fn main() {
             settings.clone(),
         )
         .expect("renderer");
-        let f = r.evaluate(
-            &frame,
-            &GltfExtras::default(),
-            "job",
-            true,
-            Timings::default(),
-        );
+        let f = r
+            .evaluate(
+                &frame,
+                &GltfExtras::default(),
+                "job",
+                true,
+                Timings::default(),
+            )
+            .expect("the frame evaluates");
         job.push(t.elapsed().as_secs_f64());
         phases.push(f.report.timings);
         samples = f.report.samples;
@@ -110,13 +113,15 @@ fn main() {
             &ref_front,
         );
         let t = Instant::now();
-        let _ = r.evaluate(
-            &frame,
-            &GltfExtras::default(),
-            "seq",
-            true,
-            Timings::default(),
-        );
+        let _ = r
+            .evaluate(
+                &frame,
+                &GltfExtras::default(),
+                "seq",
+                true,
+                Timings::default(),
+            )
+            .expect("the frame evaluates");
         seq.push(t.elapsed().as_secs_f64());
     }
     let (mut traced, mut traced_err) = (Vec::new(), 0.0);
@@ -130,13 +135,15 @@ fn main() {
             settings.clone(),
         )
         .expect("renderer");
-        let f = r.evaluate(
-            &frame,
-            &GltfExtras::default(),
-            "traced",
-            true,
-            Timings::default(),
-        );
+        let f = r
+            .evaluate(
+                &frame,
+                &GltfExtras::default(),
+                "traced",
+                true,
+                Timings::default(),
+            )
+            .expect("the frame evaluates");
         traced.push(t.elapsed().as_secs_f64());
         traced_err = rel_rmse(
             &f.points.iter().map(|p| p.front).collect::<Vec<_>>(),

@@ -36,21 +36,43 @@ fn bench(name: &str, path: &Path, scene: &Scene, anim: &str, fps: f32) {
         ..PrepassParams::from_scene(scene)
     };
     let res = skin_prepass::run(&mesh, &layout, &params, &|_| {});
-    let buf = AlignedBuf::new(&skin_prepass::cache_contents(&mesh, &layout, &res, &params).encode().expect("encode"));
-    let mut r = Renderer::new(buf.view(Path::new("bench.skc")).expect("view"), Path::new("bench.skc"), scene.clone(), FrameSettings::default()).expect("renderer");
+    let buf = AlignedBuf::new(
+        &skin_prepass::cache_contents(&mesh, &layout, &res, &params)
+            .encode()
+            .expect("encode"),
+    );
+    let mut r = Renderer::new(
+        buf.view(Path::new("bench.skc")).expect("view"),
+        Path::new("bench.skc"),
+        scene.clone(),
+        FrameSettings::default(),
+    )
+    .expect("renderer");
     r.use_materials(&ch);
     let (mut pose_ms, mut shade_ms) = (Vec::new(), Vec::new());
     let mut drift = 0.0f32;
     for f in 0..24 {
-        let at = PoseAt::Animation { index, time: f as f32 / fps };
+        let at = PoseAt::Animation {
+            index,
+            time: f as f32 / fps,
+        };
         let t = Instant::now();
         let extras = ch.pose_into(at, &mut mesh);
         pose_ms.push(t.elapsed().as_secs_f64() * 1e3);
         let t = Instant::now();
-        let _ = r.evaluate(&mesh, &extras, name, true, Default::default());
+        let _ = r
+            .evaluate(&mesh, &extras, name, true, Default::default())
+            .expect("the frame evaluates");
         shade_ms.push(t.elapsed().as_secs_f64() * 1e3);
         let fresh = ch.pose(at).0;
-        drift = drift.max(fresh.positions.iter().zip(&mesh.positions).map(|(a, b)| a.distance(*b)).fold(0.0, f32::max));
+        drift = drift.max(
+            fresh
+                .positions
+                .iter()
+                .zip(&mesh.positions)
+                .map(|(a, b)| a.distance(*b))
+                .fold(0.0, f32::max),
+        );
     }
     let (p, s) = (median(pose_ms), median(shade_ms[1..].to_vec()));
     println!(
@@ -62,11 +84,22 @@ fn bench(name: &str, path: &Path, scene: &Scene, anim: &str, fps: f32) {
 }
 
 fn main() {
-    println!("medians over 24 frames, {} threads", rayon::current_num_threads());
+    println!(
+        "medians over 24 frames, {} threads",
+        rayon::current_num_threads()
+    );
     let dir = tempfile::tempdir().expect("tempdir");
     let crowd = dir.path().join("crowd.glb");
-    std::fs::write(&crowd, skin_fixtures::rig::encode_rig(&skin_fixtures::rig::crowd_character(), Default::default())).expect("write");
-    let scene = Scene::from_toml("mm_per_unit = 90.0\n[[lights]]\nkind = \"directional\"\ndirection = [-1.0, -0.3, -0.5]\n", Path::new("bench")).expect("scene");
+    std::fs::write(
+        &crowd,
+        skin_fixtures::rig::encode_rig(&skin_fixtures::rig::crowd_character(), Default::default()),
+    )
+    .expect("write");
+    let scene = Scene::from_toml(
+        "mm_per_unit = 90.0\n[[lights]]\nkind = \"directional\"\ndirection = [-1.0, -0.3, -0.5]\n",
+        Path::new("bench"),
+    )
+    .expect("scene");
     bench("crowd character", &crowd, &scene, "talk", 24.0);
     match skin_fixtures::shared::fixture("Fox/Fox.glb") {
         Some(fox) => {

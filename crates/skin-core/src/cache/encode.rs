@@ -1,7 +1,6 @@
 //! Encoding [`CacheContents`] into the bytes of a `.skc` file (cache-format.md, "Layout").
 
 use super::*;
-use crate::uv::{Chart, NO_CHART};
 use crate::SkinError;
 use glam::Vec3;
 use std::path::PathBuf;
@@ -16,7 +15,8 @@ pub struct CacheContents {
     pub front_probes: u32,
     pub back_rays: u32,
     pub seed: u64,
-    pub uv_fingerprint: u64,
+    pub topology_hash: u64,
+    pub layout_hash: u64,
     pub triangle_count: u32,
     pub vertex_count: u32,
     pub mm_per_unit: f32,
@@ -26,31 +26,71 @@ pub struct CacheContents {
     pub front_enabled: bool,
     pub back_enabled: bool,
     pub point_records: Vec<PointRecord>,
-    pub charts: Vec<Chart>,
+    pub charts: Vec<ChartRecord>,
+    /// Chart of every rest triangle (`uv::NO_CHART` for none).
     pub tri_chart: Vec<u32>,
+    /// The three corner uvs of every rest triangle: the (u,v) of every sample is read here.
+    pub rest_uv: Vec<[f32; 6]>,
+    /// The shading point at each corner of every rest triangle (vertex caches; empty for texels).
+    pub rest_points: Vec<[u32; 3]>,
     pub front: Vec<Sample>,
     pub back: Vec<Sample>,
+}
+
+fn pad_to(buf: &mut Vec<u8>, align: usize) {
+    while !buf.len().is_multiple_of(align) {
+        buf.push(0);
+    }
+}
+
+/// The log2 scale that spans exactly the densities present: (min, step).
+fn pdf_scale(samples: &[Sample]) -> (f32, f32) {
+    let (mut lmin, mut lmax) = (f32::INFINITY, f32::NEG_INFINITY);
+    for s in samples {
+        let l = s.pdf_uv.log2();
+        lmin = lmin.min(l);
+        lmax = lmax.max(l);
+    }
+    if !lmin.is_finite() {
+        return (0.0, 1e-9);
+    }
+    (lmin, ((lmax - lmin) / 65535.0).max(1e-9))
+}
+
+/// The three sections of one sample set: triangles, barycentrics, densities.
+fn sample_sections(samples: &[Sample], quantised: bool, scale: (f32, f32)) -> [(Vec<u8>, u32); 3] {
+    let tri: Vec<u32> = samples.iter().map(|s| s.tri).collect();
+    let tri = bytemuck::cast_slice(&tri).to_vec();
+    if quantised {
+        let bary: Vec<[u16; 2]> = samples.iter().map(|s| quantise_bary(s.b1, s.b2)).collect();
+        let (lmin, step) = scale;
+        let pdf: Vec<u16> = samples
+            .iter()
+            .map(|s| {
+                ((s.pdf_uv.log2() - lmin) / step)
+                    .round()
+                    .clamp(0.0, 65535.0) as u16
+            })
+            .collect();
+        [
+            (tri, 4),
+            (bytemuck::cast_slice(&bary).to_vec(), 4),
+            (bytemuck::cast_slice(&pdf).to_vec(), 2),
+        ]
+    } else {
+        let bary: Vec<[f32; 2]> = samples.iter().map(|s| [s.b1, s.b2]).collect();
+        let pdf: Vec<f32> = samples.iter().map(|s| s.pdf_uv).collect();
+        [
+            (tri, 4),
+            (bytemuck::cast_slice(&bary).to_vec(), 8),
+            (bytemuck::cast_slice(&pdf).to_vec(), 4),
+        ]
+    }
 }
 
 impl CacheContents {
     /// Serialise to the bytes of a `.skc` file.
     pub fn encode(&self) -> Result<Vec<u8>, SkinError> {
-        let charts: Vec<ChartRecord> = self
-            .charts
-            .iter()
-            .map(|c| ChartRecord {
-                uv_min: c.uv_min.into(),
-                uv_max: c.uv_max.into(),
-                flags: c.flags,
-                triangle_count: c.triangle_count,
-            })
-            .collect();
-        if self.quantised && charts.len() >= NO_CHART_16 as usize {
-            return Err(SkinError::Cache {
-                path: PathBuf::new(),
-                message: format!("{} UV charts do not fit the quantised records (at most 65534); use --precision full", charts.len()),
-            });
-        }
         let total = self.front.len().max(self.back.len());
         if total > u32::MAX as usize {
             return Err(SkinError::Cache {
@@ -59,102 +99,59 @@ impl CacheContents {
                     .into(),
             });
         }
-        // The pdf log scale covers exactly the values present.
-        let (mut lmin, mut lmax) = (f32::INFINITY, f32::NEG_INFINITY);
-        for s in &self.front {
-            let l = s.pdf_uv.log2();
-            lmin = lmin.min(l);
-            lmax = lmax.max(l);
+        if let Some(bad) = self
+            .front
+            .iter()
+            .chain(&self.back)
+            .find(|s| !(s.pdf_uv.is_finite() && s.pdf_uv > 0.0))
+        {
+            return Err(SkinError::Cache {
+                path: PathBuf::new(),
+                message: format!(
+                    "a sample has density {}: a pre-pass bug, please report it",
+                    bad.pdf_uv
+                ),
+            });
         }
-        if !lmin.is_finite() {
-            (lmin, lmax) = (0.0, 0.0);
-        }
-        let step = ((lmax - lmin) / 65535.0).max(1e-9);
-
-        let (front_bytes, front_size, back_bytes, back_size): (Vec<u8>, u32, Vec<u8>, u32) =
-            if self.quantised {
-                let chart16 = |c: u32| if c == NO_CHART { NO_CHART_16 } else { c as u16 };
-                let q = |s: &Sample| {
-                    let f = chart_frac(s.uv, &charts[s.chart as usize]);
-                    (quantise_unit(f.x), quantise_unit(f.y), chart16(s.chart))
-                };
-                let front: Vec<FrontQ> = self
-                    .front
-                    .iter()
-                    .map(|s| {
-                        let (u, v, chart) = q(s);
-                        let p = ((s.pdf_uv.log2() - lmin) / step)
-                            .round()
-                            .clamp(0.0, 65535.0) as u16;
-                        FrontQ {
-                            u,
-                            v,
-                            chart,
-                            pdf: p,
-                        }
-                    })
-                    .collect();
-                let back: Vec<BackQ> = self
-                    .back
-                    .iter()
-                    .map(|s| {
-                        let (u, v, chart) = q(s);
-                        BackQ { u, v, chart }
-                    })
-                    .collect();
-                (
-                    bytemuck::cast_slice(&front).to_vec(),
-                    8,
-                    bytemuck::cast_slice(&back).to_vec(),
-                    6,
-                )
-            } else {
-                let front: Vec<FrontF> = self
-                    .front
-                    .iter()
-                    .map(|s| FrontF {
-                        u: s.uv.x,
-                        v: s.uv.y,
-                        chart: s.chart,
-                        pdf_uv: s.pdf_uv,
-                    })
-                    .collect();
-                let back: Vec<BackF> = self
-                    .back
-                    .iter()
-                    .map(|s| BackF {
-                        u: s.uv.x,
-                        v: s.uv.y,
-                        chart: s.chart,
-                        reserved: 0,
-                    })
-                    .collect();
-                (
-                    bytemuck::cast_slice(&front).to_vec(),
-                    24,
-                    bytemuck::cast_slice(&back).to_vec(),
-                    24,
-                )
-            };
-
-        let sections: [([u8; 4], u32, &[u8]); 5] = [
+        let fscale = pdf_scale(&self.front);
+        let bscale = pdf_scale(&self.back);
+        let [ft, fb, fp] = sample_sections(&self.front, self.quantised, fscale);
+        let [bt, bb, bp] = sample_sections(&self.back, self.quantised, bscale);
+        let sections: [([u8; 4], u32, Vec<u8>); 11] = [
             (
                 TAG_POINTS,
                 std::mem::size_of::<PointRecord>() as u32,
-                bytemuck::cast_slice(&self.point_records),
+                bytemuck::cast_slice(&self.point_records).to_vec(),
             ),
             (
                 TAG_CHARTS,
                 std::mem::size_of::<ChartRecord>() as u32,
-                bytemuck::cast_slice(&charts),
+                bytemuck::cast_slice(&self.charts).to_vec(),
             ),
-            (TAG_TRI_CHART, 4, bytemuck::cast_slice(&self.tri_chart)),
-            (TAG_FRONT, front_size, &front_bytes),
-            (TAG_BACK, back_size, &back_bytes),
+            (
+                TAG_TRI_CHART,
+                4,
+                bytemuck::cast_slice(&self.tri_chart).to_vec(),
+            ),
+            (
+                TAG_REST_UV,
+                24,
+                bytemuck::cast_slice(&self.rest_uv).to_vec(),
+            ),
+            (
+                TAG_REST_POINTS,
+                12,
+                bytemuck::cast_slice(&self.rest_points).to_vec(),
+            ),
+            (TAG_FRONT_TRI, ft.1, ft.0),
+            (TAG_FRONT_BARY, fb.1, fb.0),
+            (TAG_FRONT_PDF, fp.1, fp.0),
+            (TAG_BACK_TRI, bt.1, bt.0),
+            (TAG_BACK_BARY, bb.1, bb.0),
+            (TAG_BACK_PDF, bp.1, bp.0),
         ];
         let table_size = sections.len() * std::mem::size_of::<SectionEntry>();
-        let mut offset = HEADER_SIZE + table_size;
-        offset = offset.div_ceil(SECTION_ALIGN) * SECTION_ALIGN;
+        let mut offset = (HEADER_SIZE + table_size).div_ceil(SECTION_ALIGN) * SECTION_ALIGN;
         let mut entries = Vec::with_capacity(sections.len());
         for (tag, record_size, bytes) in &sections {
             entries.push(SectionEntry {
@@ -177,6 +174,7 @@ impl CacheContents {
         if self.back_enabled {
             flags |= FLAG_BACK;
         }
+        let (points_kind, texel_res) = self.points.to_header();
         let mut header = Header {
             magic: MAGIC,
             version: VERSION,
@@ -184,25 +182,28 @@ impl CacheContents {
             header_size: HEADER_SIZE as u32,
             flags,
             sampler: self.sampler as u32,
-            points_kind: self.points.to_header().0,
-            texel_res: self.points.to_header().1,
+            points_kind,
+            texel_res,
             front_probes: self.front_probes,
             back_rays: self.back_rays,
             section_count: sections.len() as u32,
             seed: self.seed,
-            uv_fingerprint: self.uv_fingerprint,
+            topology_hash: self.topology_hash,
+            layout_hash: self.layout_hash,
             front_sample_count: self.front.len() as u64,
             back_sample_count: self.back.len() as u64,
             point_count: self.point_records.len() as u32,
-            chart_count: charts.len() as u32,
+            chart_count: self.charts.len() as u32,
             triangle_count: self.triangle_count,
             vertex_count: self.vertex_count,
             mm_per_unit: self.mm_per_unit,
             attenuation: self.attenuation.into(),
             r_max: self.r_max,
             back_cone_deg: self.back_cone_deg,
-            pdf_log2_min: lmin,
-            pdf_log2_step: step,
+            front_pdf_log2_min: fscale.0,
+            front_pdf_log2_step: fscale.1,
+            back_pdf_log2_min: bscale.0,
+            back_pdf_log2_step: bscale.1,
             header_crc: 0,
             reserved: [0; 3],
         };
@@ -216,15 +217,5 @@ impl CacheContents {
         }
         pad_to(&mut out, SECTION_ALIGN);
         Ok(out)
-    }
-}
-
-fn quantise_unit(x: f64) -> u16 {
-    (x.clamp(0.0, 1.0) * 65535.0).round() as u16
-}
-
-fn pad_to(buf: &mut Vec<u8>, align: usize) {
-    while !buf.len().is_multiple_of(align) {
-        buf.push(0);
     }
 }

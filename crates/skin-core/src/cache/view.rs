@@ -1,10 +1,80 @@
 //! The validating, zero-copy reader: every check cache-format.md lists runs before any record
-//! is handed out.
+//! is handed out, so nothing downstream has to bounds-check an index that came from the file.
 
 use super::*;
 use crate::uv::NO_CHART;
 use crate::SkinError;
+use glam::DVec2;
 use std::path::Path;
+
+/// Barycentrics of a sample set, as stored.
+#[derive(Clone, Copy)]
+pub enum Bary<'a> {
+    Quantised(&'a [[u16; 2]]),
+    Full(&'a [[f32; 2]]),
+}
+
+/// Densities of a sample set, as stored.
+#[derive(Clone, Copy)]
+pub enum Pdf<'a> {
+    Quantised {
+        q: &'a [u16],
+        log2_min: f32,
+        log2_step: f32,
+    },
+    Full(&'a [f32]),
+}
+
+/// One sample set (front or back), struct of arrays, in point order.
+#[derive(Clone, Copy)]
+pub struct Samples<'a> {
+    pub tri: &'a [u32],
+    pub bary: Bary<'a>,
+    pub pdf: Pdf<'a>,
+}
+
+impl Samples<'_> {
+    pub fn len(&self) -> usize {
+        self.tri.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tri.is_empty()
+    }
+
+    /// Sample `i`'s barycentrics (b1, b2) on its rest triangle.
+    #[inline]
+    pub fn bary(&self, i: usize) -> (f32, f32) {
+        match self.bary {
+            Bary::Quantised(q) => (q[i][0] as f32 / 65535.0, q[i][1] as f32 / 65535.0),
+            Bary::Full(f) => (f[i][0], f[i][1]),
+        }
+    }
+
+    /// Sample `i`'s density in UV-area measure.
+    #[inline]
+    pub fn pdf(&self, i: usize) -> f32 {
+        match self.pdf {
+            Pdf::Quantised {
+                q,
+                log2_min,
+                log2_step,
+            } => (log2_min + q[i] as f32 * log2_step).exp2(),
+            Pdf::Full(f) => f[i],
+        }
+    }
+
+    /// The sample as the writer was handed it (to within quantisation).
+    pub fn get(&self, i: usize) -> Sample {
+        let (b1, b2) = self.bary(i);
+        Sample {
+            tri: self.tri[i],
+            b1,
+            b2,
+            pdf_uv: self.pdf(i),
+        }
+    }
+}
 
 /// A validated view of a cache's bytes (a memory map, or any 16-byte-aligned buffer).
 pub struct CacheView<'a> {
@@ -12,22 +82,10 @@ pub struct CacheView<'a> {
     pub points: &'a [PointRecord],
     pub charts: &'a [ChartRecord],
     pub tri_chart: &'a [u32],
-    front: Records<'a, FrontQ, FrontF>,
-    back: Records<'a, BackQ, BackF>,
-}
-
-enum Records<'a, Q, F> {
-    Quantised(&'a [Q]),
-    Full(&'a [F]),
-}
-
-impl<Q, F> Records<'_, Q, F> {
-    fn len(&self) -> usize {
-        match self {
-            Records::Quantised(q) => q.len(),
-            Records::Full(f) => f.len(),
-        }
-    }
+    pub rest_uv: &'a [[f32; 6]],
+    pub rest_points: &'a [[u32; 3]],
+    pub front: Samples<'a>,
+    pub back: Samples<'a>,
 }
 
 fn cache_err(path: &Path, message: impl Into<String>) -> SkinError {
@@ -40,16 +98,30 @@ fn cache_err(path: &Path, message: impl Into<String>) -> SkinError {
 impl<'a> CacheView<'a> {
     /// Validate everything before any record is used: magic, endianness, version, header CRC,
     /// section bounds, alignment and record sizes, section CRCs, and the cross references
-    /// (point sample ranges, chart indices). `path` only names the file in errors.
+    /// (point sample ranges, triangle and chart indices). `path` only names the file in errors.
     pub fn parse(bytes: &'a [u8], path: &Path) -> Result<CacheView<'a>, SkinError> {
         let err = |m: String| cache_err(path, m);
-        if bytes.len() < HEADER_SIZE {
-            return Err(err(format!("is {} bytes, shorter than the {HEADER_SIZE}-byte header: truncated or not a skin cache; re-run skin-prepass", bytes.len())));
+        if bytes.len() < 16 {
+            return Err(err(format!("is {} bytes, shorter than any header: truncated or not a skin cache; re-run skin-prepass", bytes.len())));
         }
         if bytes[..8] != MAGIC {
             return Err(err(
                 "is not a skin cache (bad magic); pass the .skc file skin-prepass wrote".into(),
             ));
+        }
+        let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+        if version > VERSION {
+            return Err(err(format!(
+                "was written by a newer skin-prepass (cache format version {version}); this program reads version {VERSION}: upgrade skin-frame, or re-run this version's skin-prepass"
+            )));
+        }
+        if version < VERSION {
+            return Err(err(format!(
+                "is cache format version {version}, from an older skin-prepass; this program reads version {VERSION}: re-run skin-prepass on the rest pose"
+            )));
+        }
+        if bytes.len() < HEADER_SIZE {
+            return Err(err(format!("is {} bytes, shorter than the {HEADER_SIZE}-byte header: truncated; re-run skin-prepass", bytes.len())));
         }
         let mut header: Header = bytemuck::pod_read_unaligned(&bytes[..HEADER_SIZE]);
         if header.endian != ENDIAN_MARK {
@@ -58,14 +130,11 @@ impl<'a> CacheView<'a> {
                 header.endian
             )));
         }
-        if header.version > VERSION {
+        if header.header_size as usize != HEADER_SIZE {
             return Err(err(format!(
-                "was written by a newer skin-prepass (cache format version {}); this program reads version {VERSION}: upgrade skin-frame, or re-run this version's skin-prepass",
-                header.version
+                "has a {}-byte header, expected {HEADER_SIZE}: corrupt",
+                header.header_size
             )));
-        }
-        if header.version != VERSION || header.header_size as usize != HEADER_SIZE {
-            return Err(err(format!("has format version {} with a {}-byte header, which this program does not read; re-run skin-prepass", header.version, header.header_size)));
         }
         let want_crc = header.header_crc;
         header.header_crc = 0;
@@ -89,14 +158,14 @@ impl<'a> CacheView<'a> {
                 bytemuck::pod_read_unaligned(&bytes[o..o + std::mem::size_of::<SectionEntry>()])
             })
             .collect();
-        let find = |tag: [u8; 4]| -> Result<&'a [u8], SkinError> {
-            let e = entries.iter().find(|e| e.tag == tag).ok_or_else(|| {
-                err(format!(
-                    "has no {} section; re-run skin-prepass",
-                    String::from_utf8_lossy(&tag)
-                ))
-            })?;
+        let quantised = header.flags & FLAG_QUANTISED != 0;
+        // A section by tag: bounds, alignment, whole records of the expected size, CRC.
+        let find = |tag: [u8; 4], size: usize| -> Result<&'a [u8], SkinError> {
             let name = String::from_utf8_lossy(&tag).into_owned();
+            let e = entries
+                .iter()
+                .find(|e| e.tag == tag)
+                .ok_or_else(|| err(format!("has no {name} section; re-run skin-prepass")))?;
             let end = e
                 .offset
                 .checked_add(e.length)
@@ -104,8 +173,13 @@ impl<'a> CacheView<'a> {
             let Some(end) = end else {
                 return Err(err(format!("section {name} ends past the end of the file ({} bytes): truncated; re-run skin-prepass", bytes.len())));
             };
+            if e.record_size as usize != size {
+                return Err(err(format!(
+                    "section {name} has {}-byte records, expected {size}",
+                    e.record_size
+                )));
+            }
             if !(e.offset as usize).is_multiple_of(SECTION_ALIGN)
-                || e.record_size == 0
                 || e.length % e.record_size as u64 != 0
             {
                 return Err(err(format!(
@@ -113,6 +187,11 @@ impl<'a> CacheView<'a> {
                 )));
             }
             let s = &bytes[e.offset as usize..end as usize];
+            if !(s.as_ptr() as usize).is_multiple_of(8) {
+                return Err(err(
+                    "is mapped at an address that is not 8-byte aligned".into()
+                ));
+            }
             if crc32fast::hash(s) != e.crc32 {
                 return Err(err(format!(
                     "section {name} checksum mismatch: the file is corrupt; re-run skin-prepass"
@@ -120,59 +199,51 @@ impl<'a> CacheView<'a> {
             }
             Ok(s)
         };
-        let record_size = |tag: [u8; 4]| {
-            entries
-                .iter()
-                .find(|e| e.tag == tag)
-                .map(|e| e.record_size)
-                .unwrap_or(0)
-        };
-        let cast = |tag: [u8; 4], s: &'a [u8], size: usize| -> Result<(), SkinError> {
-            if record_size(tag) as usize != size {
-                return Err(err(format!(
-                    "section {} has {}-byte records, expected {size}",
-                    String::from_utf8_lossy(&tag),
-                    record_size(tag)
-                )));
-            }
-            if !(s.as_ptr() as usize).is_multiple_of(8) {
-                return Err(err(
-                    "is mapped at an address that is not 8-byte aligned".into()
-                ));
-            }
-            Ok(())
-        };
-        let quantised = header.flags & FLAG_QUANTISED != 0;
-        let ps = find(TAG_POINTS)?;
-        cast(TAG_POINTS, ps, std::mem::size_of::<PointRecord>())?;
-        let cs = find(TAG_CHARTS)?;
-        cast(TAG_CHARTS, cs, std::mem::size_of::<ChartRecord>())?;
-        let ts = find(TAG_TRI_CHART)?;
-        cast(TAG_TRI_CHART, ts, 4)?;
-        let fs = find(TAG_FRONT)?;
-        let bs = find(TAG_BACK)?;
-        let (front, back) = if quantised {
-            cast(TAG_FRONT, fs, 8)?;
-            cast(TAG_BACK, bs, 6)?;
-            (
-                Records::Quantised(bytemuck::cast_slice(fs)),
-                Records::Quantised(bytemuck::cast_slice(bs)),
-            )
-        } else {
-            cast(TAG_FRONT, fs, 24)?;
-            cast(TAG_BACK, bs, 24)?;
-            (
-                Records::Full(bytemuck::cast_slice(fs)),
-                Records::Full(bytemuck::cast_slice(bs)),
-            )
+        let samples = |t: [u8; 4],
+                       b: [u8; 4],
+                       p: [u8; 4],
+                       lmin: f32,
+                       lstep: f32|
+         -> Result<Samples<'a>, SkinError> {
+            let tri: &[u32] = bytemuck::cast_slice(find(t, 4)?);
+            let (bary, pdf) = if quantised {
+                (
+                    Bary::Quantised(bytemuck::cast_slice(find(b, 4)?)),
+                    Pdf::Quantised {
+                        q: bytemuck::cast_slice(find(p, 2)?),
+                        log2_min: lmin,
+                        log2_step: lstep,
+                    },
+                )
+            } else {
+                (
+                    Bary::Full(bytemuck::cast_slice(find(b, 8)?)),
+                    Pdf::Full(bytemuck::cast_slice(find(p, 4)?)),
+                )
+            };
+            Ok(Samples { tri, bary, pdf })
         };
         let view = CacheView {
             header,
-            points: bytemuck::cast_slice(ps),
-            charts: bytemuck::cast_slice(cs),
-            tri_chart: bytemuck::cast_slice(ts),
-            front,
-            back,
+            points: bytemuck::cast_slice(find(TAG_POINTS, std::mem::size_of::<PointRecord>())?),
+            charts: bytemuck::cast_slice(find(TAG_CHARTS, std::mem::size_of::<ChartRecord>())?),
+            tri_chart: bytemuck::cast_slice(find(TAG_TRI_CHART, 4)?),
+            rest_uv: bytemuck::cast_slice(find(TAG_REST_UV, 24)?),
+            rest_points: bytemuck::cast_slice(find(TAG_REST_POINTS, 12)?),
+            front: samples(
+                TAG_FRONT_TRI,
+                TAG_FRONT_BARY,
+                TAG_FRONT_PDF,
+                header.front_pdf_log2_min,
+                header.front_pdf_log2_step,
+            )?,
+            back: samples(
+                TAG_BACK_TRI,
+                TAG_BACK_BARY,
+                TAG_BACK_PDF,
+                header.back_pdf_log2_min,
+                header.back_pdf_log2_step,
+            )?,
         };
         view.check_references(path)?;
         Ok(view)
@@ -181,15 +252,46 @@ impl<'a> CacheView<'a> {
     fn check_references(&self, path: &Path) -> Result<(), SkinError> {
         let err = |m: String| cache_err(path, m);
         let h = &self.header;
-        if self.points.len() != h.point_count as usize
-            || self.charts.len() != h.chart_count as usize
-            || self.tri_chart.len() != h.triangle_count as usize
-            || self.front.len() as u64 != h.front_sample_count
-            || self.back.len() as u64 != h.back_sample_count
-        {
-            return Err(err(
-                "section lengths disagree with the header's counts: corrupt".into(),
-            ));
+        let nt = h.triangle_count as usize;
+        let same = |what: &str, a: usize, b: usize| {
+            if a != b {
+                Err(err(format!(
+                    "section {what} has {a} records where the header says {b}: corrupt"
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        same("PNTS", self.points.len(), h.point_count as usize)?;
+        same("CHRT", self.charts.len(), h.chart_count as usize)?;
+        same("TCHR", self.tri_chart.len(), nt)?;
+        same("RTUV", self.rest_uv.len(), nt)?;
+        if !self.rest_points.is_empty() {
+            same("RTPT", self.rest_points.len(), nt)?;
+        }
+        for (name, s, n) in [
+            ("front", &self.front, h.front_sample_count),
+            ("back", &self.back, h.back_sample_count),
+        ] {
+            let lens = [
+                s.tri.len(),
+                match s.bary {
+                    Bary::Quantised(q) => q.len(),
+                    Bary::Full(f) => f.len(),
+                },
+                match s.pdf {
+                    Pdf::Quantised { q, .. } => q.len(),
+                    Pdf::Full(f) => f.len(),
+                },
+            ];
+            if lens.iter().any(|&l| l as u64 != n) {
+                return Err(err(format!(
+                    "the {name} sample sections disagree with the header's count {n}: corrupt"
+                )));
+            }
+        }
+        if SamplerKind::from_u32(h.sampler).is_none() {
+            return Err(err(format!("names an unknown sampler {}", h.sampler)));
         }
         if PointsKind::from_header(h.points_kind, h.texel_res).is_none() {
             return Err(err(format!(
@@ -197,42 +299,76 @@ impl<'a> CacheView<'a> {
                 h.points_kind, h.texel_res
             )));
         }
-        if SamplerKind::from_u32(h.sampler).is_none() {
-            return Err(err(format!("names an unknown sampler {}", h.sampler)));
-        }
         let nc = self.charts.len() as u32;
+        if let Some(t) = self
+            .tri_chart
+            .iter()
+            .position(|&c| c >= nc && c != NO_CHART)
+        {
+            return Err(err(format!(
+                "triangle {t} names chart {} of {nc}: corrupt",
+                self.tri_chart[t]
+            )));
+        }
+        if let Some(t) = self
+            .rest_uv
+            .iter()
+            .position(|uv| uv.iter().any(|x| !x.is_finite()))
+        {
+            return Err(err(format!(
+                "rest triangle {t} has a non-finite uv: corrupt"
+            )));
+        }
+        let np = self.points.len() as u32;
+        if let Some(t) = self
+            .rest_points
+            .iter()
+            .position(|c| c.iter().any(|&p| p >= np && p != NO_POINT))
+        {
+            return Err(err(format!(
+                "rest triangle {t} names a shading point that does not exist: corrupt"
+            )));
+        }
         for (i, p) in self.points.iter().enumerate() {
             let fe = p.front_first as u64 + p.front_count as u64;
             let be = p.back_first as u64 + p.back_count as u64;
-            if fe > self.front.len() as u64
+            let bad = fe > self.front.len() as u64
                 || be > self.back.len() as u64
                 || (p.chart >= nc && p.chart != NO_CHART)
-            {
+                || (p.tri as usize >= nt)
+                || !(p.u.is_finite() && p.v.is_finite() && p.b1.is_finite() && p.b2.is_finite());
+            if bad {
                 return Err(err(format!(
-                    "point {i} refers to samples or a chart that do not exist: corrupt"
+                    "point {i} refers to samples, a triangle or a chart that do not exist: corrupt"
                 )));
             }
         }
-        if self.tri_chart.iter().any(|&c| c >= nc && c != NO_CHART) {
-            return Err(err(
-                "the triangle chart table names a chart that does not exist: corrupt".into(),
-            ));
-        }
-        let bad_chart = |c: u32| c >= nc;
-        for i in 0..self.front.len() {
-            if bad_chart(self.front_raw_chart(i)) {
-                return Err(err(format!(
-                    "front sample {i} names chart {} of {nc}: corrupt",
-                    self.front_raw_chart(i)
-                )));
+        for (name, s) in [("front", &self.front), ("back", &self.back)] {
+            for (i, &t) in s.tri.iter().enumerate() {
+                if t as usize >= nt || self.tri_chart[t as usize] == NO_CHART {
+                    return Err(err(format!(
+                        "{name} sample {i} lies on triangle {t}, which has no chart: corrupt"
+                    )));
+                }
             }
-        }
-        for i in 0..self.back.len() {
-            if bad_chart(self.back_raw_chart(i)) {
-                return Err(err(format!(
-                    "back sample {i} names chart {} of {nc}: corrupt",
-                    self.back_raw_chart(i)
-                )));
+            if let Bary::Full(f) = s.bary {
+                if let Some(i) = f
+                    .iter()
+                    .position(|b| !(b[0] >= 0.0 && b[1] >= 0.0 && b[0] + b[1] <= 1.0 + 1e-5))
+                {
+                    return Err(err(format!(
+                        "{name} sample {i} has barycentrics {:?} outside its triangle: corrupt",
+                        f[i]
+                    )));
+                }
+            }
+            if let Pdf::Full(f) = s.pdf {
+                if let Some(i) = f.iter().position(|p| !(p.is_finite() && *p > 0.0)) {
+                    return Err(err(format!(
+                        "{name} sample {i} has density {}: corrupt",
+                        f[i]
+                    )));
+                }
             }
         }
         if !(h.r_max.is_finite()
@@ -243,31 +379,28 @@ impl<'a> CacheView<'a> {
                 "has a non-positive r_max or attenuation: corrupt".into()
             ));
         }
+        for (n, v) in [
+            (
+                "front_pdf_log2",
+                [h.front_pdf_log2_min, h.front_pdf_log2_step],
+            ),
+            ("back_pdf_log2", [h.back_pdf_log2_min, h.back_pdf_log2_step]),
+        ] {
+            if !v.iter().all(|x| x.is_finite()) || v[1] < 0.0 {
+                return Err(err(format!("has a bad {n} scale: corrupt")));
+            }
+        }
         Ok(())
     }
 
-    fn front_raw_chart(&self, i: usize) -> u32 {
-        match &self.front {
-            Records::Quantised(q) => q[i].chart as u32,
-            Records::Full(f) => f[i].chart,
-        }
-    }
-
-    fn back_raw_chart(&self, i: usize) -> u32 {
-        match &self.back {
-            Records::Quantised(q) => q[i].chart as u32,
-            Records::Full(f) => f[i].chart,
-        }
+    pub fn quantised(&self) -> bool {
+        self.header.flags & FLAG_QUANTISED != 0
     }
 
     /// Where the shading points are (checked on parse).
     pub fn points_kind(&self) -> PointsKind {
         PointsKind::from_header(self.header.points_kind, self.header.texel_res)
             .unwrap_or(PointsKind::Vertices)
-    }
-
-    pub fn quantised(&self) -> bool {
-        self.header.flags & FLAG_QUANTISED != 0
     }
 
     pub fn front_len(&self) -> usize {
@@ -282,105 +415,21 @@ impl<'a> CacheView<'a> {
         SamplerKind::from_u32(self.header.sampler).unwrap_or(SamplerKind::Mis)
     }
 
-    /// Front sample `i`, decoded.
+    /// The (u,v) of a point on rest triangle `tri` at barycentrics (b1, b2), in the affine form
+    /// `uv0 + b1 (uv1 - uv0) + b2 (uv2 - uv0)` in f64 (what the pre-pass wrote).
     #[inline]
-    pub fn front(&self, i: usize) -> Sample {
-        match &self.front {
-            Records::Quantised(q) => {
-                let r = q[i];
-                let c = &self.charts[r.chart as usize];
-                let uv = chart_unfrac(DVec2::new(r.u as f64, r.v as f64) / 65535.0, c);
-                let l = self.header.pdf_log2_min + r.pdf as f32 * self.header.pdf_log2_step;
-                Sample {
-                    uv,
-                    chart: r.chart as u32,
-                    pdf_uv: l.exp2(),
-                }
-            }
-            Records::Full(f) => {
-                let r = f[i];
-                Sample {
-                    uv: DVec2::new(r.u, r.v),
-                    chart: r.chart,
-                    pdf_uv: r.pdf_uv,
-                }
-            }
-        }
+    pub fn rest_uv_at(&self, tri: u32, b1: f32, b2: f32) -> DVec2 {
+        let u = &self.rest_uv[tri as usize];
+        let a = DVec2::new(u[0] as f64, u[1] as f64);
+        let b = DVec2::new(u[2] as f64, u[3] as f64);
+        let c = DVec2::new(u[4] as f64, u[5] as f64);
+        a + (b - a) * b1 as f64 + (c - a) * b2 as f64
     }
 
-    /// Front sample `i`'s pdf_uv only (what weighting it needs once it is resolved).
-    #[inline]
-    pub fn front_pdf(&self, i: usize) -> f32 {
-        match &self.front {
-            Records::Quantised(q) => {
-                (self.header.pdf_log2_min + q[i].pdf as f32 * self.header.pdf_log2_step).exp2()
-            }
-            Records::Full(f) => f[i].pdf_uv,
-        }
-    }
-
-    /// Front sample `i`'s uv and chart only (what resolving it needs; skips the pdf's exp2).
-    #[inline]
-    pub fn front_uv(&self, i: usize) -> (DVec2, u32) {
-        match &self.front {
-            Records::Quantised(q) => {
-                let r = q[i];
-                (
-                    chart_unfrac(
-                        DVec2::new(r.u as f64, r.v as f64) / 65535.0,
-                        &self.charts[r.chart as usize],
-                    ),
-                    r.chart as u32,
-                )
-            }
-            Records::Full(f) => (DVec2::new(f[i].u, f[i].v), f[i].chart),
-        }
-    }
-
-    /// Back sample `i`, decoded (pdf_uv is unused for back samples and set to 1).
-    #[inline]
-    pub fn back(&self, i: usize) -> Sample {
-        match &self.back {
-            Records::Quantised(q) => {
-                let r = q[i];
-                let c = &self.charts[r.chart as usize];
-                Sample {
-                    uv: chart_unfrac(DVec2::new(r.u as f64, r.v as f64) / 65535.0, c),
-                    chart: r.chart as u32,
-                    pdf_uv: 1.0,
-                }
-            }
-            Records::Full(f) => {
-                let r = f[i];
-                Sample {
-                    uv: DVec2::new(r.u, r.v),
-                    chart: r.chart,
-                    pdf_uv: 1.0,
-                }
-            }
-        }
-    }
-
-    /// Refuse a mesh whose UV layout is not the one the cache was made for.
-    pub fn check_layout(
-        &self,
-        path: &Path,
-        mesh_path: &Path,
-        fingerprint: u64,
-        triangle_count: usize,
-    ) -> Result<(), SkinError> {
-        if self.header.uv_fingerprint != fingerprint
-            || self.header.triangle_count as usize != triangle_count
-        {
-            return Err(SkinError::LayoutMismatch {
-                cache: path.to_path_buf(),
-                mesh: mesh_path.to_path_buf(),
-                detail: format!(
-                    "the cache was made for a UV layout with fingerprint {:016x} and {} triangles; the mesh has {:016x} and {} triangles",
-                    self.header.uv_fingerprint, self.header.triangle_count, fingerprint, triangle_count
-                ),
-            });
-        }
-        Ok(())
+    /// A sample's (u,v) and chart.
+    pub fn sample_uv(&self, s: &Samples, i: usize) -> (DVec2, u32) {
+        let (b1, b2) = s.bary(i);
+        let t = s.tri[i];
+        (self.rest_uv_at(t, b1, b2), self.tri_chart[t as usize])
     }
 }

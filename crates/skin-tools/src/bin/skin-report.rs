@@ -173,7 +173,7 @@ fn shade(cache: &CacheBuf, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> 
         "report",
         true,
         Default::default(),
-    );
+    )?;
     let secs = t.elapsed().as_secs_f64();
     let Some(image) = f.image else {
         bail!("the frame produced no image")

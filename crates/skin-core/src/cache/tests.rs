@@ -1,0 +1,200 @@
+//! The format's own tests: round trips, corruption, truncation, versions, record sizes.
+
+use super::*;
+use glam::Vec3;
+use std::path::Path;
+
+fn contents(quantised: bool) -> CacheContents {
+    let chart = |lo: [f32; 2], hi: [f32; 2], flags: u32| ChartRecord {
+        uv_min: lo,
+        uv_max: hi,
+        flags,
+        triangle_count: 2,
+        uv_area: 0.1,
+        uv_centroid: [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0],
+        rest_centroid: [0.0, 1.0, 2.0],
+    };
+    let s = |tri, b1, b2, pdf_uv| Sample {
+        tri,
+        b1,
+        b2,
+        pdf_uv,
+    };
+    CacheContents {
+        quantised,
+        sampler: SamplerKind::Mis,
+        points: PointsKind::Vertices,
+        front_probes: 2,
+        back_rays: 4,
+        seed: 7,
+        topology_hash: 0xdead_beef,
+        layout_hash: 0xfeed,
+        triangle_count: 5,
+        vertex_count: 9,
+        mm_per_unit: 18.0,
+        attenuation: Vec3::new(1.0, 2.0, 3.0),
+        r_max: 9.2,
+        back_cone_deg: 90.0,
+        front_enabled: true,
+        back_enabled: true,
+        point_records: vec![PointRecord {
+            u: 0.3,
+            v: 0.5,
+            chart: 0,
+            vertex: 0,
+            tri: 1,
+            b1: 0.0,
+            b2: 1.0,
+            front_first: 0,
+            front_count: 3,
+            back_first: 0,
+            back_count: 1,
+            reserved: 0,
+        }],
+        charts: vec![
+            chart([0.1, 0.2], [0.5, 0.9], 0),
+            chart([0.5, 0.0], [1.0, 0.4], 1),
+        ],
+        tri_chart: vec![0, 0, 0, 1, 1],
+        rest_uv: vec![[0.1, 0.2, 0.5, 0.2, 0.1, 0.9]; 5],
+        rest_points: vec![[0, NO_POINT, NO_POINT]; 5],
+        front: vec![
+            s(0, 0.2, 0.3, 12.5),
+            s(3, 0.9, 0.1, 3.0e4),
+            s(2, 0.0, 0.0, 0.02),
+        ],
+        back: vec![s(4, 0.25, 0.5, 7.0)],
+    }
+}
+
+#[test]
+fn round_trip_full_is_exact_and_quantised_is_close() {
+    for q in [false, true] {
+        let c = contents(q);
+        let bytes = c.encode().unwrap();
+        let buf = AlignedBuf::new(&bytes);
+        let v = buf.view(Path::new("t.skc")).unwrap();
+        assert_eq!(v.quantised(), q);
+        assert_eq!(v.points, &c.point_records[..]);
+        assert_eq!(v.charts, &c.charts[..]);
+        assert_eq!(v.rest_uv, &c.rest_uv[..]);
+        for (set, got) in [(&c.front, &v.front), (&c.back, &v.back)] {
+            for (i, s) in set.iter().enumerate() {
+                let d = got.get(i);
+                assert_eq!(d.tri, s.tri);
+                // Barycentrics to half a 16-bit step; the log2 density scale here spans
+                // log2(3e4/0.02) = 20.5 octaves: step 3.1e-4, rounding to half of it.
+                let (tb, tp) = if q {
+                    (
+                        0.5 / 65535.0 + 1e-7,
+                        2f32.powf(20.6 / 65535.0 / 2.0) - 1.0 + 1e-6,
+                    )
+                } else {
+                    (0.0, 0.0)
+                };
+                assert!(
+                    (d.b1 - s.b1).abs() <= tb && (d.b2 - s.b2).abs() <= tb,
+                    "{d:?} {s:?}"
+                );
+                assert!(
+                    ((d.pdf_uv - s.pdf_uv) / s.pdf_uv).abs() <= tp,
+                    "{d:?} {s:?}"
+                );
+            }
+        }
+        // The uv of a sample is its rest triangle's uvs at its barycentrics.
+        let (uv, chart) = v.sample_uv(&v.front, 0);
+        let (b1, b2) = v.front.bary(0);
+        let want = glam::DVec2::new(0.1, 0.2)
+            + glam::DVec2::new(0.4, 0.0) * b1 as f64
+            + glam::DVec2::new(0.0, 0.7) * b2 as f64;
+        assert!((uv - want).length() < 1e-7 && chart == 0);
+    }
+}
+
+#[test]
+fn quantised_barycentrics_stay_in_their_triangle() {
+    for (b1, b2) in [(0.5, 0.5), (0.49999, 0.50001), (1.0, 0.0), (0.7, 0.30001)] {
+        let q = quantise_bary(b1, b2);
+        assert!(q[0] as u32 + q[1] as u32 <= 65535, "{b1} {b2} -> {q:?}");
+    }
+}
+
+#[test]
+fn every_single_byte_flip_is_caught() {
+    let bytes = contents(true).encode().unwrap();
+    for i in 0..bytes.len() {
+        let mut b = bytes.clone();
+        b[i] ^= 0x10;
+        let buf = AlignedBuf::new(&b);
+        let r = buf.view(Path::new("t.skc"));
+        // Flips inside padding bytes between sections are not covered by any checksum and
+        // change nothing that is read; everything else must be refused.
+        if r.is_ok() {
+            assert!(is_padding(&bytes, i), "flip at byte {i} went unnoticed");
+        }
+    }
+}
+
+fn is_padding(bytes: &[u8], i: usize) -> bool {
+    let h: Header = bytemuck::pod_read_unaligned(&bytes[..HEADER_SIZE]);
+    let n = h.section_count as usize;
+    let table_end = HEADER_SIZE + n * std::mem::size_of::<SectionEntry>();
+    if i < table_end {
+        // Reserved fields of the table are not checksummed either.
+        let e = (i - HEADER_SIZE) % std::mem::size_of::<SectionEntry>();
+        return i >= HEADER_SIZE && e >= 28;
+    }
+    (0..n).all(|k| {
+        let o = HEADER_SIZE + k * std::mem::size_of::<SectionEntry>();
+        let e: SectionEntry =
+            bytemuck::pod_read_unaligned(&bytes[o..o + std::mem::size_of::<SectionEntry>()]);
+        !(e.offset as usize <= i && i < (e.offset + e.length) as usize)
+    })
+}
+
+#[test]
+fn truncation_and_other_versions_are_refused() {
+    let bytes = contents(false).encode().unwrap();
+    for len in [0, 10, HEADER_SIZE, bytes.len() - 16] {
+        let buf = AlignedBuf::new(&bytes[..len]);
+        assert!(buf.view(Path::new("t.skc")).is_err(), "len {len}");
+    }
+    for (version, word) in [(3u32, "newer"), (1, "older")] {
+        let mut other = bytes.clone();
+        other[8..12].copy_from_slice(&version.to_le_bytes());
+        let e = AlignedBuf::new(&other)
+            .view(Path::new("t.skc"))
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains(word), "{e}");
+    }
+}
+
+#[test]
+fn samples_off_every_chart_are_refused() {
+    let mut c = contents(false);
+    c.front[1].tri = 7; // past the five triangles
+    let e = AlignedBuf::new(&c.encode().unwrap())
+        .view(Path::new("t.skc"))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("front sample 1"), "{e}");
+    let mut c = contents(false);
+    c.tri_chart[3] = crate::uv::NO_CHART;
+    let e = AlignedBuf::new(&c.encode().unwrap())
+        .view(Path::new("t.skc"))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("no chart"), "{e}");
+}
+
+#[test]
+fn record_sizes_are_as_documented() {
+    assert_eq!(HEADER_SIZE, 160);
+    assert_eq!(std::mem::size_of::<SectionEntry>(), 32);
+    assert_eq!(std::mem::size_of::<PointRecord>(), 48);
+    assert_eq!(std::mem::size_of::<ChartRecord>(), 48);
+    assert_eq!(sample_record_size(true), 10);
+    assert_eq!(sample_record_size(false), 16);
+}
