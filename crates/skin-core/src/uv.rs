@@ -382,6 +382,7 @@ impl UvLayout {
         let mut root_chart: HashMap<u32, u32> = HashMap::new();
         let mut tri_chart = vec![NO_CHART; nt];
         let mut charts: Vec<Chart> = Vec::new();
+        let mut sums: Vec<(f64, glam::DVec2, glam::DVec3)> = Vec::new();
         for t in 0..nt {
             if !usable[t] {
                 continue;
@@ -399,6 +400,7 @@ impl UvLayout {
                     centroid: Vec3::ZERO,
                     first_triangle: t as u32,
                 });
+                sums.push(Default::default());
                 next
             });
             tri_chart[t] = c;
@@ -409,16 +411,21 @@ impl UvLayout {
                 ch.uv_max = ch.uv_max.max(uv);
             }
             ch.triangle_count += 1;
-            let a = mesh.triangle_uv_area(t).abs();
-            ch.uv_area += a;
-            ch.uv_centroid += (uvs[0] + uvs[1] + uvs[2]) * (a / 3.0);
-            let [p0, p1, p2] = mesh.triangle_positions(t);
-            ch.centroid += (p0 + p1 + p2) * (a / 3.0);
+            // Sums in f64: a chart of 50k triangles summed in f32 is off by 3e-4, more than the
+            // matching tolerance.
+            let [u0, u1, u2] = uvs.map(|v| v.as_dvec2());
+            let area = 0.5 * (u1 - u0).perp_dot(u2 - u0).abs();
+            let acc = &mut sums[c as usize];
+            acc.0 += area;
+            acc.1 += (u0 + u1 + u2) * (area / 3.0);
+            let [p0, p1, p2] = mesh.triangle_positions(t).map(|v| v.as_dvec3());
+            acc.2 += (p0 + p1 + p2) * (area / 3.0);
         }
-        for ch in &mut charts {
-            if ch.uv_area > 0.0 {
-                ch.uv_centroid /= ch.uv_area;
-                ch.centroid /= ch.uv_area;
+        for (ch, (area, uvc, pc)) in charts.iter_mut().zip(sums) {
+            ch.uv_area = area as f32;
+            if area > 0.0 {
+                ch.uv_centroid = (uvc / area).as_vec2();
+                ch.centroid = (pc / area).as_vec3();
             }
         }
         stats.charts = charts.len() as u32;

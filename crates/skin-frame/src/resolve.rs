@@ -260,10 +260,23 @@ impl UvIndex {
     /// can contain the uv overlaps its cell, so a miss there is a true miss); then, to snap, every
     /// triangle whose centroid is within the chart's reach, from the kd-tree.
     pub fn lookup(&self, uv: DVec2, chart: u32) -> (Resolved, Lookup) {
+        self.lookup_near(uv, chart, None)
+    }
+
+    /// [`Self::lookup`], with a hint for a chart that folds onto itself (a pleat of its UVs, so
+    /// that two triangles of one chart contain the uv): the UV triangle of the rest triangle the
+    /// sample lay on. The candidate whose UV centroid is nearest that triangle wins (inside it:
+    /// distance 0), which picks the right layer on any refinement of the rest mesh.
+    pub fn lookup_near(
+        &self,
+        uv: DVec2,
+        chart: u32,
+        hint: Option<[Vec2; 3]>,
+    ) -> (Resolved, Lookup) {
         let Some(Some(ci)) = self.charts.get(chart as usize) else {
             return (Resolved::NONE, Lookup::Unresolved);
         };
-        if let Some(r) = self.inside(ci.grid.cell(uv.as_vec2()).iter().copied(), uv) {
+        if let Some(r) = self.inside(ci.grid.cell(uv.as_vec2()).iter().copied(), uv, hint) {
             return (r, Lookup::Inside);
         }
         let uv = uv.as_vec2();
@@ -293,21 +306,45 @@ impl UvIndex {
     }
 
     /// The candidate that contains `uv` best: largest smallest barycentric, ties to the lower
-    /// triangle index.
-    fn inside(&self, tris: impl Iterator<Item = u32>, uv: DVec2) -> Option<Resolved> {
-        let mut best: Option<(f32, u32, Vec3)> = None;
+    /// triangle index. With a hint (the rest UV triangle the sample lay on), candidates whose UV
+    /// centroid lies in or nearest that triangle come first: in a fold of the chart (two layers of
+    /// one chart over the uv) that picks the right layer.
+    fn inside(
+        &self,
+        tris: impl Iterator<Item = u32>,
+        uv: DVec2,
+        hint: Option<[Vec2; 3]>,
+    ) -> Option<Resolved> {
+        // (distance of the centroid from the hint, -smallest barycentric, triangle): least wins.
+        let mut best: Option<(f32, f32, u32, Vec3)> = None;
+        let mut clear = false;
         for t in tris {
             if let Some(b) = barycentric_f64(self.tri_uv[t as usize], uv) {
                 let m = b.min_element();
-                if m >= -1e-6 && best.is_none_or(|(bm, bt, _)| m > bm || (m == bm && t < bt)) {
-                    best = Some((m, t, b));
+                if m < -1e-6 {
+                    continue;
                 }
-                // Clearly inside: no other triangle of a non-folded chart can contain the uv.
-                if m > 1e-4 {
+                let d = match hint {
+                    Some(h) => {
+                        let u = self.tri_uv[t as usize];
+                        closest_on_triangle(h, (u[0] + u[1] + u[2]) / 3.0).0
+                    }
+                    None => 0.0,
+                };
+                let key = (d, -m, t);
+                if best.is_none_or(|(bd, bm, bt, _)| key < (bd, bm, bt)) {
+                    best = Some((d, -m, t, b));
+                }
+                // Clearly inside, with nothing to choose between layers: no other triangle of a
+                // chart without folds contains the uv.
+                if m > 1e-4 && hint.is_none() {
+                    clear = true;
                     break;
                 }
             }
         }
+        let _ = clear;
+        let best = best.map(|(_, m, t, b)| (-m, t, b));
         best.map(|(_, t, b)| {
             let b = b.max(Vec3::ZERO);
             let b = b / b.element_sum();
@@ -418,6 +455,16 @@ pub struct Resolution {
     /// S is interpolated from (see the module comment). None on the rest topology, where S is
     /// per vertex.
     pub corners: Option<Vec<[CornerWeights; 3]>>,
+}
+
+/// The UV triangle of rest triangle `t`.
+fn rest_tri_uv(cache: &CacheView, t: u32) -> [Vec2; 3] {
+    let u = &cache.rest_uv[t as usize];
+    [
+        Vec2::new(u[0], u[1]),
+        Vec2::new(u[2], u[3]),
+        Vec2::new(u[4], u[5]),
+    ]
 }
 
 /// Decode a sample set for the rest topology: the records as they are, densities inverted.
@@ -539,7 +586,7 @@ impl Resolution {
                 .with_min_len(chunk)
                 .map(|i| {
                     let (uv, chart) = cache.sample_uv(s, i);
-                    let (r, l) = index.lookup(uv, chart);
+                    let (r, l) = index.lookup_near(uv, chart, Some(rest_tri_uv(cache, s.tri[i])));
                     (r, l, 1.0 / s.pdf(i))
                 })
                 .collect();
