@@ -41,6 +41,79 @@ fn mass_y(y: f64) -> f64 {
     1.0 - (-y).exp() * (1.0 + y)
 }
 
+/// The root y in [0, y_max] of `F(y) = target`, by Newton's method bracketed by bisection.
+fn inverse_mass_y(target: f64, y_max: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0_f64, y_max);
+    // Initial guess: F(y) ~ y^2/2 near zero.
+    let mut y = (2.0 * target).sqrt().clamp(0.0, y_max);
+    for _ in 0..60 {
+        let g = mass_y(y) - target;
+        if g > 0.0 {
+            hi = y;
+        } else {
+            lo = y;
+        }
+        let dg = y * (-y).exp();
+        let mut next = if dg > 1e-300 {
+            y - g / dg
+        } else {
+            0.5 * (lo + hi)
+        };
+        if !(next > lo && next < hi) {
+            next = 0.5 * (lo + hi);
+        }
+        if (next - y).abs() <= 1e-12 * y.max(1e-30) {
+            return next;
+        }
+        y = next;
+    }
+    y
+}
+
+/// Entries of each of the two inverse-CDF tables.
+///
+/// The inverse `y(u)` has a square-root cusp at u = 0 (`y ~ sqrt(2 F_max u)`) and a steep tail at
+/// u = 1 (where `F'(y_max) = y_max exp(-y_max) ~ 1e-3`, so `y'' ~ 1e6`). The body, u in
+/// [0, TAIL_U], is tabulated over `v = sqrt(u / TAIL_U)`, in which it is smooth; the tail, u in
+/// [TAIL_U, 1], linearly in u on a grid 40x finer. Linear interpolation then keeps
+/// `|F(y) / F_max - u|` below 5e-7 everywhere (test `radius_table_matches_the_exact_inverse`),
+/// far below the Monte Carlo noise of any K.
+const TABLE_N: usize = 4096;
+const TAIL_U: f32 = 0.9;
+
+/// The inverse of the truncated radial CDF in `y = s r`: body and tail tables of `TABLE_N + 1`
+/// entries each (32 KiB, built once per process).
+pub fn inverse_mass_table() -> &'static [[f32; TABLE_N + 1]; 2] {
+    static TABLE: std::sync::OnceLock<Box<[[f32; TABLE_N + 1]; 2]>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let f_max = mass_y(KERNEL_Y_MAX as f64);
+        let y_of = |u: f64| inverse_mass_y(u * f_max, KERNEL_Y_MAX as f64) as f32;
+        let mut t = Box::new([[0.0f32; TABLE_N + 1]; 2]);
+        let tail = TAIL_U as f64;
+        for i in 0..=TABLE_N {
+            let x = i as f64 / TABLE_N as f64;
+            t[0][i] = y_of(x * x * tail);
+            t[1][i] = y_of(tail + x * (1.0 - tail));
+        }
+        t
+    })
+}
+
+/// `y` for a uniform `u`, from the tables by linear interpolation.
+#[inline]
+fn sample_y(u: f32) -> f32 {
+    let t = inverse_mass_table();
+    let u = u.clamp(0.0, 1.0);
+    let (table, x) = if u < TAIL_U {
+        (&t[0], (u * (1.0 / TAIL_U)).sqrt() * TABLE_N as f32)
+    } else {
+        (&t[1], (u - TAIL_U) * (TABLE_N as f32 / (1.0 - TAIL_U)))
+    };
+    let i = (x as usize).min(TABLE_N - 1);
+    let f = x - i as f32;
+    table[i] + (table[i + 1] - table[i]) * f
+}
+
 /// The kernel of one scene's attenuation, per channel, with its truncation and sampling.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KernelProfile {
@@ -56,6 +129,8 @@ pub struct KernelProfile {
     disk_norm: Vec3,
     /// Per channel `F(s r_max_c)` (the same for every channel: 0.999, kept for exactness).
     mass_c: [f64; 3],
+    /// `1 / s` per channel.
+    inv_s: Vec3,
 }
 
 impl KernelProfile {
@@ -71,6 +146,7 @@ impl KernelProfile {
             norm,
             disk_norm,
             mass_c,
+            inv_s: Vec3::ONE / s,
         }
     }
 
@@ -83,39 +159,21 @@ impl KernelProfile {
 
     /// A radius for channel `c` from the kernel's radial density truncated at `r_max_c`.
     ///
-    /// Truncation is done by inverting the truncated CDF `F(y) / F(y_max)` (y = s r) with a
-    /// bracketed Newton iteration, which keeps the stratification of a low-discrepancy `u`
-    /// (rejecting `r > r_max_c` would break it).
+    /// Truncation is done by inverting the truncated CDF `F(y) / F(y_max)` (y = s r), which keeps
+    /// the stratification of a low-discrepancy `u` (rejecting `r > r_max_c` would break it). Every
+    /// channel is truncated at the same `y_max`, so in `y` the inverse is channel-free: one table
+    /// ([`inverse_mass_table`]) serves all channels and all scenes, and a channel only scales by
+    /// `1 / s_c`.
+    #[inline]
     pub fn sample_r(&self, c: usize, u: f32) -> f32 {
-        let s = self.s[c];
-        let y_max = (s as f64) * (self.r_max_c[c] as f64);
-        let target = (u.clamp(0.0, 1.0) as f64) * self.mass_c[c];
-        let (mut lo, mut hi) = (0.0_f64, y_max);
-        // Initial guess: F(y) ~ y^2/2 near zero.
-        let mut y = (2.0 * target).sqrt().clamp(0.0, y_max);
-        for _ in 0..40 {
-            let g = mass_y(y) - target;
-            if g > 0.0 {
-                hi = y;
-            } else {
-                lo = y;
-            }
-            let dg = y * (-y).exp();
-            let mut next = if dg > 1e-300 {
-                y - g / dg
-            } else {
-                0.5 * (lo + hi)
-            };
-            if !(next > lo && next < hi) {
-                next = 0.5 * (lo + hi);
-            }
-            if (next - y).abs() <= 1e-9 * y.max(1e-30) {
-                y = next;
-                break;
-            }
-            y = next;
-        }
-        ((y / s as f64) as f32).min(self.r_max_c[c])
+        (sample_y(u) * self.inv_s[c]).min(self.r_max_c[c])
+    }
+
+    /// The same radius by a bracketed Newton iteration in double precision: the reference the
+    /// table is built from and tested against.
+    pub fn sample_r_exact(&self, c: usize, u: f32) -> f32 {
+        let y = inverse_mass_y((u.clamp(0.0, 1.0) as f64) * self.mass_c[c], KERNEL_Y_MAX as f64);
+        ((y / self.s[c] as f64) as f32).min(self.r_max_c[c])
     }
 
     /// Density, in area measure on the sampling disk, of [`Self::sample_r`] combined with a
@@ -206,6 +264,27 @@ mod tests {
                     "s {s} bin {b}: {count} vs {expect}"
                 );
             }
+        }
+    }
+
+    /// The tabulated inverse CDF agrees with the double-precision Newton inverse: at 1e6 stratified
+    /// u, the CDF of the tabulated radius is within 5e-7 of u (the table's documented accuracy),
+    /// for a slow and a fast channel.
+    #[test]
+    fn radius_table_matches_the_exact_inverse() {
+        let k = KernelProfile::new(Vec3::new(0.7, 5.0, 40.0));
+        for c in [0, 2] {
+            let mut worst = 0.0f64;
+            let n = 1_000_000;
+            for i in 0..n {
+                let u = (i as f32 + 0.5) / n as f32;
+                let r = k.sample_r(c, u);
+                let cdf = kernel_mass_within(r, k.s[c]) / k.mass_c[c];
+                worst = worst.max((cdf - u as f64).abs());
+            }
+            assert!(worst <= 5e-7, "channel {c}: CDF error {worst:e}");
+            let (a, b) = (k.sample_r(c, 0.3), k.sample_r_exact(c, 0.3));
+            assert!((a - b).abs() <= 1e-5 * b, "{a} vs {b}");
         }
     }
 

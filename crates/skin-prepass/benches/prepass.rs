@@ -1,16 +1,21 @@
 //! Pre-pass throughput on the scanned head: `cargo bench -p skin-prepass --bench prepass`.
 //!
-//! Runs the whole pass (BVH build excluded from rays/s, included in wall time) on
-//! `../shared/fixtures/LeePerrySmith` at --front 64 --back 32 with mm_per_unit = 18, several times
-//! in one process, and prints medians. Beside the speed it prints the accuracy the same sampler
-//! reaches on an analytic sphere at the same K (relative error of the mean over 96 points against
-//! the 1-D quadrature), so a speed-up that costs accuracy shows.
+//! On `../shared/fixtures/LeePerrySmith` with mm_per_unit = 18, several runs in one process,
+//! medians:
+//! - the probe profile: BVH nodes visited and triangles tested per MIS probe, by axis;
+//! - front scatter alone (MIS): front samples kept per second at K = 64 and K = 1024;
+//! - the whole pass at --front 64 --back 32 (BVH build excluded from rays/s, included in wall
+//!   time), MIS and the paper's sampler.
+//! Beside each speed, the accuracy the same sampler reaches on an analytic sphere at the same K
+//! (relative error of the mean over 96 points against the 1-D quadrature), so a speed-up that
+//! costs accuracy shows.
 
 use glam::Vec3;
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
 use skin_fixtures::shapes;
-use skin_prepass::sampler::FrontSampler;
+use skin_prepass::sampler::{mis_probe, point_seed, FrontSampler, ShadingBasis};
+use skin_prepass::trace::Tracer;
 use skin_prepass::{
     cache_contents, rest_front, run, run_points, shading_points, PointsKind, PrepassParams,
 };
@@ -63,6 +68,36 @@ fn sphere_error(sampler: FrontSampler, k: u32) -> f64 {
     worst
 }
 
+/// Mean BVH nodes visited and triangles tested per MIS probe, by projection axis, over the probes
+/// of every 16th shading point at K = 64: where the trace time goes.
+fn probe_profile(mesh: &skin_core::mesh::Mesh, layout: &UvLayout, scene: &Scene) {
+    let p = PrepassParams::from_scene(scene);
+    let kernel = p.kernel();
+    let tracer = Tracer::new(mesh);
+    let pts = shading_points(mesh, layout, PointsKind::Vertices);
+    let mut sum = [[0u64; 3]; 3]; // [axis][probes, nodes, triangles]
+    for (i, sp) in pts.iter().enumerate().step_by(16) {
+        let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
+        let seed = point_seed(p.seed, i as u32);
+        for j in 0..64 {
+            let pr = mis_probe(&fr, &kernel, j, seed);
+            let (nodes, tris) = tracer.visit_counts(pr.org, pr.dir, 0.0, pr.len);
+            sum[pr.axis][0] += 1;
+            sum[pr.axis][1] += nodes as u64;
+            sum[pr.axis][2] += tris as u64;
+        }
+    }
+    for (a, name) in ["N", "B1", "B2"].iter().enumerate() {
+        let n = sum[a][0].max(1) as f64;
+        println!(
+            "  probe profile, axis {name}: {:.1} BVH nodes, {:.1} triangles tested per probe ({} probes)",
+            sum[a][1] as f64 / n,
+            sum[a][2] as f64 / n,
+            sum[a][0]
+        );
+    }
+}
+
 fn main() {
     let head = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/fixtures/LeePerrySmith/LeePerrySmith.glb");
@@ -79,6 +114,28 @@ fn main() {
     };
     let (mesh, _) = skin_core::mesh::load_gltf(&head, &scene.skin).expect("loading the head");
     let layout = UvLayout::analyse(&mesh, 1024);
+    println!(
+        "LeePerrySmith, {} threads, medians:",
+        rayon::current_num_threads()
+    );
+    probe_profile(&mesh, &layout, &scene);
+    for k in [64u32, 1024] {
+        let mut p = PrepassParams::from_scene(&scene);
+        p.front_probes = k;
+        p.back_enabled = false;
+        let (mut rate, mut secs) = (Vec::new(), Vec::new());
+        for _ in 0..if k > 256 { 3 } else { 7 } {
+            let r = run(&mesh, &layout, &p, &|_| {});
+            rate.push(r.counters.front_kept as f64 / r.trace_seconds);
+            secs.push(r.trace_seconds);
+        }
+        println!(
+            "  front only, MIS K={k}: {:.2} M front samples kept/s (trace {:.3} s); sphere mean error at this K {:.4}",
+            median(rate) / 1e6,
+            median(secs),
+            sphere_error(FrontSampler::Mis, k)
+        );
+    }
     let runs = 7;
     for sampler in [FrontSampler::Mis, FrontSampler::Paper { reprobe: true }] {
         let mut p = PrepassParams::from_scene(&scene);
@@ -98,7 +155,7 @@ fn main() {
         let (r, c, nbytes) = last.expect("at least one run");
         let samples = c.front.len() + c.back.len();
         println!(
-            "LeePerrySmith {:?} K=64 M=32, {} threads: median {:.2} M rays/s ({} rays, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
+            "  whole pass {:?} K=64 M=32, {} threads: {:.2} M rays/s ({} rays, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
             sampler,
             rayon::current_num_threads(),
             median(rps) / 1e6,

@@ -12,6 +12,7 @@
 //! hash of the run's seed and the point's index, and results are gathered in point order, so the
 //! same inputs and seed give the same bytes whatever the thread count.
 
+pub mod bvh;
 pub mod pass;
 pub mod points;
 pub mod records;

@@ -208,6 +208,50 @@ pub fn mis_pdf(fr: &ShadingBasis, kernel: &KernelProfile, x: Vec3, ng: Vec3) -> 
     pdf
 }
 
+/// One probe of the MIS sampler: the projection axis (0 = N, 1 = B1, 2 = B2) and the segment
+/// `org + t dir`, t in [0, len].
+#[derive(Debug, Clone, Copy)]
+pub struct MisProbe {
+    pub axis: usize,
+    pub org: Vec3,
+    pub dir: Vec3,
+    pub len: f32,
+}
+
+/// Probe `i` of a point: an axis by [`AXIS_PROB`], a channel uniformly, a radius from that
+/// channel's kernel ([`KernelProfile::sample_r`]) and a uniform angle on the disk normal to the
+/// axis; the segment is the chord of the channel's ball through the disk point, so every point on
+/// it is within `r_max_c` of P and every surface point within `r_max_c` projects onto the disk.
+#[inline]
+pub fn mis_probe(fr: &ShadingBasis, kernel: &KernelProfile, i: u32, seed: u32) -> MisProbe {
+    let axes = fr.axes();
+    let u_axis = rng(i, 0, seed);
+    let u_r = rng(i, 1, seed);
+    let u_phi = rng(i, 2, seed);
+    let u_ch = rng(i, 3, seed);
+    let axis = if u_axis < AXIS_PROB[0] {
+        0
+    } else if u_axis < AXIS_PROB[0] + AXIS_PROB[1] {
+        1
+    } else {
+        2
+    };
+    let ch = ((u_ch * 3.0) as usize).min(2);
+    let rc = kernel.r_max_c[ch];
+    let r = kernel.sample_r(ch, u_r);
+    let (sin, cos) = (2.0 * PI * u_phi).sin_cos();
+    let a = axes[axis];
+    let (t1, t2) = (axes[(axis + 1) % 3], axes[(axis + 2) % 3]);
+    let disk = fr.p + (t1 * cos + t2 * sin) * r;
+    let h = (rc * rc - r * r).max(0.0).sqrt();
+    MisProbe {
+        axis,
+        org: disk + a * h,
+        dir: -a,
+        len: 2.0 * h,
+    }
+}
+
 /// Front samples of one point, MIS sampler. Appends kept hits to `out`.
 #[allow(clippy::too_many_arguments)]
 pub fn front_mis(
@@ -220,33 +264,17 @@ pub fn front_mis(
     out: &mut Vec<FrontHit>,
     cnt: &mut Counters,
 ) {
-    let axes = fr.axes();
     for i in 0..k {
-        let u_axis = rng(i, 0, seed);
-        let u_r = rng(i, 1, seed);
-        let u_phi = rng(i, 2, seed);
-        let u_ch = rng(i, 3, seed);
-        let axis = if u_axis < AXIS_PROB[0] {
-            0
-        } else if u_axis < AXIS_PROB[0] + AXIS_PROB[1] {
-            1
-        } else {
-            2
-        };
-        let ch = ((u_ch * 3.0) as usize).min(2);
-        let rc = kernel.r_max_c[ch];
-        let r = kernel.sample_r(ch, u_r);
-        let phi = 2.0 * PI * u_phi;
-        let a = axes[axis];
-        let (t1, t2) = (axes[(axis + 1) % 3], axes[(axis + 2) % 3]);
-        let disk = fr.p + (t1 * phi.cos() + t2 * phi.sin()) * r;
-        // The probe segment is the chord of the channel's ball through the disk point: every point
-        // on it is within r_max_c of P, and every surface point within r_max_c projects onto the disk.
-        let h = (rc * rc - r * r).max(0.0).sqrt();
+        let MisProbe {
+            axis,
+            org,
+            dir,
+            len,
+        } = mis_probe(fr, kernel, i, seed);
         cnt.front_probes += 1;
         cnt.probes_by_axis[axis] += 1;
         cnt.rays += 1;
-        surf.tracer.all_hits(disk + a * h, -a, 0.0, 2.0 * h, hits);
+        surf.tracer.all_hits(org, dir, 0.0, len, hits);
         cnt.overflow += hits.overflow as u64;
         hits.overflow = 0;
         if hits.len == 0 {

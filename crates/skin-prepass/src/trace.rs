@@ -1,17 +1,14 @@
-//! Ray tracing for the pre-pass: an obvhs CWBVH over every triangle of the scene (skin and not:
-//! another surface must still block, and be recognised by its surface ID), with a watertight
-//! ray/triangle test (Woop, Benthin and Wald 2013). The triangle test bundled with obvhs is not
-//! watertight: a probe aimed exactly through a shared edge or vertex could slip between two
-//! triangles and be a silent miss, so the BVH is used for traversal only.
+//! Ray tracing for the pre-pass: a 4-wide BVH ([`crate::bvh`]) over every triangle of the scene
+//! (skin and not: another surface must still block, and be recognised by its surface ID), with a
+//! watertight ray/triangle test (Woop, Benthin and Wald 2013), so a probe aimed exactly through a
+//! shared edge or vertex can never slip between two triangles and be a silent miss.
 //!
-//! Rays are two-sided. Triangles are stored in BVH leaf order so a leaf's triangles are adjacent
-//! in memory.
+//! Rays are two-sided. Triangles are stored in BVH leaf order, a leaf's (up to four) as one
+//! struct-of-arrays packet, so one leaf costs one 4-wide test.
 
-use glam::{Vec3, Vec3A};
-use obvhs::cwbvh::CwBvh;
-use obvhs::ray::Ray;
+use crate::bvh::{Bvh4, LEAF_SIZE, NO_PRIMITIVE};
+use glam::{Vec3, Vec3A, Vec4};
 use skin_core::mesh::Mesh;
-use std::time::Duration;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hit {
@@ -23,21 +20,34 @@ pub struct Hit {
 }
 
 pub struct Tracer {
-    bvh: CwBvh,
-    /// Triangle corners, indexed like `bvh.primitive_indices`.
-    tris: Vec<[Vec3A; 3]>,
+    bvh: Bvh4,
+    /// One packet of up to four triangles per BVH leaf, in leaf order.
+    packets: Vec<Packet>,
+    /// Mesh triangle of each packet slot (`bvh.primitive_indices`).
     ids: Vec<u32>,
     /// Scale-aware self-intersection offset for rays leaving the surface.
     pub epsilon: f32,
 }
 
-/// A direction obvhs traverses correctly: its CWBVH traversal picks the child order from the sign
-/// bits of the direction and its inverse, and a negative zero component (what `-axis` gives for an
-/// axis-aligned probe) sends the ray down the wrong octant and misses flat geometry entirely.
-/// Adding +0.0 turns -0.0 into +0.0 and leaves every other value unchanged.
+/// The direction with negative zeros made positive (adding +0.0 changes no other value), so the
+/// shear's axis choice and the box test's near-plane choice agree for an axis-aligned probe.
 #[inline(always)]
 fn canonical(dir: Vec3) -> Vec3A {
     Vec3A::from(dir + Vec3::ZERO)
+}
+
+/// A leaf's triangles side by side: `v[corner][axis]` holds that coordinate of the corner for the
+/// four slots. Unused slots hold NaN, which fails every comparison of the test.
+#[derive(Clone, Copy)]
+struct Packet {
+    v: [[Vec4; 3]; 3],
+}
+
+impl Packet {
+    fn corners(&self, lane: usize) -> [Vec3A; 3] {
+        self.v
+            .map(|c| Vec3A::new(c[0][lane], c[1][lane], c[2][lane]))
+    }
 }
 
 /// Per-ray constants of the watertight test: the axis permutation and shear that map the ray to
@@ -120,6 +130,76 @@ impl Shear {
     }
 }
 
+impl Shear {
+    /// The watertight test on a packet's four triangles at once (the same arithmetic as
+    /// [`Shear::intersect`], lane by lane): calls `hit(lane, t, bary)` for each slot hit with t in
+    /// [tmin, tmax]. A lane whose edge function is exactly zero (a ray through an edge or vertex)
+    /// is decided by the scalar test, which redoes it in double precision.
+    #[inline(always)]
+    fn intersect4(
+        &self,
+        p: &Packet,
+        lanes: u32,
+        tmin: f32,
+        tmax: f32,
+        mut hit: impl FnMut(usize, f32, Vec3),
+    ) {
+        let [kx, ky, kz] = self.k;
+        let (ox, oy, oz) = (
+            Vec4::splat(self.org[kx]),
+            Vec4::splat(self.org[ky]),
+            Vec4::splat(self.org[kz]),
+        );
+        let (sx, sy, sz) = (
+            Vec4::splat(self.s[0]),
+            Vec4::splat(self.s[1]),
+            Vec4::splat(self.s[2]),
+        );
+        let rel = |c: usize| (p.v[c][kx] - ox, p.v[c][ky] - oy, p.v[c][kz] - oz);
+        let (a_x, a_y, a_z) = rel(0);
+        let (b_x, b_y, b_z) = rel(1);
+        let (c_x, c_y, c_z) = rel(2);
+        let ax = a_x - sx * a_z;
+        let ay = a_y - sy * a_z;
+        let bx = b_x - sx * b_z;
+        let by = b_y - sy * b_z;
+        let cx = c_x - sx * c_z;
+        let cy = c_y - sy * c_z;
+        let u = cx * by - cy * bx;
+        let v = ax * cy - ay * cx;
+        let w = bx * ay - by * ax;
+        let zero = Vec4::ZERO;
+        let on_edge = (u.cmpeq(zero) | v.cmpeq(zero) | w.cmpeq(zero)).bitmask() & lanes;
+        let inside = (u.cmpge(zero) & v.cmpge(zero) & w.cmpge(zero))
+            | (u.cmple(zero) & v.cmple(zero) & w.cmple(zero));
+        let det = u + v + w;
+        let t_scaled = u * (sz * a_z) + v * (sz * b_z) + w * (sz * c_z);
+        let t = t_scaled / det;
+        let ok = inside
+            & det.cmpne(zero)
+            & t.cmpge(Vec4::splat(tmin))
+            & t.cmple(Vec4::splat(tmax));
+        let mut mask = ok.bitmask() & lanes & !on_edge;
+        if mask != 0 {
+            let inv = Vec4::ONE / det;
+            let (b1, b2) = (v * inv, w * inv);
+            while mask != 0 {
+                let i = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                hit(i, t[i], Vec3::new(1.0 - b1[i] - b2[i], b1[i], b2[i]));
+            }
+        }
+        let mut edge = on_edge;
+        while edge != 0 {
+            let i = edge.trailing_zeros() as usize;
+            edge &= edge - 1;
+            if let Some((t, bary)) = self.intersect(&p.corners(i), tmin, tmax) {
+                hit(i, t, bary);
+            }
+        }
+    }
+}
+
 /// At most this many hits are kept along one probe segment; more are counted as overflow.
 pub const MAX_SEGMENT_HITS: usize = 24;
 
@@ -152,34 +232,33 @@ impl HitList {
 
 impl Tracer {
     pub fn new(mesh: &Mesh) -> Tracer {
-        let tris: Vec<obvhs::triangle::Triangle> = (0..mesh.triangles.len())
-            .map(|t| {
-                let [a, b, c] = mesh.triangle_positions(t);
-                obvhs::triangle::Triangle {
-                    v0: a.into(),
-                    v1: b.into(),
-                    v2: c.into(),
+        let corners: Vec<[Vec3; 3]> = (0..mesh.triangles.len())
+            .map(|t| mesh.triangle_positions(t))
+            .collect();
+        let bvh = Bvh4::build(&corners);
+        let ids = bvh.primitive_indices.clone();
+        let packets = ids
+            .chunks(LEAF_SIZE)
+            .map(|slots| {
+                let mut v = [[Vec4::splat(f32::NAN); 3]; 3];
+                for (lane, &id) in slots.iter().enumerate() {
+                    if id != NO_PRIMITIVE {
+                        for (c, corner) in corners[id as usize].iter().enumerate() {
+                            for a in 0..3 {
+                                v[c][a][lane] = corner[a];
+                            }
+                        }
+                    }
                 }
+                Packet { v }
             })
             .collect();
-        let mut params = obvhs::BvhBuildParams::very_slow_build();
-        // Spatial pre-splits would list a triangle in several leaves, so an all-hits query would
-        // report it twice; the probes need each triangle once.
-        params.pre_split = false;
-        let bvh =
-            obvhs::cwbvh::builder::build_cwbvh_from_tris(&tris, params, &mut Duration::default());
-        let ids = bvh.primitive_indices.clone();
-        let tris = ids.iter().map(|&i| {
-            let t = &tris[i as usize];
-            [t.v0, t.v1, t.v2]
-        });
-        let tris = tris.collect();
         let (lo, hi) = mesh.bounds();
         let extent = (hi - lo).length();
         let magnitude = lo.abs().max(hi.abs()).max_element();
         Tracer {
             bvh,
-            tris,
+            packets,
             ids,
             epsilon: 1e-5 * extent + 64.0 * f32::EPSILON * magnitude,
         }
@@ -191,25 +270,24 @@ impl Tracer {
         let (o, d) = (Vec3A::from(org), canonical(dir));
         let shear = Shear::new(o, d);
         let mut best: Option<Hit> = None;
-        let mut hit = obvhs::ray::RayHit::none();
-        self.bvh
-            .ray_traverse(Ray::new(o, d, tmin, tmax), &mut hit, |ray, id| {
-                match shear.intersect(&self.tris[id], tmin, ray.tmax) {
-                    Some((t, bary)) => {
-                        let tri = self.ids[id];
-                        let better = match best {
-                            None => true,
-                            Some(b) => t < b.t || (t == b.t && tri < b.tri),
-                        };
-                        if better {
-                            best = Some(Hit { t, tri, bary });
-                        }
-                        // Returning t shrinks the ray; keep ties reachable by not shrinking past t.
-                        t.next_up_f32()
-                    }
-                    None => f32::INFINITY,
+        self.bvh.closest_leaf(o, d, tmin, tmax, |leaf, count, far| {
+            let mut far = far;
+            let lanes = (1u32 << count) - 1;
+            shear.intersect4(&self.packets[leaf], lanes, tmin, far, |lane, t, bary| {
+                let tri = self.ids[leaf * LEAF_SIZE + lane];
+                let better = match best {
+                    None => true,
+                    Some(b) => t < b.t || (t == b.t && tri < b.tri),
+                };
+                if better {
+                    best = Some(Hit { t, tri, bary });
+                    // Shrink the segment to t itself (not below it), so a tie at exactly t in
+                    // another leaf is still reached and the lower index can win.
+                    far = far.min(t);
                 }
             });
+            far
+        });
         best
     }
 
@@ -219,61 +297,59 @@ impl Tracer {
         out.len = 0;
         let (o, d) = (Vec3A::from(org), canonical(dir));
         let shear = Shear::new(o, d);
-        self.bvh
-            .ray_traverse_anyhit(Ray::new(o, d, tmin, tmax), |_, id| {
-                if let Some((t, bary)) = shear.intersect(&self.tris[id], tmin, tmax) {
-                    if out.len < MAX_SEGMENT_HITS {
-                        out.hits[out.len] = Hit {
-                            t,
-                            tri: self.ids[id],
-                            bary,
-                        };
-                        out.len += 1;
-                    } else {
-                        out.overflow += 1;
-                    }
+        self.bvh.for_each_leaf(o, d, tmin, tmax, |leaf, count| {
+            let lanes = (1u32 << count) - 1;
+            shear.intersect4(&self.packets[leaf], lanes, tmin, tmax, |lane, t, bary| {
+                if out.len < MAX_SEGMENT_HITS {
+                    out.hits[out.len] = Hit {
+                        t,
+                        tri: self.ids[leaf * LEAF_SIZE + lane],
+                        bary,
+                    };
+                    out.len += 1;
+                } else {
+                    out.overflow += 1;
                 }
             });
-        let hits = &mut out.hits[..out.len];
+        });
+        out.sort_and_dedupe((tmax - tmin).abs().max(tmax.abs()));
+    }
+
+    /// BVH nodes visited and triangles tested by [`Tracer::all_hits`] on this segment.
+    pub fn visit_counts(&self, org: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> (u32, u32) {
+        self.bvh
+            .visit_counts(Vec3A::from(org), canonical(dir), tmin, tmax)
+    }
+
+}
+
+impl HitList {
+    /// Sort by t (then triangle) and drop edge/vertex duplicates: the same point reported by
+    /// neighbouring triangles that share the edge or vertex it lies on. `scale` sets the t
+    /// tolerance (1e-6 of it).
+    pub fn sort_and_dedupe(&mut self, scale: f32) {
+        let hits = &mut self.hits[..self.len];
         hits.sort_unstable_by(|a, b| a.t.total_cmp(&b.t).then(a.tri.cmp(&b.tri)));
-        // Drop edge/vertex duplicates: same point, reported by neighbouring triangles.
-        let tol = 1e-6 * (tmax - tmin).abs().max(tmax.abs());
+        let tol = 1e-6 * scale;
         let mut w = 0;
-        for r in 0..out.len {
+        for r in 0..self.len {
             if w > 0
-                && (out.hits[r].t - out.hits[w - 1].t).abs() <= tol
-                && on_boundary(out.hits[r].bary)
-                && on_boundary(out.hits[w - 1].bary)
+                && (self.hits[r].t - self.hits[w - 1].t).abs() <= tol
+                && on_boundary(self.hits[r].bary)
+                && on_boundary(self.hits[w - 1].bary)
             {
                 continue;
             }
-            out.hits[w] = out.hits[r];
+            self.hits[w] = self.hits[r];
             w += 1;
         }
-        out.len = w;
+        self.len = w;
     }
 }
 
 /// Whether barycentrics lie on an edge or vertex of their triangle (within rounding).
 fn on_boundary(b: Vec3) -> bool {
     b.min_element() <= 1e-5
-}
-
-trait NextUp {
-    fn next_up_f32(self) -> f32;
-}
-
-impl NextUp for f32 {
-    fn next_up_f32(self) -> f32 {
-        if self.is_nan() || self == f32::INFINITY {
-            return self;
-        }
-        if self == 0.0 {
-            return f32::from_bits(1);
-        }
-        let bits = self.to_bits();
-        f32::from_bits(if self > 0.0 { bits + 1 } else { bits - 1 })
-    }
 }
 
 #[cfg(test)]
