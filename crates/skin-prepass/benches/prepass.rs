@@ -6,6 +6,7 @@
 //! - front scatter alone (MIS): front samples kept per second at K = 64 and K = 1024;
 //! - the whole pass at --front 64 --back 32 (BVH build excluded from rays/s, included in wall
 //!   time), MIS and the paper's sampler.
+//!
 //! Beside each speed, the accuracy the same sampler reaches on an analytic sphere at the same K
 //! (relative error of the mean over 96 points against the 1-D quadrature), so a speed-up that
 //! costs accuracy shows.
