@@ -14,7 +14,8 @@
 //! Each channel is truncated at its own radius `r_max_c = KERNEL_Y_MAX / s_c` (99.9% of its
 //! mass); the domain of the front integral is the slowest channel's, `r_max`.
 
-use glam::Vec3;
+use crate::fastmath::exp3a;
+use glam::{Vec3, Vec3A};
 use std::f32::consts::PI;
 
 /// `y = s * r_max` at which the kernel holds 99.9% of its mass: the root of
@@ -153,8 +154,14 @@ impl KernelProfile {
     /// `R(r)` per channel (paper 2.2.0, normalised over the plane).
     #[inline]
     pub fn eval(&self, r: f32) -> Vec3 {
-        let s = self.s;
-        self.norm * Vec3::new((-s.x * r).exp(), (-s.y * r).exp(), (-s.z * r).exp())
+        Vec3::from(self.eval_a(r))
+    }
+
+    /// [`Self::eval`] in a SIMD register: the three channels' `exp` at once
+    /// ([`crate::fastmath::exp3a`]).
+    #[inline(always)]
+    pub fn eval_a(&self, r: f32) -> Vec3A {
+        Vec3A::from(self.norm) * exp3a(Vec3A::from(self.s) * -r)
     }
 
     /// A radius for channel `c` from the kernel's radial density truncated at `r_max_c`.

@@ -2,6 +2,7 @@
 //! Shader") as plain Rust, shared by the pre-pass and the frame pass.
 //!
 //! - [`kernel`]: the front-scatter kernel R with its radius sampler and density, in one type.
+//! - [`fastmath`]: `exp` of three values in one SIMD register, for the per-sample kernel.
 //! - [`model`]: the shading maths (reflection, front and back scatter, composition), pure functions.
 //! - [`scene`]: the TOML scene file (material, lights, camera).
 //! - [`mesh`]: the triangle mesh every pass shades.
@@ -21,6 +22,7 @@ pub mod atomic;
 pub mod cache;
 mod error;
 pub mod frames;
+pub mod fastmath;
 pub mod kernel;
 pub mod limits;
 pub mod mesh;

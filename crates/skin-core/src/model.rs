@@ -80,7 +80,7 @@ pub fn front_scatter_sample(
 /// The mean over the cone's rays (misses count as zero) times `Kb` is `back(P)`.
 pub fn back_scatter_sample(p: Vec3, x: Vec3, e_x: Vec3, s: Vec3) -> Vec3 {
     let d = p.distance(x);
-    e_x * Vec3::new((-s.x * d).exp(), (-s.y * d).exp(), (-s.z * d).exp())
+    e_x * crate::fastmath::exp3(s * -d)
 }
 
 /// Illumination arriving at a point (the paper's "ambient and diffuse functions"):
@@ -209,7 +209,13 @@ impl BackCone {
     /// of a rigidly moved frame's normals.
     #[inline]
     pub fn keeps(&self, dir: Vec3, axis: Vec3) -> bool {
-        dir.dot(axis) >= self.cos_max - 1e-3
+        dir.dot(axis) >= self.keep_cos()
+    }
+
+    /// The cosine [`Self::keeps`] compares against (the cone's, less the slack).
+    #[inline]
+    pub fn keep_cos(&self) -> f32 {
+        self.cos_max - 1e-3
     }
 }
 

@@ -10,9 +10,11 @@
 //!
 //! Nothing in this crate traces a ray, and no tracer is among its dependencies.
 
+pub mod lanes;
 pub mod lighting;
 pub mod materials;
 pub mod output;
+pub mod packed;
 pub mod raster;
 pub mod renderer;
 pub mod report;

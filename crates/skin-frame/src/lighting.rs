@@ -13,10 +13,11 @@
 //! Only lights with `shadows = true` get a map, so a scene without shadowed lights rasterises
 //! nothing here.
 
-use crate::raster::{look_at, orthographic, perspective, rasterize, View};
+use crate::raster::{look_at, orthographic, perspective, rasterize_depth, View};
 use glam::Vec3;
 use rayon::prelude::*;
 use skin_core::mesh::Mesh;
+use std::sync::Arc;
 use skin_core::scene::{Light, LightKind};
 
 /// Map resolution for directional and spot lights; point lights get six faces of half this.
@@ -24,6 +25,10 @@ pub const DEFAULT_SHADOW_RES: u32 = 2048;
 
 struct ShadowFace {
     view: View,
+    /// `view.view_proj()`, kept: a lookup runs per vertex and per exactly lit sample.
+    view_proj: glam::Mat4,
+    /// The view matrix's z row: linear depth is `-(z_row . (x, 1))`.
+    z_row: glam::Vec4,
     depth: Vec<f32>,
     /// World size of one texel: at unit depth for a perspective face, absolute for orthographic.
     texel: f32,
@@ -31,12 +36,17 @@ struct ShadowFace {
 }
 
 impl ShadowFace {
-    fn render(view: View, texel: f32, ortho: bool, mesh: &Mesh) -> ShadowFace {
+    /// Rasterise `mesh` into a face, into `buffer` (a previous frame's map, recycled: a fresh
+    /// 16 MB allocation costs more in page faults than rasterising it).
+    fn render(spec: FaceSpec, mesh: &Mesh, buffer: Vec<f32>) -> ShadowFace {
+        let FaceSpec { view, texel, ortho } = spec;
         let (clip, depth) = view.project(&mesh.positions, &mesh.triangles);
-        let g = rasterize(&clip, &depth, view.width, view.height);
+        let depth = rasterize_depth(&clip, &depth, view.width, view.height, buffer);
         ShadowFace {
             view,
-            depth: g.depth,
+            view_proj: view.view_proj(),
+            z_row: view.view.row(2),
+            depth,
             texel,
             ortho,
         }
@@ -51,15 +61,19 @@ impl ShadowFace {
     }
 
     /// Fraction of the 3 x 3 texel neighbourhood that sees `x` (1 = lit). Points outside the map
-    /// are lit (nothing there could shadow them: the map covers the whole mesh).
+    /// are lit (nothing there could shadow them: the map covers the whole mesh), and so is every
+    /// point of a face nothing was drawn into (its map is empty).
     fn visibility(&self, x: Vec3, n: Vec3, cos: f32) -> f32 {
+        if self.depth.is_empty() {
+            return 1.0;
+        }
         let cos = cos.clamp(1e-4, 1.0);
         let sin = (1.0 - cos * cos).sqrt();
         let slope = (sin / cos).min(10.0);
-        let d0 = -(self.view.view.transform_point3(x)).z;
+        let d0 = -self.z_row.dot(x.extend(1.0));
         let t = self.texel_at(d0);
         let x = x + n * (t * (1.0 + sin));
-        let q = self.view.view_proj() * x.extend(1.0);
+        let q = self.view_proj * x.extend(1.0);
         if q.w <= 0.0 {
             return 1.0;
         }
@@ -70,24 +84,95 @@ impl ShadowFace {
         if px < -1 || py < -1 || px > w || py > h {
             return 1.0;
         }
-        let d = -(self.view.view.transform_point3(x)).z;
+        let d = -self.z_row.dot(x.extend(1.0));
         let bias = (1.5 + slope) * self.texel_at(d);
-        let mut lit = 0.0;
+        let xs = [-1, 0, 1].map(|dx| (px + dx).clamp(0, w - 1) as usize);
+        let mut lit = 0u32;
         for dy in -1..=1 {
-            for dx in -1..=1 {
-                let (sx, sy) = ((px + dx).clamp(0, w - 1), (py + dy).clamp(0, h - 1));
-                if d - bias <= self.depth[(sy * w + sx) as usize] {
-                    lit += 1.0;
-                }
+            let row = &self.depth[(py + dy).clamp(0, h - 1) as usize * w as usize..];
+            for &sx in &xs {
+                lit += (d - bias <= row[sx]) as u32;
             }
         }
-        lit / 9.0
+        lit as f32 / 9.0
     }
+}
+
+/// Where a shadow face looks from, before it is rendered.
+#[derive(Clone, Copy)]
+struct FaceSpec {
+    view: View,
+    /// World size of one texel (see [`ShadowFace::texel`]).
+    texel: f32,
+    ortho: bool,
+}
+
+/// Shadow maps kept from one frame to the next (the [`crate::Renderer`] holds one): a face whose
+/// light and mesh have not moved is reused as it is, and any other face's buffer is recycled.
+#[derive(Default)]
+pub struct ShadowCache {
+    /// Per light index, per face: the key it was rendered for, and the face.
+    faces: Vec<Vec<(u64, Arc<ShadowFace>)>>,
+    /// Faces reused unchanged by the last [`Lighting::with_cache`].
+    pub reused: usize,
+}
+
+/// A hash of everything a light's shadow faces depend on: the light, the map resolution and
+/// every vertex position (bit for bit).
+fn face_key(light: &Light, res: u32, mesh_hash: u64, face: usize) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    mesh_hash.hash(&mut h);
+    res.hash(&mut h);
+    face.hash(&mut h);
+    format!("{:?}", light.kind).hash(&mut h);
+    for v in light
+        .position
+        .iter()
+        .chain(&light.direction)
+        .chain(std::iter::once(&light.cone_deg))
+    {
+        v.to_bits().hash(&mut h);
+    }
+    h.finish()
+}
+
+/// A hash of the mesh's positions and triangles, for [`face_key`].
+fn mesh_hash(mesh: &Mesh) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    bytemuck::cast_slice::<Vec3, u32>(&mesh.positions).hash(&mut h);
+    bytemuck::cast_slice::<[u32; 3], u32>(&mesh.triangles).hash(&mut h);
+    h.finish()
 }
 
 struct LightSetup {
     light: Light,
-    shadow: Vec<ShadowFace>,
+    /// Unit direction (directional and spot lights), spot cone cosines, radiance: what
+    /// [`Light::toward`] and [`Light::radiance`] compute, kept for the per-sample lookups.
+    dir: Vec3,
+    cos_outer: f32,
+    cos_inner: f32,
+    radiance: Vec3,
+    shadow: Vec<Arc<ShadowFace>>,
+}
+
+impl LightSetup {
+    /// As [`Light::toward`]: unit direction from `x` to the light and the spot factor.
+    #[inline]
+    fn toward(&self, x: Vec3) -> (Vec3, f32) {
+        match self.light.kind {
+            LightKind::Directional => (-self.dir, 1.0),
+            LightKind::Point => ((Vec3::from(self.light.position) - x).normalize_or_zero(), 1.0),
+            LightKind::Spot => {
+                let l = (Vec3::from(self.light.position) - x).normalize_or_zero();
+                let c = (-l).dot(self.dir);
+                let t = ((c - self.cos_outer) / (self.cos_inner - self.cos_outer).max(1e-6))
+                    .clamp(0.0, 1.0);
+                (l, t * t * (3.0 - 2.0 * t))
+            }
+        }
+    }
 }
 
 /// Lights with their shadow maps, ready to evaluate anywhere on the frame's surface.
@@ -115,19 +200,87 @@ impl Lighting {
         kd: f32,
         shadow_res: u32,
     ) -> Lighting {
+        Lighting::with_cache(
+            lights,
+            mesh,
+            ambient,
+            ka,
+            kd,
+            shadow_res,
+            &mut ShadowCache::default(),
+        )
+    }
+
+    /// [`Lighting::new`], reusing the faces of `cache` whose light and mesh have not moved and
+    /// recycling the others' buffers; leaves this frame's faces in `cache`.
+    pub fn with_cache(
+        lights: &[Light],
+        mesh: &Mesh,
+        ambient: Vec3,
+        ka: f32,
+        kd: f32,
+        shadow_res: u32,
+        cache: &mut ShadowCache,
+    ) -> Lighting {
         let (lo, hi) = mesh.bounds();
         let centre = (lo + hi) * 0.5;
         let radius = ((hi - lo).length() * 0.5).max(1e-6);
-        let lights = lights
+        let mh = mesh_hash(mesh);
+        cache.faces.resize_with(lights.len(), Vec::new);
+        cache.faces.truncate(lights.len());
+        let old: Vec<Vec<(u64, Arc<ShadowFace>)>> =
+            cache.faces.iter_mut().map(std::mem::take).collect();
+        let reused = std::sync::atomic::AtomicUsize::new(0);
+        let rendered: Vec<Vec<(u64, Arc<ShadowFace>)>> = lights
             .par_iter()
-            .map(|l| {
-                let shadow = if l.shadows {
-                    shadow_faces(l, mesh, centre, radius, shadow_res)
+            .zip(old)
+            .map(|(l, old)| {
+                let specs = if l.shadows {
+                    shadow_faces(l, centre, radius, shadow_res)
                 } else {
                     Vec::new()
                 };
+                let mut prev: Vec<Option<(u64, Arc<ShadowFace>)>> =
+                    old.into_iter().map(Some).collect();
+                prev.resize_with(specs.len(), || None);
+                specs
+                    .into_par_iter()
+                    .zip(prev)
+                    .enumerate()
+                    .map(|(f, (spec, prev))| {
+                        let key = face_key(l, shadow_res, mh, f);
+                        match prev {
+                            Some((k, face)) if k == key => {
+                                reused.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                                (key, face)
+                            }
+                            prev => {
+                                // The previous frame's buffer, if nothing else holds its face.
+                                let buffer = prev
+                                    .and_then(|(_, face)| Arc::try_unwrap(face).ok())
+                                    .map(|face| face.depth)
+                                    .unwrap_or_default();
+                                (key, Arc::new(ShadowFace::render(spec, mesh, buffer)))
+                            }
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        cache.reused = reused.into_inner();
+        let lights = lights
+            .iter()
+            .zip(rendered)
+            .enumerate()
+            .map(|(li, (l, faces))| {
+                let shadow = faces.iter().map(|(_, f)| f.clone()).collect();
+                cache.faces[li] = faces;
                 LightSetup {
                     light: l.clone(),
+                    dir: Vec3::from(l.direction).normalize_or(Vec3::NEG_Z),
+                    cos_outer: l.cone_deg.to_radians().cos(),
+                    cos_inner: (0.9 * l.cone_deg).to_radians().cos(),
+                    radiance: l.radiance(),
                     shadow,
                 }
             })
@@ -185,7 +338,7 @@ impl Lighting {
     #[inline]
     pub fn for_each_light(&self, x: Vec3, n: Vec3, mut f: impl FnMut(Incident)) {
         for (i, s) in self.lights.iter().enumerate() {
-            let (l, spot) = s.light.toward(x);
+            let (l, spot) = s.toward(x);
             if spot <= 0.0 || n.dot(l) <= 0.0 {
                 continue;
             }
@@ -193,7 +346,7 @@ impl Lighting {
             if v > 0.0 {
                 f(Incident {
                     l,
-                    radiance: s.light.radiance() * (v * spot),
+                    radiance: s.radiance * (v * spot),
                 });
             }
         }
@@ -208,14 +361,14 @@ impl Lighting {
         let mut sig = 0u32;
         let mut k = 0;
         for (i, s) in self.lights.iter().enumerate() {
-            let (l, spot) = s.light.toward(x);
+            let (l, spot) = s.toward(x);
             let shadowed = !s.shadow.is_empty();
             let class = if spot <= 0.0 || n.dot(l) <= 0.0 {
                 0
             } else {
                 let v = self.visibility(i, x, n, l);
                 if v > 0.0 {
-                    direct += s.light.radiance() * (v * spot) * n.dot(l);
+                    direct += s.radiance * (v * spot) * n.dot(l);
                 }
                 if v >= 1.0 {
                     2
@@ -241,6 +394,38 @@ impl Lighting {
         (0..16).any(|k| (sig >> (2 * k)) & 3 == 1)
     }
 
+    /// E(x) with each shadowed light's visibility taken from a triangle's vertex signature
+    /// ([`Self::irradiance_and_signature`]) where the signature says fully lit or unlit (only a
+    /// partly lit light is looked up): for a sample on a triangle with no shadow edge, whose
+    /// irradiance varies over the triangle through `N.L` and the spot factor, not through
+    /// visibility. The back hits near P (a thin ear) use it: exact geometry, no shadow lookups.
+    pub fn irradiance_known(&self, x: Vec3, n: Vec3, sig: u32) -> Vec3 {
+        let mut direct = Vec3::ZERO;
+        let mut k = 0;
+        for (i, s) in self.lights.iter().enumerate() {
+            let (l, spot) = s.toward(x);
+            let shadowed = !s.shadow.is_empty();
+            let cos = n.dot(l);
+            let lit = spot > 0.0 && cos > 0.0;
+            let v = if !shadowed {
+                1.0
+            } else {
+                let class = if k < 16 { (sig >> (2 * k)) & 3 } else { 1 };
+                k += 1;
+                match class {
+                    0 => 0.0,
+                    2 => 1.0,
+                    _ if lit => self.visibility(i, x, n, l),
+                    _ => 0.0,
+                }
+            };
+            if lit && v > 0.0 {
+                direct += s.radiance * (v * spot) * cos;
+            }
+        }
+        skin_core::model::illumination(self.ka, self.ambient, self.kd, direct)
+    }
+
     /// E(x) = ka La + kd sum_l Lp_l V_l max(0, N.L_l) (the paper's ambient and diffuse functions).
     pub fn irradiance(&self, x: Vec3, n: Vec3) -> Vec3 {
         let mut direct = Vec3::ZERO;
@@ -249,7 +434,10 @@ impl Lighting {
     }
 }
 
-fn shadow_faces(l: &Light, mesh: &Mesh, centre: Vec3, radius: f32, res: u32) -> Vec<ShadowFace> {
+/// The faces of a light's shadow map: one orthographic face for a directional light, one
+/// perspective face for a spot of up to 80 degrees, a cube of six for a point light or a wider
+/// spot; each covering the mesh's bounding sphere.
+fn shadow_faces(l: &Light, centre: Vec3, radius: f32, res: u32) -> Vec<FaceSpec> {
     let dir = Vec3::from(l.direction).normalize_or(Vec3::NEG_Z);
     let pos = Vec3::from(l.position);
     let up_for = |d: Vec3| if d.y.abs() > 0.99 { Vec3::Z } else { Vec3::Y };
@@ -262,12 +450,11 @@ fn shadow_faces(l: &Light, mesh: &Mesh, centre: Vec3, radius: f32, res: u32) -> 
                 width: res,
                 height: res,
             };
-            vec![ShadowFace::render(
+            vec![FaceSpec {
                 view,
-                2.0 * radius / res as f32,
-                true,
-                mesh,
-            )]
+                texel: 2.0 * radius / res as f32,
+                ortho: true,
+            }]
         }
         LightKind::Spot if l.cone_deg <= 80.0 => {
             let far = pos.distance(centre) + radius;
@@ -279,12 +466,11 @@ fn shadow_faces(l: &Light, mesh: &Mesh, centre: Vec3, radius: f32, res: u32) -> 
                 width: res,
                 height: res,
             };
-            vec![ShadowFace::render(
+            vec![FaceSpec {
                 view,
-                2.0 * (fov * 0.5).tan() / res as f32,
-                false,
-                mesh,
-            )]
+                texel: 2.0 * (fov * 0.5).tan() / res as f32,
+                ortho: false,
+            }]
         }
         // Point lights, and spots too wide for one frustum: a cube map.
         _ => {
@@ -299,7 +485,7 @@ fn shadow_faces(l: &Light, mesh: &Mesh, centre: Vec3, radius: f32, res: u32) -> 
                 (Vec3::Z, Vec3::NEG_Y),
                 (Vec3::NEG_Z, Vec3::NEG_Y),
             ];
-            axes.par_iter()
+            axes.iter()
                 .map(|&(a, up)| {
                     // A hair over 90 degrees so the 3x3 filter at a face's edge stays on the face.
                     let fov = 92.0_f32.to_radians();
@@ -309,7 +495,11 @@ fn shadow_faces(l: &Light, mesh: &Mesh, centre: Vec3, radius: f32, res: u32) -> 
                         width: r,
                         height: r,
                     };
-                    ShadowFace::render(view, 2.0 * (fov * 0.5).tan() / r as f32, false, mesh)
+                    FaceSpec {
+                        view,
+                        texel: 2.0 * (fov * 0.5).tan() / r as f32,
+                        ortho: false,
+                    }
                 })
                 .collect()
         }

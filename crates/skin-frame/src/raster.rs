@@ -4,7 +4,8 @@
 //! the depth test settles the doubly covered pixels).
 //!
 //! The frame is split into horizontal bands rasterised in parallel; each band owns its rows of
-//! every buffer, so no two threads ever write the same pixel.
+//! every buffer, so no two threads ever write the same pixel. Shadow maps take the depth-only
+//! path ([`rasterize_depth`]), with triangles binned to bands.
 
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use rayon::prelude::*;
@@ -118,8 +119,8 @@ fn setups(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32) -> Ve
                     }
                     let ymin = s[0].y.min(s[1].y).min(s[2].y);
                     let ymax = s[0].y.max(s[1].y).max(s[2].y);
-                    let y0 = (ymin - 0.5).ceil().max(0.0) as i32;
-                    let y1 = (ymax - 0.5).floor().min(h - 1.0) as i32;
+                    let y0 = ceil_clamped(ymin - 0.5, 0.0, h - 1.0);
+                    let y1 = floor_clamped(ymax - 0.5, -1.0, h - 1.0);
                     if y1 < y0 {
                         continue;
                     }
@@ -178,6 +179,186 @@ pub fn rasterize(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32
     g
 }
 
+/// Depth-only rasterisation for shadow maps: the nearest linear depth per pixel centre and
+/// nothing else (4 bytes a texel against the 16 of a [`GBuffer`]). Triangles are binned to
+/// bands of [`DEPTH_BAND`] rows, each band rasterised by one task over only its own triangles,
+/// with edge functions and depth stepped incrementally along each row. Same coverage rule as
+/// [`rasterize`] (pixel centres, inclusive edges, near-plane clipping), so a shadow map agrees
+/// with the G-buffer's depth to rounding.
+///
+/// The map is written into `buffer` (cleared and resized: pass a previous map to recycle its
+/// memory). Where no triangle reaches the view the buffer comes back empty (length 0), which
+/// callers read as "nothing drawn", without clearing megabytes for nothing.
+pub fn rasterize_depth(
+    clip: &[[Vec4; 3]],
+    depth: &[[f32; 3]],
+    width: u32,
+    height: u32,
+    buffer: Vec<f32>,
+) -> Vec<f32> {
+    let setups = setups(clip, depth, width, height);
+    let mut out = buffer;
+    out.clear();
+    if setups.is_empty() {
+        return out;
+    }
+    let bands = (height as usize).div_ceil(DEPTH_BAND);
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); bands];
+    for (i, st) in setups.iter().enumerate() {
+        for bin in bins
+            .iter_mut()
+            .take(st.y1 as usize / DEPTH_BAND + 1)
+            .skip(st.y0 as usize / DEPTH_BAND)
+        {
+            bin.push(i as u32);
+        }
+    }
+    let wpx = width as usize;
+    out.resize(wpx * height as usize, f32::INFINITY);
+    out.par_chunks_mut(DEPTH_BAND * wpx)
+        .zip(bins.par_iter())
+        .enumerate()
+        .for_each(|(band, (dep, bin))| {
+            let by0 = (band * DEPTH_BAND) as i32;
+            let by1 = by0 + (dep.len() / wpx) as i32 - 1;
+            scan_band(&setups, bin, by0, by1, width, dep);
+        });
+    out
+}
+
+/// Rasterise a band's triangles into its rows (`dep`, starting at row `by0`), with the widest
+/// SIMD the CPU has (the eight-pixel loop of [`scan_depth`] compiled for AVX2 where present).
+fn scan_band(setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { scan_band_avx2(setups, bin, by0, by1, width, dep) };
+            return;
+        }
+    }
+    scan_band_any(setups, bin, by0, by1, width, dep);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn scan_band_avx2(setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep: &mut [f32]) {
+    scan_band_any(setups, bin, by0, by1, width, dep);
+}
+
+#[inline(always)]
+fn scan_band_any(setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep: &mut [f32]) {
+    for &i in bin {
+        let st = &setups[i as usize];
+        scan_depth(st, by0.max(st.y0), by1.min(st.y1), width, dep, by0);
+    }
+}
+
+/// Rows per band of [`rasterize_depth`].
+pub const DEPTH_BAND: usize = 32;
+
+/// [`scan`] for depth alone, into `out` (rows from `y_base`): on each row only the span the three
+/// edges leave open, eight pixels at a time, with the edge functions and the two linear
+/// quantities of the perspective-correct depth (`sum l_i d_i / w_i` and `sum l_i / w_i`)
+/// evaluated from the row start.
+#[inline(always)]
+fn scan_depth(st: &Setup, y0: i32, y1: i32, width: u32, out: &mut [f32], y_base: i32) {
+    let wpx = width as usize;
+    let [a, b, c] = st.s;
+    let area = edge(a, b, c);
+    if area == 0.0 || !area.is_finite() {
+        return;
+    }
+    let inv_area = 1.0 / area;
+    let xmin = a.x.min(b.x).min(c.x);
+    let xmax = a.x.max(b.x).max(c.x);
+    let x0 = ceil_clamped(xmin - 0.5, 0.0, width as f32);
+    let x1 = floor_clamped(xmax - 0.5, -1.0, width as f32 - 1.0);
+    if x1 < x0 {
+        return;
+    }
+    // Per-pixel steps in x of each normalised edge function: edge(u, v, p) changes by
+    // -(v - u).y per unit of p.x.
+    let step = [
+        -(c.y - b.y) * inv_area,
+        -(a.y - c.y) * inv_area,
+        -(b.y - a.y) * inv_area,
+    ];
+    let dw = [st.d[0] * st.inv_w[0], st.d[1] * st.inv_w[1], st.d[2] * st.inv_w[2]];
+    for y in y0..=y1 {
+        let p = Vec2::new(x0 as f32 + 0.5, y as f32 + 0.5);
+        let l0 = [
+            edge(b, c, p) * inv_area,
+            edge(c, a, p) * inv_area,
+            edge(a, b, p) * inv_area,
+        ];
+        // The row's covered span from each edge's root (l_i(x0 + k) = l0_i + k step_i >= 0),
+        // widened by one pixel each side: the exact test below decides the boundary pixels, so
+        // the span only saves the tests of the bounding box's empty corners.
+        let span = (x1 - x0) as f32;
+        let (mut ka, mut kb) = (0i32, x1 - x0);
+        for i in 0..3 {
+            if step[i] > 0.0 {
+                ka = ka.max(floor_clamped(-l0[i] / step[i], -1.0, span + 1.0) - 1);
+            } else if step[i] < 0.0 {
+                kb = kb.min(floor_clamped(-l0[i] / step[i], -2.0, span) + 2);
+            } else if l0[i] < 0.0 {
+                ka = i32::MAX;
+            }
+        }
+        if ka > kb {
+            continue;
+        }
+        // Eight pixels at a time: the edge functions and depth terms at x0 + ka + j are the row
+        // start plus j steps (a form the compiler vectorises), the depth test a masked minimum.
+        let row = &mut out[(y - y_base) as usize * wpx..];
+        let mut k = ka;
+        while k <= kb {
+            let base = k as f32;
+            let mut d = [f32::INFINITY; 8];
+            for (j, dj) in d.iter_mut().enumerate() {
+                let t = base + j as f32;
+                let e0 = l0[0] + step[0] * t;
+                let e1 = l0[1] + step[1] * t;
+                let e2 = l0[2] + step[2] * t;
+                let num = e0 * dw[0] + e1 * dw[1] + e2 * dw[2];
+                let den = e0 * st.inv_w[0] + e1 * st.inv_w[1] + e2 * st.inv_w[2];
+                let inside = e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 && den > 0.0 && k + (j as i32) <= kb;
+                *dj = if inside { num / den } else { f32::INFINITY };
+            }
+            let x = (x0 + k) as usize;
+            let n = (wpx - x).min(8);
+            for (slot, &dj) in row[x..x + n].iter_mut().zip(&d) {
+                *slot = slot.min(dj);
+            }
+            k += 8;
+        }
+    }
+}
+
+#[inline(always)]
+fn floor_clamped(x: f32, lo: f32, hi: f32) -> i32 {
+    let x = x.max(lo).min(hi);
+    let i = x as i32;
+    if (i as f32) > x {
+        i - 1
+    } else {
+        i
+    }
+}
+
+/// `ceil(x)` clamped to [lo, hi], as an integer; NaN gives `lo`.
+#[inline(always)]
+fn ceil_clamped(x: f32, lo: f32, hi: f32) -> i32 {
+    let x = x.max(lo).min(hi);
+    let i = x as i32;
+    if (i as f32) < x {
+        i + 1
+    } else {
+        i
+    }
+}
+
 #[inline(always)]
 fn edge(a: Vec2, b: Vec2, p: Vec2) -> f32 {
     (b - a).perp_dot(p - a)
@@ -192,8 +373,8 @@ fn scan(st: &Setup, y0: i32, y1: i32, width: u32, mut f: impl FnMut(u32, i32, Ve
     let inv_area = 1.0 / area;
     let xmin = a.x.min(b.x).min(c.x);
     let xmax = a.x.max(b.x).max(c.x);
-    let x0 = (xmin - 0.5).ceil().max(0.0) as i32;
-    let x1 = (xmax - 0.5).floor().min(width as f32 - 1.0) as i32;
+    let x0 = ceil_clamped(xmin - 0.5, 0.0, width as f32);
+    let x1 = floor_clamped(xmax - 0.5, -1.0, width as f32 - 1.0);
     for y in y0..=y1 {
         let py = y as f32 + 0.5;
         for x in x0..=x1 {
@@ -339,6 +520,57 @@ mod tests {
             }
         }
         assert!(checked > 500);
+    }
+
+    /// The depth-only raster covers exactly the G-buffer's pixels, with the same depth to
+    /// rounding (incremental stepping against per-pixel evaluation), in perspective and
+    /// orthographic views of a jagged sheet of triangles.
+    #[test]
+    fn depth_only_matches_the_gbuffer() {
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        let n = 24;
+        for j in 0..=n {
+            for i in 0..=n {
+                let (u, v) = (i as f32 / n as f32, j as f32 / n as f32);
+                positions.push(Vec3::new(u * 2.0 - 1.0, v * 2.0 - 1.0, 0.3 * (7.0 * u).sin() * (5.0 * v).cos()));
+            }
+        }
+        for j in 0..n {
+            for i in 0..n {
+                let k = (j * (n + 1) + i) as u32;
+                triangles.push([k, k + 1, k + n as u32 + 2]);
+                triangles.push([k, k + n as u32 + 2, k + n as u32 + 1]);
+            }
+        }
+        for ortho in [false, true] {
+            let view = View {
+                view: look_at(Vec3::new(0.4, -0.3, 3.0), Vec3::ZERO, Vec3::Y),
+                proj: if ortho {
+                    orthographic(-1.5, 1.5, -1.5, 1.5, 0.0, 6.0)
+                } else {
+                    perspective(0.9, 1.0, 0.1, 10.0)
+                },
+                width: 200,
+                height: 160,
+            };
+            let (clip, depth) = view.project(&positions, &triangles);
+            let g = rasterize(&clip, &depth, view.width, view.height);
+            let d = rasterize_depth(&clip, &depth, view.width, view.height, Vec::new());
+            let mut covered = 0;
+            for (k, (&gd, &dd)) in g.depth.iter().zip(&d).enumerate() {
+                // Stepping may round a pixel exactly on an edge to the other side: allow a
+                // handful of such pixels, and compare depth where both cover.
+                if gd.is_finite() && dd.is_finite() {
+                    covered += 1;
+                    assert!((gd - dd).abs() <= 1e-4 * gd.abs().max(1.0), "pixel {k}: {gd} vs {dd}");
+                }
+            }
+            let g_cov = g.depth.iter().filter(|d| d.is_finite()).count();
+            let d_cov = d.iter().filter(|d| d.is_finite()).count();
+            assert!(covered > 10_000, "the sheet covers too little to prove anything");
+            assert!(g_cov.abs_diff(d_cov) <= 20, "coverage {g_cov} vs {d_cov}");
+        }
     }
 
     #[test]

@@ -2,9 +2,10 @@
 //! sequence (the mapped cache, the scene and its maps, the uv resolution once computed) and
 //! evaluates each frame's mesh: resolve, lighting, scatter, image, outputs.
 
-use crate::lighting::{self, Lighting};
+use crate::lighting::{self, Lighting, ShadowCache};
 use crate::materials::GltfMaterials;
 use crate::output;
+use crate::packed::PackedSamples;
 use crate::report::{FrameReport, Timings};
 use crate::resolve::{Addressing, Resolution};
 use crate::scatter::{
@@ -65,9 +66,11 @@ pub struct Renderer<'a> {
     gltf_materials: Option<GltfMaterials>,
     /// The addressing of the last frame mesh's layout, keyed by its topology hash: frames with
     /// the same triangles reuse it; a frame with other triangles (re-diced) gets its own.
-    resolution: Option<(u64, Resolution)>,
+    resolution: Option<(u64, Resolution, PackedSamples)>,
     /// A resolution computed before the frame that uses it (on load): reported by that frame.
     fresh_resolution: bool,
+    /// The last frame's shadow maps: reused where neither light nor mesh moved.
+    shadows: ShadowCache,
     pub warnings: Vec<String>,
     /// Whether the units warning has been given (once per sequence).
     units_checked: bool,
@@ -141,6 +144,7 @@ impl<'a> Renderer<'a> {
             gltf_materials: None,
             resolution: None,
             fresh_resolution: false,
+            shadows: ShadowCache::default(),
             warnings,
             units_checked: false,
             framing: None,
@@ -166,18 +170,19 @@ impl<'a> Renderer<'a> {
     /// resolution was computed now.
     pub fn prepare(&mut self, mesh: &Mesh, path: &Path) -> Result<bool, FrameError> {
         let hash = topology_hash(mesh);
-        if self.resolution.as_ref().is_some_and(|(h, _)| *h == hash) {
+        if self.resolution.as_ref().is_some_and(|(h, _, _)| *h == hash) {
             return Ok(false);
         }
         let r = Resolution::new(&self.cache, mesh, &self.cache_path, path)?;
-        self.resolution = Some((hash, r));
+        let packed = PackedSamples::new(&self.cache, &r, mesh);
+        self.resolution = Some((hash, r, packed));
         self.fresh_resolution = true;
         Ok(true)
     }
 
     /// The current resolution, if a frame has been prepared.
     pub fn resolution(&self) -> Option<&Resolution> {
-        self.resolution.as_ref().map(|(_, r)| r)
+        self.resolution.as_ref().map(|(_, r, _)| r)
     }
 
     /// Load a character for playback: its rest pose must have the cache's UV layout (every pose
@@ -252,7 +257,7 @@ impl<'a> Renderer<'a> {
         let m = &scene.material;
         let mut computed = Vec::new();
         let lights = self.lights(extras, &camera);
-        let Some((_, res)) = self.resolution.as_ref() else {
+        let Some((_, res, packed)) = self.resolution.as_ref() else {
             return Err(FrameError::Input(
                 "internal: no resolution after prepare".into(),
             ));
@@ -262,13 +267,14 @@ impl<'a> Renderer<'a> {
         let front_on = m.front && self.cache.header.front_probes > 0;
         let back_on = m.back && self.cache.header.back_rays > 0;
         // Shadow maps only where a light casts shadows and something will look them up.
-        let lighting = Lighting::new(
+        let lighting = Lighting::with_cache(
             &lights,
             mesh,
             Vec3::from(scene.ambient),
             m.ka,
             m.kd,
             self.settings.shadow_res,
+            &mut self.shadows,
         );
         let needs_sample_e = front_on || back_on;
         let mode = if needs_sample_e {
@@ -279,7 +285,10 @@ impl<'a> Renderer<'a> {
         let surf = FrameSurface::new(mesh, &lighting, mode);
         t.lighting = ms(t0);
         if lighting.shadow_maps() > 0 {
-            computed.push(format!("{} shadow maps", lighting.shadow_maps()));
+            computed.push(match self.shadows.reused {
+                0 => format!("{} shadow maps", lighting.shadow_maps()),
+                r => format!("{} shadow maps ({r} reused)", lighting.shadow_maps()),
+            });
         }
         computed.push(format!("{} lights", lighting.light_count()));
 
@@ -295,7 +304,7 @@ impl<'a> Renderer<'a> {
             ),
             back_weighting: self.settings.back_weighting,
         };
-        let points = scatter::scatter_points(&self.cache, res, &surf, &params);
+        let points = scatter::scatter_points(&self.cache, res, packed, &surf, &params);
         t.scatter = ms(t0);
         if front_on {
             computed

@@ -27,9 +27,10 @@
 //! their triangle's edge lengths (a thin ear, where the far side's E is what back scatter shows).
 
 use crate::lighting::Lighting;
+use crate::packed::PackedSamples;
 use crate::resolve::{Resolution, Resolved};
 use crate::texture::Texture;
-use glam::{Vec2, Vec3};
+use glam::{Vec2, Vec3, Vec4};
 use rayon::prelude::*;
 use skin_core::cache::CacheView;
 use skin_core::kernel::KernelProfile;
@@ -69,6 +70,9 @@ pub struct FrameSurface<'a> {
     pub edge: Vec<f32>,
     /// Triangles across which vertex-interpolated E is poor (a shadow edge).
     pub shadow_edge: Vec<bool>,
+    /// Per triangle, its vertices' common light signature where it has no shadow edge
+    /// ([`Lighting::irradiance_known`]).
+    pub tri_sig: Vec<u32>,
     pub lighting: &'a Lighting,
     pub mode: IrradianceMode,
     /// E at every vertex, in the vertex modes.
@@ -94,8 +98,8 @@ impl<'a> FrameSurface<'a> {
                 )
             })
             .collect();
-        let (vertex_e, shadow_edge) = match mode {
-            IrradianceMode::Exact => (None, vec![false; nt]),
+        let (vertex_e, shadow_edge, tri_sig) = match mode {
+            IrradianceMode::Exact => (None, vec![false; nt], vec![0; nt]),
             IrradianceMode::Vertex | IrradianceMode::VertexOnly => {
                 let es: Vec<(Vec3, u32)> = mesh
                     .positions
@@ -116,7 +120,13 @@ impl<'a> FrameSurface<'a> {
                 } else {
                     vec![false; nt]
                 };
-                (Some(es.into_iter().map(|x| x.0).collect()), edge)
+                let sig = mesh
+                    .triangles
+                    .par_iter()
+                    .with_min_len(4096)
+                    .map(|t| es[t[0] as usize].1)
+                    .collect();
+                (Some(es.into_iter().map(|x| x.0).collect()), edge, sig)
             }
         };
         FrameSurface {
@@ -125,6 +135,7 @@ impl<'a> FrameSurface<'a> {
             face_normal: per_tri.iter().map(|x| x.1).collect(),
             edge: per_tri.iter().map(|x| x.2).collect(),
             shadow_edge,
+            tri_sig,
             lighting,
             mode,
             vertex_e,
@@ -138,16 +149,22 @@ impl<'a> FrameSurface<'a> {
         (self.mesh.point_at(t, b), self.mesh.shading_normal(t, b))
     }
 
-    /// E at a sample; `exact` forces evaluation at the sample in the vertex modes.
+    /// E at a sample; `exact` asks for evaluation at the sample in the vertex modes. Across a
+    /// shadow edge (and in exact mode) E is evaluated with shadow lookups; a sample asked for
+    /// exactly on a triangle with no shadow edge takes the visibility its vertices agree on
+    /// ([`Lighting::irradiance_known`]).
     #[inline]
-    fn irradiance(&self, r: Resolved, x: Vec3, n: Vec3, exact: bool) -> Vec3 {
+    pub fn irradiance(&self, r: Resolved, x: Vec3, n: Vec3, exact: bool) -> Vec3 {
+        let t = r.tri as usize;
         match &self.vertex_e {
-            Some(e) if !(exact || self.shadow_edge[r.tri as usize]) => {
-                let [i, j, k] = self.mesh.triangles[r.tri as usize];
+            Some(_) if self.shadow_edge[t] => self.lighting.irradiance(x, n),
+            Some(_) if exact => self.lighting.irradiance_known(x, n, self.tri_sig[t]),
+            Some(e) => {
+                let [i, j, k] = self.mesh.triangles[t];
                 let b = r.bary();
                 e[i as usize] * b.x + e[j as usize] * b.y + e[k as usize] * b.z
             }
-            _ => self.lighting.irradiance(x, n),
+            None => self.lighting.irradiance(x, n),
         }
     }
 }
@@ -177,8 +194,10 @@ pub struct ScatterParams<'a> {
     pub back_weighting: BackWeighting,
 }
 
-/// Front and back of every cached shading point on this frame.
-pub fn scatter_points(
+/// Front and back of every cached shading point on this frame: the plain scalar implementation,
+/// sample by sample through the resolution's arrays and the mesh. [`scatter_points`] computes the
+/// same sums from the packed layout and is tested against this one.
+pub fn scatter_points_plain(
     cache: &CacheView,
     res: &Resolution,
     surf: &FrameSurface,
@@ -276,6 +295,109 @@ pub fn scatter_points(
                 }
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);
                 back *= kb / m as f32;
+            }
+            PointScatter {
+                uv,
+                p,
+                n,
+                front,
+                back,
+                resolved: true,
+            }
+        })
+        .collect()
+}
+
+/// Per triangle, the front weight's triangle factor `dA'/dUV`, with the sign bit set where the
+/// sample's irradiance must be evaluated exactly rather than interpolated (a shadow edge, or
+/// every triangle in exact mode): one load answers both.
+fn triangle_weights(surf: &FrameSurface) -> Vec<f32> {
+    let exact_all = surf.vertex_e.is_none();
+    surf.area_per_uv
+        .par_iter()
+        .with_min_len(4096)
+        .zip(&surf.shadow_edge)
+        .map(|(&a, &edge)| if exact_all || edge { -a.abs() - 0.0 } else { a })
+        .collect()
+}
+
+/// Front and back of every cached shading point on this frame, from the packed layout (see
+/// [`crate::packed`]); the same sums as [`scatter_points_plain`].
+pub fn scatter_points(
+    cache: &CacheView,
+    res: &Resolution,
+    packed: &PackedSamples,
+    surf: &FrameSurface,
+    params: &ScatterParams,
+) -> Vec<PointScatter> {
+    let k = cache.header.front_probes;
+    let m = cache.header.back_rays;
+    let kernel = KernelProfile::new(params.s);
+    let thin = surf.mode == IrradianceMode::Vertex;
+    let verts = packed.vertices(surf.mesh, surf.vertex_e.as_deref());
+    let tri_w = triangle_weights(surf);
+    let tri_geo: Vec<Vec4> = surf
+        .face_normal
+        .par_iter()
+        .with_min_len(4096)
+        .zip(&surf.edge)
+        .map(|(g, e)| g.extend(*e))
+        .collect();
+    let back_frame = crate::lanes::BackFrame {
+        verts: &verts,
+        tri_w: &tri_w,
+        tri_geo: &tri_geo,
+        surf,
+        cone: params.back_cone,
+        neg_s: -params.s,
+        reweighted: params.back_weighting == BackWeighting::Reweighted,
+        thin,
+    };
+    let front_frame = crate::lanes::FrontFrame {
+        kernel: &kernel,
+        verts: &verts,
+        tri_w: &tri_w,
+        surf,
+    };
+    cache
+        .points
+        .par_iter()
+        .with_min_len(64)
+        .enumerate()
+        .map(|(i, rec)| {
+            let uv = Vec2::new(rec.u, rec.v);
+            let pr = res.points[i];
+            if !pr.is_resolved() {
+                return PointScatter {
+                    uv,
+                    p: Vec3::ZERO,
+                    n: Vec3::Z,
+                    front: Vec3::ZERO,
+                    back: Vec3::ZERO,
+                    resolved: false,
+                };
+            }
+            let (p, n) = surf.point(pr);
+            let mut front = Vec3::ZERO;
+            if params.front && k > 0 {
+                let [a, b] = packed.front_range[i];
+                let f = crate::lanes::front_sum(
+                    &crate::lanes::FrontPoint { p, n },
+                    &packed.front[a as usize..b as usize],
+                    &front_frame,
+                );
+                front = f / k as f32;
+            }
+            let mut back = Vec3::ZERO;
+            if params.back && m > 0 {
+                let [a, b] = packed.back_range[i];
+                let sum = crate::lanes::back_sum(
+                    &crate::lanes::FrontPoint { p, n },
+                    &packed.back[a as usize..b as usize],
+                    &back_frame,
+                );
+                let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);
+                back = sum * (kb / m as f32);
             }
             PointScatter {
                 uv,

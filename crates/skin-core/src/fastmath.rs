@@ -1,0 +1,107 @@
+//! `exp` of three (or four) values at once in one SSE register, for the kernel and the back
+//! attenuation, which the frame pass evaluates for every cached sample: libm's scalar `expf`
+//! three times per sample was a fifth of the scatter's time.
+//!
+//! Range reduction `x = n ln 2 + r`, |r| <= ln 2 / 2, with ln 2 split in two parts (Cody-Waite),
+//! then Cephes' degree-5 minimax polynomial for `(e^r - 1 - r) / r^2`, and `2^n` built in the
+//! exponent bits. Relative error <= 2e-7 over [-87, 88] (test `matches_libm`, measured 8e-8);
+//! inputs below -87 return ~1e-38 rather than a subnormal or 0, which no caller can tell apart
+//! from 0. [`exp4`] gives NaN for NaN. x86-64 always has SSE2, so the SIMD path needs no runtime detection; other targets use
+//! the same arithmetic lane by lane.
+
+use glam::{Vec3, Vec3A, Vec4};
+
+const LOG2E: f32 = std::f32::consts::LOG2_E;
+const LN2_HI: f32 = 0.693_359_4;
+const LN2_LO: f32 = -2.121_944_4e-4;
+const P0: f32 = 1.987_569_1e-4;
+const P1: f32 = 1.398_199_9e-3;
+const P2: f32 = 8.333_452e-3;
+const P3: f32 = 4.166_579_6e-2;
+const P4: f32 = 0.166_666_65;
+const P5: f32 = 0.5;
+const LO: f32 = -87.0;
+const HI: f32 = 88.0;
+
+/// `exp` of each lane.
+#[inline(always)]
+pub fn exp4(x: Vec4) -> Vec4 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86-64 baseline; these intrinsics only read their arguments.
+        unsafe {
+            let input = x;
+            let x = x.clamp(Vec4::splat(LO), Vec4::splat(HI));
+            let n = _mm_cvtps_epi32((x * LOG2E).into());
+            let nf = Vec4::from(_mm_cvtepi32_ps(n));
+            let r = x - nf * LN2_HI - nf * LN2_LO;
+            let p = (((((Vec4::splat(P0) * r + P1) * r + P2) * r + P3) * r + P4) * r + P5) * r * r
+                + r
+                + Vec4::ONE;
+            let scale = _mm_castsi128_ps(_mm_slli_epi32(_mm_add_epi32(n, _mm_set1_epi32(127)), 23));
+            // The clamp turned NaN into a number: give it back.
+            Vec4::select(input.cmpeq(input), p * Vec4::from(scale), input)
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        Vec4::from_array(x.to_array().map(|v| if v.is_nan() { v } else { exp1(v) }))
+    }
+}
+
+/// The same arithmetic on one value, written so that a loop of it vectorises (the frame's
+/// eight-lane front sum relies on that): rounding by adding and subtracting 1.5 * 2^23 (exact for
+/// |x log2 e| < 2^22, no `round` call, which SSE2 lacks), `2^n` from the exponent bits. x is
+/// clamped to [-87, 88]; a NaN becomes -87 here (callers pass finite distances).
+#[inline(always)]
+pub fn exp1(x: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0;
+    // max/min rather than clamp: clamp keeps a NaN, which would poison the exponent bits.
+    #[allow(clippy::manual_clamp)]
+    let x = x.max(LO).min(HI);
+    let t = x * LOG2E + MAGIC;
+    let n = t - MAGIC;
+    let ni = (t.to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32);
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let p = (((((P0 * r + P1) * r + P2) * r + P3) * r + P4) * r + P5) * r * r + r + 1.0;
+    p * f32::from_bits(((ni + 127) as u32) << 23)
+}
+
+/// `exp` of each of the three lanes.
+#[inline(always)]
+pub fn exp3a(x: Vec3A) -> Vec3A {
+    Vec3A::from(exp4(Vec4::from((x, 0.0))).truncate())
+}
+
+/// `exp` of each component.
+#[inline(always)]
+pub fn exp3(x: Vec3) -> Vec3 {
+    exp4(x.extend(0.0)).truncate()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Against libm's `exp` in f64 over the range the kernel uses (and beyond): relative error
+    /// at most 2e-7, the SIMD lanes and the scalar path alike.
+    #[test]
+    fn matches_libm() {
+        let mut worst = 0.0f64;
+        let n = 400_000;
+        for i in 0..n {
+            let x = -87.0 + 175.0 * (i as f32 / n as f32);
+            let want = (x as f64).exp();
+            let simd = exp4(Vec4::new(x, -0.25 * x.abs(), 0.5 * x, 0.0));
+            for (got, xx) in [(simd.x, x), (simd.y, -0.25 * x.abs()), (simd.z, 0.5 * x), (exp1(x), x)] {
+                let want = if xx == x { want } else { (xx as f64).exp() };
+                worst = worst.max(((got as f64 - want) / want).abs());
+            }
+        }
+        assert!(worst <= 2e-7, "worst relative error {worst:e}");
+        assert_eq!(exp4(Vec4::ZERO), Vec4::ONE);
+        assert!(exp4(Vec4::splat(-1e4)).x <= 1e-37);
+        assert!(exp4(Vec4::splat(f32::NAN)).x.is_nan());
+    }
+}

@@ -1,0 +1,369 @@
+//! Front scatter (paper 3.1) and back scatter (paper 3.2) eight samples at a time: the frame
+//! pass's hot loops.
+//!
+//! The samples of one point are gathered eight at a time: each sample's position, normal and
+//! irradiance interpolated from its corners (one SIMD register per attribute), spread into
+//! struct-of-arrays lanes; then the rest of the per-sample formula of
+//! [`skin_core::model::front_scatter_sample`] runs lane-parallel on fixed-size arrays: the
+//! renormalised shading normal, the distance, the concave attenuation and the kernel's three
+//! `exp`. Written as plain loops over `[f32; 8]`, which the compiler turns into
+//! SIMD: 8-wide AVX2 in a copy compiled for it and chosen at run time where the CPU has it, 4-wide
+//! SSE2 (the x86-64 baseline) otherwise, scalar elsewhere. No allocation, no intrinsics.
+//!
+//! The rare samples that need more than interpolation take a scalar side path: a triangle flagged
+//! for exact irradiance (while gathering, its E is evaluated at the sample), and an interpolated
+//! normal that
+//! vanishes (after the lanes, with the triangle's geometric normal, as
+//! [`skin_core::mesh::Mesh::shading_normal`] does).
+
+use crate::packed::{HotSample, PackedVertex};
+use crate::scatter::FrameSurface;
+use glam::{Vec3, Vec3A, Vec4};
+use skin_core::fastmath::exp1;
+use skin_core::kernel::KernelProfile;
+use skin_core::model::BackCone;
+
+const W: usize = 8;
+
+/// Per-point constants of the front sum.
+pub struct FrontPoint {
+    pub p: Vec3,
+    pub n: Vec3,
+}
+
+/// Per-frame constants: the kernel at frame time and where the irradiance comes from.
+pub struct FrontFrame<'a> {
+    pub kernel: &'a KernelProfile,
+    pub verts: &'a [PackedVertex],
+    /// Per triangle `dA'/dUV`, sign bit set where E is evaluated exactly.
+    pub tri_w: &'a [f32],
+    pub surf: &'a FrameSurface<'a>,
+}
+
+/// Eight samples, struct of arrays: position, interpolated (not yet renormalised) normal and
+/// irradiance at each sample, component by component.
+#[derive(Default)]
+struct Lanes {
+    x: [[f32; W]; 3],
+    m: [[f32; W]; 3],
+    e: [[f32; W]; 3],
+    /// `dA'/dUV / pdf_uv`; 0 in an unused lane or a sample outside the domain.
+    w: [f32; W],
+}
+
+/// Sum over `samples` of `E(x) R(|P - x|) Ca(P, x) dA'/dUV / pdf_uv` (paper 3.1; divide by K for
+/// front). Picks the widest SIMD the CPU has.
+pub fn front_sum(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if avx2() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { front_sum_avx2(pt, samples, fr) };
+        }
+    }
+    front_sum_lanes(pt, samples, fr)
+}
+
+#[cfg(target_arch = "x86_64")]
+fn avx2() -> bool {
+    use std::sync::OnceLock;
+    static HAS: OnceLock<bool> = OnceLock::new();
+    *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
+    front_sum_lanes(pt, samples, fr)
+}
+
+/// The baseline copy (and, inlined into [`front_sum_avx2`], the AVX2 one).
+#[inline(always)]
+fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
+    let mut acc = [[0.0f32; W]; 3];
+    let mut lanes = Lanes::default();
+    for chunk in samples.chunks(W) {
+        gather(&mut lanes, chunk, pt, fr);
+        let mut bad = accumulate(&mut acc, &lanes, pt, fr.kernel);
+        while bad != 0 {
+            let i = bad.trailing_zeros() as usize;
+            bad &= bad - 1;
+            if lanes.w[i] > 0.0 {
+                let g = fr.surf.face_normal[chunk[i].tri as usize];
+                let c = degenerate_lane(&lanes, i, pt, fr.kernel, g);
+                for (k, a) in acc.iter_mut().enumerate() {
+                    a[i] += c[k];
+                }
+            }
+        }
+    }
+    let sum = |c: usize| acc[c].iter().sum::<f32>();
+    Vec3::new(sum(0), sum(1), sum(2))
+}
+
+/// Fill the lanes from up to eight samples (unused lanes get weight 0). The corners are
+/// interpolated here, one SIMD register per attribute (positions, normals and irradiance sit in
+/// `Vec3A`s), and only the results are spread into lanes: 9 scalar stores per sample rather than
+/// the 27 of spreading the corners.
+#[inline(always)]
+fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) {
+    for i in 0..W {
+        let Some(s) = chunk.get(i) else {
+            // Harmless finite values, so an unused lane computes no NaN.
+            l.w[i] = 0.0;
+            for k in 0..3 {
+                l.x[k][i] = 0.0;
+                l.m[k][i] = 1.0;
+                l.e[k][i] = 0.0;
+            }
+            continue;
+        };
+        let (a, b, c) = (
+            &fr.verts[s.v[0] as usize],
+            &fr.verts[s.v[1] as usize],
+            &fr.verts[s.v[2] as usize],
+        );
+        let b0 = 1.0 - s.b1 - s.b2;
+        let x = a.p * b0 + b.p * s.b1 + c.p * s.b2;
+        let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
+        let tw = fr.tri_w[s.tri as usize];
+        l.w[i] = tw.abs() * s.inv_pdf;
+        let e = if tw.is_sign_negative() {
+            exact_irradiance(l, i, s, x, m, pt, fr)
+        } else {
+            a.e * b0 + b.e * s.b1 + c.e * s.b2
+        };
+        for k in 0..3 {
+            l.x[k][i] = x[k];
+            l.m[k][i] = m[k];
+            l.e[k][i] = e[k];
+        }
+    }
+}
+
+/// The irradiance of a lane evaluated at the sample (see the module comment).
+#[cold]
+#[inline(never)]
+fn exact_irradiance(
+    l: &mut Lanes,
+    i: usize,
+    s: &HotSample,
+    x: Vec3A,
+    m: Vec3A,
+    pt: &FrontPoint,
+    fr: &FrontFrame,
+) -> Vec3A {
+    let nx = m
+        .try_normalize()
+        .unwrap_or_else(|| Vec3A::from(fr.surf.face_normal[s.tri as usize]));
+    if Vec3A::from(pt.n).dot(nx) <= 0.0 {
+        l.w[i] = 0.0; // outside the domain: no lighting needed
+        return Vec3A::ZERO;
+    }
+    Vec3A::from(fr.surf.lighting.irradiance(x.into(), nx.into()))
+}
+
+/// The contribution of lane `i` computed on its own, with the triangle's geometric normal: for a
+/// sample whose interpolated normal vanishes (the lanes give it no weight).
+#[cold]
+#[inline(never)]
+fn degenerate_lane(l: &Lanes, i: usize, pt: &FrontPoint, kernel: &KernelProfile, g: Vec3) -> Vec3 {
+    let x = Vec3::new(l.x[0][i], l.x[1][i], l.x[2][i]);
+    let e = Vec3::new(l.e[0][i], l.e[1][i], l.e[2][i]);
+    skin_core::model::front_scatter_sample(pt.p, pt.n, x, g, e, kernel, l.w[i])
+}
+
+/// The per-sample formula on eight lanes, added into `acc` (per channel, per lane). Returns the
+/// lanes whose interpolated normal vanished (given no weight here).
+#[inline(always)]
+fn accumulate(acc: &mut [[f32; W]; 3], l: &Lanes, pt: &FrontPoint, kernel: &KernelProfile) -> u32 {
+    let mut rcps = [0.0f32; W];
+    let (p, n) = (pt.p, pt.n);
+    let neg_s = -kernel.s;
+    let norm = kernel.eval(0.0);
+    for i in 0..W {
+        // Plain expressions only: a closure or `array::from_fn` here would be compiled outside
+        // the AVX2 copy and called per lane.
+        let (x0, x1, x2) = (l.x[0][i], l.x[1][i], l.x[2][i]);
+        let (m0, m1, m2) = (l.m[0][i], l.m[1][i], l.m[2][i]);
+        let (e0, e1, e2) = (l.e[0][i], l.e[1][i], l.e[2][i]);
+        // Renormalised shading normal at the sample.
+        let rcp = 1.0 / (m0 * m0 + m1 * m1 + m2 * m2).sqrt();
+        rcps[i] = rcp;
+        let cos_n = (n.x * m0 + n.y * m1 + n.z * m2) * rcp;
+        let (dx, dy, dz) = (p.x - x0, p.y - x1, p.z - x2);
+        let d = (dx * dx + dy * dy + dz * dz).sqrt();
+        let n_dot_l = if d > 0.0 {
+            (n.x * dx + n.y * dy + n.z * dz) / d
+        } else {
+            0.0
+        };
+        // Concave attenuation (paper 3.1.0), as skin_core::model::concave_attenuation.
+        let ca = (1.0 - (1.0 - cos_n) * (1.0 - n_dot_l) * 0.5).clamp(0.0, 1.0);
+        // Outside the domain on this frame (N . Nx <= 0), or a vanished normal (rcp infinite or
+        // NaN, handled apart): no contribution.
+        let w = if cos_n > 0.0 && rcp <= f32::MAX {
+            ca * l.w[i]
+        } else {
+            0.0
+        };
+        acc[0][i] += e0 * (norm.x * exp1(neg_s.x * d)) * w;
+        acc[1][i] += e1 * (norm.y * exp1(neg_s.y * d)) * w;
+        acc[2][i] += e2 * (norm.z * exp1(neg_s.z * d)) * w;
+    }
+    let mut bad = 0;
+    for (i, r) in rcps.iter().enumerate() {
+        bad |= ((r.is_nan() || *r > f32::MAX) as u32) << i;
+    }
+    bad
+}
+
+/// Per-frame constants of the back sum (paper 3.2 with the cone check and reweighting of
+/// [`crate::scatter`]'s module comment).
+pub struct BackFrame<'a> {
+    pub verts: &'a [PackedVertex],
+    /// As in [`FrontFrame`]: `dA'/dUV`, sign bit set where E is evaluated exactly.
+    pub tri_w: &'a [f32],
+    /// Per triangle: geometric normal (xyz) and longest edge (w).
+    pub tri_geo: &'a [Vec4],
+    pub surf: &'a FrameSurface<'a>,
+    pub cone: BackCone,
+    /// `-s` per channel.
+    pub neg_s: Vec3,
+    /// Reweighted by the Jacobian of the rest density (else the paper's plain mean).
+    pub reweighted: bool,
+    /// Vertex mode: hits nearer than three edges get exact irradiance.
+    pub thin: bool,
+}
+
+/// Eight back hits, struct of arrays.
+#[derive(Default)]
+struct BackLanes {
+    /// `x - P`.
+    d: [[f32; W]; 3],
+    e: [[f32; W]; 3],
+    /// The hit triangle's geometric normal and longest edge.
+    g: [[f32; W]; 3],
+    edge: [f32; W],
+    /// `dA'/dUV / pdf_uv` (reweighted) or 1 (plain); 0 in an unused lane.
+    w: [f32; W],
+}
+
+/// Sum over a point's cached back hits of `E(x) exp(-s |P - x|) w` (paper 3.2; times Kb / M
+/// for back), the hits that left P's cone counting as misses. Picks the widest SIMD the CPU has.
+pub fn back_sum(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if avx2() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { back_sum_avx2(pt, samples, fr) };
+        }
+    }
+    back_sum_lanes(pt, samples, fr)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn back_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
+    back_sum_lanes(pt, samples, fr)
+}
+
+#[inline(always)]
+fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
+    let mut acc = [[0.0f32; W]; 3];
+    let mut l = BackLanes::default();
+    let p = Vec3A::from(pt.p);
+    for chunk in samples.chunks(W) {
+        for i in 0..W {
+            let Some(s) = chunk.get(i) else {
+                l.w[i] = 0.0;
+                for k in 0..3 {
+                    l.d[k][i] = 1.0;
+                    l.e[k][i] = 0.0;
+                    l.g[k][i] = 0.0;
+                }
+                l.edge[i] = 0.0;
+                continue;
+            };
+            let (a, b, c) = (
+                &fr.verts[s.v[0] as usize],
+                &fr.verts[s.v[1] as usize],
+                &fr.verts[s.v[2] as usize],
+            );
+            let b0 = 1.0 - s.b1 - s.b2;
+            let x = a.p * b0 + b.p * s.b1 + c.p * s.b2;
+            let dv = x - p;
+            let t = s.tri as usize;
+            let geo = fr.tri_geo[t];
+            let tw = fr.tri_w[t];
+            let near = fr.thin && dv.length() < 3.0 * geo.w;
+            let e = if tw.is_sign_negative() || near {
+                let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
+                let nx = m
+                    .try_normalize()
+                    .unwrap_or_else(|| Vec3A::from(fr.surf.face_normal[t]));
+                let light = fr.surf.lighting;
+                Vec3A::from(if tw.is_sign_negative() {
+                    light.irradiance(x.into(), nx.into())
+                } else {
+                    light.irradiance_known(x.into(), nx.into(), fr.surf.tri_sig[t])
+                })
+            } else {
+                a.e * b0 + b.e * s.b1 + c.e * s.b2
+            };
+            l.w[i] = if fr.reweighted {
+                tw.abs() * s.inv_pdf
+            } else {
+                1.0
+            };
+            for k in 0..3 {
+                l.d[k][i] = dv[k];
+                l.e[k][i] = e[k];
+                l.g[k][i] = geo[k];
+            }
+            l.edge[i] = geo.w;
+        }
+        back_accumulate(&mut acc, &l, pt, fr);
+    }
+    let sum = |c: usize| acc[c].iter().sum::<f32>();
+    Vec3::new(sum(0), sum(1), sum(2))
+}
+
+/// [`BackCone::hit_density`], [`BackCone::keeps`] and [`skin_core::model::back_scatter_sample`]
+/// on eight lanes.
+#[inline(always)]
+fn back_accumulate(acc: &mut [[f32; W]; 3], l: &BackLanes, pt: &FrontPoint, fr: &BackFrame) {
+    let n = pt.n;
+    let pdf = fr.cone.pdf();
+    let keep_cos = fr.cone.keep_cos();
+    let s = fr.neg_s;
+    #[allow(clippy::needless_range_loop)] // one index over several arrays: the vectorised form
+    for i in 0..W {
+        let (dx, dy, dz) = (l.d[0][i], l.d[1][i], l.d[2][i]);
+        let d2 = dx * dx + dy * dy + dz * dz;
+        let d = d2.sqrt();
+        let inv = 1.0 / d;
+        let (wx, wy, wz) = (dx * inv, dy * inv, dz * inv);
+        let floor = BackCone::NEAR_FLOOR * l.edge[i];
+        let contact = d2 < floor * floor;
+        let cos = if contact {
+            1.0
+        } else {
+            (l.g[0][i] * wx + l.g[1][i] * wy + l.g[2][i] * wz).abs()
+        };
+        let dist2 = if contact { floor * floor } else { d2 };
+        let density = pdf * cos.max(BackCone::COS_FLOOR) / dist2;
+        // Still inside the frame's cone around -N, and a real hit (d2 > 0, not NaN).
+        let kept = -(n.x * wx + n.y * wy + n.z * wz) >= keep_cos && d2 > 0.0;
+        let w = if !kept {
+            0.0
+        } else if fr.reweighted {
+            density * l.w[i]
+        } else {
+            l.w[i]
+        };
+        acc[0][i] += l.e[0][i] * exp1(s.x * d) * w;
+        acc[1][i] += l.e[1][i] * exp1(s.y * d) * w;
+        acc[2][i] += l.e[2][i] * exp1(s.z * d) * w;
+    }
+}

@@ -1,0 +1,124 @@
+//! The scatter's data laid out for its hot loop, which reads every cached sample of every frame.
+//!
+//! Per sequence ([`PackedSamples`], built once with the resolution): each resolved sample as one
+//! 32-byte record holding the three corners of its frame triangle (already looked up), its
+//! barycentrics, its triangle and `1 / pdf_uv`, in the cache's point order, with unresolved
+//! samples dropped; and a renumbering of the frame mesh's vertices in order of first use by those
+//! samples, so the corners of a point's samples sit near each other in memory.
+//!
+//! Per frame ([`PackedVertex`]): position, shading normal and vertex irradiance of every vertex
+//! side by side in that order (48 bytes, three SIMD registers), so one sample's corner costs one
+//! or two cache lines instead of three scattered arrays.
+
+use crate::resolve::{Resolution, SampleSet};
+use glam::{Vec3, Vec3A};
+use rayon::prelude::*;
+use skin_core::cache::CacheView;
+use skin_core::mesh::Mesh;
+
+/// One resolved sample as the hot loop reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(32))]
+pub struct HotSample {
+    /// The frame triangle's corners, in [`PackedSamples::order`] numbering.
+    pub v: [u32; 3],
+    /// The frame triangle.
+    pub tri: u32,
+    /// Barycentrics of corners 1 and 2 (corner 0 is `1 - b1 - b2`).
+    pub b1: f32,
+    pub b2: f32,
+    pub inv_pdf: f32,
+}
+
+/// A frame vertex as the hot loop reads it (see the module comment).
+#[derive(Debug, Clone, Copy)]
+pub struct PackedVertex {
+    pub p: Vec3A,
+    /// The vertex's shading normal (as the mesh stores it; interpolated and renormalised per
+    /// sample, as [`Mesh::shading_normal`] does).
+    pub n: Vec3A,
+    /// Irradiance at the vertex (zero where the frame evaluates every sample exactly).
+    pub e: Vec3A,
+}
+
+/// Every resolved sample of a cache on one frame layout, packed (see the module comment).
+pub struct PackedSamples {
+    pub front: Vec<HotSample>,
+    pub back: Vec<HotSample>,
+    /// Per cached point, its samples: `front[front_range[i][0]..front_range[i][1]]`.
+    pub front_range: Vec<[u32; 2]>,
+    pub back_range: Vec<[u32; 2]>,
+    /// Packed vertex -> frame mesh vertex.
+    pub order: Vec<u32>,
+}
+
+impl PackedSamples {
+    pub fn new(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
+        let nv = mesh.positions.len();
+        let mut rank = vec![u32::MAX; nv];
+        let mut order = Vec::with_capacity(nv);
+        let mut number = |v: u32| -> u32 {
+            let r = &mut rank[v as usize];
+            if *r == u32::MAX {
+                *r = order.len() as u32;
+                order.push(v);
+            }
+            *r
+        };
+        let mut pack = |set: &SampleSet, first: u32, count: u32, out: &mut Vec<HotSample>| {
+            let start = out.len() as u32;
+            for j in first as usize..(first + count) as usize {
+                let tri = set.tri[j];
+                if tri == u32::MAX {
+                    continue;
+                }
+                let corners = mesh.triangles[tri as usize];
+                out.push(HotSample {
+                    v: corners.map(&mut number),
+                    tri,
+                    b1: set.bary[j][0],
+                    b2: set.bary[j][1],
+                    inv_pdf: set.inv_pdf[j],
+                });
+            }
+            [start, out.len() as u32]
+        };
+        let (mut front, mut back) = (
+            Vec::with_capacity(res.front.tri.len()),
+            Vec::with_capacity(res.back.tri.len()),
+        );
+        let mut front_range = Vec::with_capacity(cache.points.len());
+        let mut back_range = Vec::with_capacity(cache.points.len());
+        for rec in cache.points.iter() {
+            front_range.push(pack(&res.front, rec.front_first, rec.front_count, &mut front));
+            back_range.push(pack(&res.back, rec.back_first, rec.back_count, &mut back));
+        }
+        // Vertices no sample uses still get a slot (the loop never reads them).
+        for v in 0..nv as u32 {
+            number(v);
+        }
+        PackedSamples {
+            front,
+            back,
+            front_range,
+            back_range,
+            order,
+        }
+    }
+
+    /// The frame's vertices in packed order, with their irradiance where the frame has it.
+    pub fn vertices(&self, mesh: &Mesh, vertex_e: Option<&[Vec3]>) -> Vec<PackedVertex> {
+        self.order
+            .par_iter()
+            .with_min_len(4096)
+            .map(|&v| {
+                let v = v as usize;
+                PackedVertex {
+                    p: mesh.positions[v].into(),
+                    n: mesh.normals[v].into(),
+                    e: vertex_e.map_or(Vec3A::ZERO, |e| e[v].into()),
+                }
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,131 @@
+//! The frame pass's optimised scatter (packed samples, eight-lane SIMD sums, see
+//! `skin_frame::lanes`) against the plain scalar implementation of the same formulas
+//! (`scatter_points_plain`), on a randomly deformed mesh with shadowed lights, in every
+//! irradiance mode and both back weightings.
+//!
+//! Both sum non-negative terms, so relative agreement is meaningful point by point. They differ
+//! only in rounding: the lanes sum in eight partial sums (a few ulps over ~60 terms), renormalise
+//! the shading normal by multiplying its dot product by 1/|m| rather than m itself, and divide
+//! rather than multiply by a reciprocal; 1e-5 relative leaves a margin of ~10x over the worst
+//! case of those roundings, and any formula difference (a missed Jacobian, the wrong irradiance
+//! path) would be 1e-2 or more.
+
+use glam::Vec3;
+use skin_core::cache::AlignedBuf;
+use skin_core::scene::{Light, LightKind, Scene};
+use skin_core::uv::UvLayout;
+use skin_fixtures::deform::{Deformation, Deformer};
+use skin_fixtures::shapes;
+use skin_frame::lighting::Lighting;
+use skin_frame::packed::PackedSamples;
+use skin_frame::resolve::Resolution;
+use skin_frame::scatter::{
+    scatter_points, scatter_points_plain, BackWeighting, FrameSurface, IrradianceMode,
+    ScatterParams,
+};
+use skin_prepass::PrepassParams;
+use std::path::Path;
+
+/// A hash in [0, 1) (the test's own, so it depends on no generator's stream).
+fn unit(i: u32) -> f32 {
+    let mut x = i.wrapping_mul(0x9e37_79b9) ^ 0x7f4a_7c15;
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x2c1b_3c6d);
+    x ^= x >> 12;
+    x = x.wrapping_mul(0x297a_2d39);
+    x ^= x >> 15;
+    (x >> 8) as f32 / (1u32 << 24) as f32
+}
+
+#[test]
+fn optimised_scatter_matches_the_plain_implementation() {
+    let rest = shapes::bust();
+    let mut scene = Scene {
+        mm_per_unit: Some(90.0),
+        lights: vec![
+            Light {
+                kind: LightKind::Directional,
+                direction: [0.6, -0.5, -0.6],
+                shadows: true,
+                ..Light::default()
+            },
+            Light {
+                kind: LightKind::Point,
+                position: [-2.0, 1.5, -3.0],
+                intensity: 0.7,
+                shadows: true,
+                ..Light::default()
+            },
+        ],
+        ..Scene::default()
+    };
+    scene.material.blocking = 0.8;
+    let layout = UvLayout::analyse(&rest, 512);
+    let p = PrepassParams {
+        front_probes: 48,
+        back_rays: 24,
+        quantised: false,
+        seed: 11,
+        ..PrepassParams::from_scene(&scene)
+    };
+    let r = skin_prepass::run(&rest, &layout, &p, &|_| {});
+    let buf = AlignedBuf::new(
+        &skin_prepass::cache_contents(&rest, &layout, &r, &p)
+            .encode()
+            .unwrap(),
+    );
+    let cache = buf.view(Path::new("test.skc")).unwrap();
+
+    // A smooth bulge plus a random jitter of every vertex (1% of the size): no symmetry or
+    // regularity left for the two implementations to agree on by accident.
+    let mut frame = Deformer::new(Deformation::Bulge, 0.6, &rest).deform(&rest);
+    let (lo, hi) = rest.bounds();
+    let size = (hi - lo).length();
+    for (v, pos) in frame.positions.iter_mut().enumerate() {
+        let v = v as u32 * 3;
+        *pos += (Vec3::new(unit(v), unit(v + 1), unit(v + 2)) - 0.5) * (0.01 * size);
+    }
+    let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("frame")).unwrap();
+    let packed = PackedSamples::new(&cache, &res, &frame);
+    let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 512);
+
+    let mut compared = 0;
+    for mode in [IrradianceMode::Vertex, IrradianceMode::Exact, IrradianceMode::VertexOnly] {
+        let surf = FrameSurface::new(&frame, &lighting, mode);
+        let exact_tris = surf.shadow_edge.iter().filter(|&&e| e).count();
+        if mode == IrradianceMode::Vertex {
+            assert!(exact_tris > 50, "the lights must make shadow edges for the exact path to be tested ({exact_tris} triangles)");
+        }
+        for back_weighting in [BackWeighting::Reweighted, BackWeighting::Plain] {
+            let params = ScatterParams {
+                s: scene.attenuation_per_unit(),
+                front: true,
+                back: true,
+                blocking: 0.8,
+                blocking_map: None,
+                back_cone: skin_core::model::BackCone::new(cache.header.back_cone_deg),
+                back_weighting,
+            };
+            let fast = scatter_points(&cache, &res, &packed, &surf, &params);
+            let plain = scatter_points_plain(&cache, &res, &surf, &params);
+            assert_eq!(fast.len(), plain.len());
+            let scale = plain
+                .iter()
+                .map(|p| p.front.max_element().max(p.back.max_element()))
+                .fold(0.0f32, f32::max);
+            assert!(scale > 0.0);
+            for (i, (f, q)) in fast.iter().zip(&plain).enumerate() {
+                assert_eq!(f.resolved, q.resolved);
+                for (what, a, b) in [("front", f.front, q.front), ("back", f.back, q.back)] {
+                    let tol = b.abs() * 1e-5 + Vec3::splat(1e-7 * scale);
+                    assert!(
+                        (a - b).abs().cmple(tol).all(),
+                        "{mode:?} {back_weighting:?} point {i} {what}: optimised {a} plain {b}"
+                    );
+                }
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared > 5000, "compared only {compared} points");
+}
