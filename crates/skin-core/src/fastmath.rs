@@ -94,7 +94,12 @@ mod tests {
             let x = -87.0 + 175.0 * (i as f32 / n as f32);
             let want = (x as f64).exp();
             let simd = exp4(Vec4::new(x, -0.25 * x.abs(), 0.5 * x, 0.0));
-            for (got, xx) in [(simd.x, x), (simd.y, -0.25 * x.abs()), (simd.z, 0.5 * x), (exp1(x), x)] {
+            for (got, xx) in [
+                (simd.x, x),
+                (simd.y, -0.25 * x.abs()),
+                (simd.z, 0.5 * x),
+                (exp1(x), x),
+            ] {
                 let want = if xx == x { want } else { (xx as f64).exp() };
                 worst = worst.max(((got as f64 - want) / want).abs());
             }

@@ -179,7 +179,10 @@ impl KernelProfile {
     /// The same radius by a bracketed Newton iteration in double precision: the reference the
     /// table is built from and tested against.
     pub fn sample_r_exact(&self, c: usize, u: f32) -> f32 {
-        let y = inverse_mass_y((u.clamp(0.0, 1.0) as f64) * self.mass_c[c], KERNEL_Y_MAX as f64);
+        let y = inverse_mass_y(
+            (u.clamp(0.0, 1.0) as f64) * self.mass_c[c],
+            KERNEL_Y_MAX as f64,
+        );
         ((y / self.s[c] as f64) as f32).min(self.r_max_c[c])
     }
 

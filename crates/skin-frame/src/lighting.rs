@@ -17,8 +17,8 @@ use crate::raster::{look_at, orthographic, perspective, rasterize_depth, View};
 use glam::Vec3;
 use rayon::prelude::*;
 use skin_core::mesh::Mesh;
-use std::sync::Arc;
 use skin_core::scene::{Light, LightKind};
+use std::sync::Arc;
 
 /// Map resolution for directional and spot lights; point lights get six faces of half this.
 pub const DEFAULT_SHADOW_RES: u32 = 2048;
@@ -163,7 +163,10 @@ impl LightSetup {
     fn toward(&self, x: Vec3) -> (Vec3, f32) {
         match self.light.kind {
             LightKind::Directional => (-self.dir, 1.0),
-            LightKind::Point => ((Vec3::from(self.light.position) - x).normalize_or_zero(), 1.0),
+            LightKind::Point => (
+                (Vec3::from(self.light.position) - x).normalize_or_zero(),
+                1.0,
+            ),
             LightKind::Spot => {
                 let l = (Vec3::from(self.light.position) - x).normalize_or_zero();
                 let c = (-l).dot(self.dir);

@@ -90,7 +90,12 @@ impl PackedSamples {
         let mut front_range = Vec::with_capacity(cache.points.len());
         let mut back_range = Vec::with_capacity(cache.points.len());
         for rec in cache.points.iter() {
-            front_range.push(pack(&res.front, rec.front_first, rec.front_count, &mut front));
+            front_range.push(pack(
+                &res.front,
+                rec.front_first,
+                rec.front_count,
+                &mut front,
+            ));
             back_range.push(pack(&res.back, rec.back_first, rec.back_count, &mut back));
         }
         // Vertices no sample uses still get a slot (the loop never reads them).

@@ -242,7 +242,14 @@ fn scan_band(setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep:
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn scan_band_avx2(setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep: &mut [f32]) {
+unsafe fn scan_band_avx2(
+    setups: &[Setup],
+    bin: &[u32],
+    by0: i32,
+    by1: i32,
+    width: u32,
+    dep: &mut [f32],
+) {
     scan_band_any(setups, bin, by0, by1, width, dep);
 }
 
@@ -284,7 +291,11 @@ fn scan_depth(st: &Setup, y0: i32, y1: i32, width: u32, out: &mut [f32], y_base:
         -(a.y - c.y) * inv_area,
         -(b.y - a.y) * inv_area,
     ];
-    let dw = [st.d[0] * st.inv_w[0], st.d[1] * st.inv_w[1], st.d[2] * st.inv_w[2]];
+    let dw = [
+        st.d[0] * st.inv_w[0],
+        st.d[1] * st.inv_w[1],
+        st.d[2] * st.inv_w[2],
+    ];
     for y in y0..=y1 {
         let p = Vec2::new(x0 as f32 + 0.5, y as f32 + 0.5);
         let l0 = [
@@ -323,7 +334,8 @@ fn scan_depth(st: &Setup, y0: i32, y1: i32, width: u32, out: &mut [f32], y_base:
                 let e2 = l0[2] + step[2] * t;
                 let num = e0 * dw[0] + e1 * dw[1] + e2 * dw[2];
                 let den = e0 * st.inv_w[0] + e1 * st.inv_w[1] + e2 * st.inv_w[2];
-                let inside = e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 && den > 0.0 && k + (j as i32) <= kb;
+                let inside =
+                    e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 && den > 0.0 && k + (j as i32) <= kb;
                 *dj = if inside { num / den } else { f32::INFINITY };
             }
             let x = (x0 + k) as usize;
@@ -533,7 +545,11 @@ mod tests {
         for j in 0..=n {
             for i in 0..=n {
                 let (u, v) = (i as f32 / n as f32, j as f32 / n as f32);
-                positions.push(Vec3::new(u * 2.0 - 1.0, v * 2.0 - 1.0, 0.3 * (7.0 * u).sin() * (5.0 * v).cos()));
+                positions.push(Vec3::new(
+                    u * 2.0 - 1.0,
+                    v * 2.0 - 1.0,
+                    0.3 * (7.0 * u).sin() * (5.0 * v).cos(),
+                ));
             }
         }
         for j in 0..n {
@@ -563,12 +579,18 @@ mod tests {
                 // handful of such pixels, and compare depth where both cover.
                 if gd.is_finite() && dd.is_finite() {
                     covered += 1;
-                    assert!((gd - dd).abs() <= 1e-4 * gd.abs().max(1.0), "pixel {k}: {gd} vs {dd}");
+                    assert!(
+                        (gd - dd).abs() <= 1e-4 * gd.abs().max(1.0),
+                        "pixel {k}: {gd} vs {dd}"
+                    );
                 }
             }
             let g_cov = g.depth.iter().filter(|d| d.is_finite()).count();
             let d_cov = d.iter().filter(|d| d.is_finite()).count();
-            assert!(covered > 10_000, "the sheet covers too little to prove anything");
+            assert!(
+                covered > 10_000,
+                "the sheet covers too little to prove anything"
+            );
             assert!(g_cov.abs_diff(d_cov) <= 20, "coverage {g_cov} vs {d_cov}");
         }
     }

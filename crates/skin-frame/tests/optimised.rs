@@ -90,7 +90,11 @@ fn optimised_scatter_matches_the_plain_implementation() {
     let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 512);
 
     let mut compared = 0;
-    for mode in [IrradianceMode::Vertex, IrradianceMode::Exact, IrradianceMode::VertexOnly] {
+    for mode in [
+        IrradianceMode::Vertex,
+        IrradianceMode::Exact,
+        IrradianceMode::VertexOnly,
+    ] {
         let surf = FrameSurface::new(&frame, &lighting, mode);
         let exact_tris = surf.shadow_edge.iter().filter(|&&e| e).count();
         if mode == IrradianceMode::Vertex {

@@ -453,14 +453,22 @@ mod tests {
             .map(|i| {
                 let c = Vec3::new(pseudo(i * 7), pseudo(i * 7 + 1), pseudo(i * 7 + 2)) * 10.0;
                 let e = |k: u32| Vec3::new(pseudo(k), pseudo(k + 1), pseudo(k + 2)) * 0.6;
-                [c, c + e(i * 7 + 3), c + e(i * 7 + 4) * Vec3::new(1.0, -1.0, 1.0)]
+                [
+                    c,
+                    c + e(i * 7 + 3),
+                    c + e(i * 7 + 4) * Vec3::new(1.0, -1.0, 1.0),
+                ]
             })
             .collect();
         let bvh = Bvh4::build(&tris);
         assert_eq!(bvh.len(), n as usize);
         let mut seen = vec![0u32; n as usize];
         for q in 0..400u32 {
-            let o = Vec3::new(pseudo(q * 5 + 9000), pseudo(q * 5 + 9001), pseudo(q * 5 + 9002)) * 10.0;
+            let o = Vec3::new(
+                pseudo(q * 5 + 9000),
+                pseudo(q * 5 + 9001),
+                pseudo(q * 5 + 9002),
+            ) * 10.0;
             let d = (Vec3::new(pseudo(q * 5 + 9003), pseudo(q * 5 + 9004), 0.5) - 0.5).normalize();
             // Axis-aligned and negative-zero directions too.
             let d = match q % 4 {
@@ -479,12 +487,18 @@ mod tests {
                 let lo = tri[0].min(tri[1]).min(tri[2]);
                 let hi = tri[0].max(tri[1]).max(tri[2]);
                 if segment_enters_box(o, d, len, lo, hi) {
-                    assert!(visited[t], "query {q}: triangle {t}'s box entered but not visited");
+                    assert!(
+                        visited[t],
+                        "query {q}: triangle {t}'s box entered but not visited"
+                    );
                     seen[t] += 1;
                 }
             }
         }
-        assert!(seen.iter().filter(|&&s| s > 0).count() > 50, "the queries touched too few boxes to prove anything");
+        assert!(
+            seen.iter().filter(|&&s| s > 0).count() > 50,
+            "the queries touched too few boxes to prove anything"
+        );
     }
 
     /// Reference slab test in f64.
@@ -508,4 +522,3 @@ mod tests {
         t0 <= t1
     }
 }
-

@@ -175,10 +175,7 @@ impl Shear {
         let det = u + v + w;
         let t_scaled = u * (sz * a_z) + v * (sz * b_z) + w * (sz * c_z);
         let t = t_scaled / det;
-        let ok = inside
-            & det.cmpne(zero)
-            & t.cmpge(Vec4::splat(tmin))
-            & t.cmple(Vec4::splat(tmax));
+        let ok = inside & det.cmpne(zero) & t.cmpge(Vec4::splat(tmin)) & t.cmple(Vec4::splat(tmax));
         let mut mask = ok.bitmask() & lanes & !on_edge;
         if mask != 0 {
             let inv = Vec4::ONE / det;
@@ -320,7 +317,6 @@ impl Tracer {
         self.bvh
             .visit_counts(Vec3A::from(org), canonical(dir), tmin, tmax)
     }
-
 }
 
 impl HitList {
