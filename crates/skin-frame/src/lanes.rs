@@ -242,7 +242,8 @@ struct BackLanes {
     /// `x - P`.
     d: [[f32; W]; 3],
     e: [[f32; W]; 3],
-    /// The hit triangle's geometric normal and longest edge.
+    /// The hit triangle's geometric normal, and its longest edge at the rest tessellation's
+    /// scale (the contact floor's unit).
     g: [[f32; W]; 3],
     edge: [f32; W],
     /// `dA'/dUV / pdf_uv` (reweighted) or 1 (plain); 0 in an unused lane.
@@ -321,7 +322,7 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
                 l.e[k][i] = e[k];
                 l.g[k][i] = geo[k];
             }
-            l.edge[i] = geo.w;
+            l.edge[i] = geo.w * s.floor_scale;
         }
         back_accumulate(&mut acc, &l, pt, fr);
     }

@@ -28,6 +28,8 @@ pub struct HotSample {
     pub b1: f32,
     pub b2: f32,
     pub inv_pdf: f32,
+    /// Back hits: [`SampleSet::floor_scale`] (1 for front samples), in what would be padding.
+    pub floor_scale: f32,
 }
 
 /// A frame vertex as the hot loop reads it (see the module comment).
@@ -79,6 +81,7 @@ impl PackedSamples {
                     b1: set.bary[j][0],
                     b2: set.bary[j][1],
                     inv_pdf: set.inv_pdf[j],
+                    floor_scale: set.floor_scale(j),
                 });
             }
             [start, out.len() as u32]

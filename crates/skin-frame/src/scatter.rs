@@ -19,6 +19,10 @@
 //! that leaves the cone is a miss; surface newly exposed to the cone is not sampled). The
 //! alternative, the paper's plain mean (w = 1 for hits still in the cone), is biased by the
 //! deformation's change of solid angle; [`BackWeighting::Plain`] keeps it for comparison.
+//! The density's contact floor (hits nearer than a twentieth of their triangle's longest edge)
+//! is measured at the rest tessellation's scale on any frame mesh (the frame triangle's edge
+//! times `sqrt(rest uv area / frame uv area)`, see `SampleSet::floor_scale`), so that a
+//! subdivided frame floors the same contacts at the same distance as the pre-pass did.
 //!
 //! Irradiance at the samples ([`IrradianceMode::Vertex`], the default): E from the frame's
 //! vertices, interpolated, except where interpolation is poor, where E is evaluated at the
@@ -276,7 +280,7 @@ pub fn scatter_points_plain(
                         p,
                         x,
                         surf.face_normal[tri as usize],
-                        surf.edge[tri as usize],
+                        surf.edge[tri as usize] * b.floor_scale(j),
                     ) else {
                         continue;
                     };

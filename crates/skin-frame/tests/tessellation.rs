@@ -414,3 +414,43 @@ fn a_mirrored_face_lit_on_one_side_keeps_its_dark_half_dark() {
         mesh = subdivide::shuffle_vertices(&subdivide::linear(&mesh), level as u64 + 1);
     }
 }
+
+/// Back scatter does not depend on the tessellation: the demo bust subdivided once (linear, the
+/// same surface) and shaded from the rest cache through its (u,v) gives the rest mesh's back at
+/// the cached points, in both irradiance modes. Same cache, same hits on the same surface, so
+/// without shadows only interpolation differs (normals at the new vertices are normalised means;
+/// E is interpolated from more vertices): measured 0.33% (exact) and 0.41% (vertex) relative
+/// RMSE, held to 1%. With the scene's shadows the maps are rasterised from other triangles, which
+/// moves shadow edges inside the ears' gaps by a texel: measured 3.8%, held to 6% (the back's own
+/// Monte Carlo error at this M = 8 is about 120%, so this is noise-free agreement). Before the
+/// contact floor was scaled back to the rest tessellation (`SampleSet::floor_scale`) contacts in
+/// the ears weighed four times as much here: 330%.
+#[test]
+fn back_scatter_is_the_same_on_a_subdivided_mesh() {
+    let scene = Scene::from_toml(
+        include_str!("../../../fixtures/demo-scene.toml"),
+        Path::new("demo"),
+    )
+    .unwrap();
+    let rest = shapes::bust();
+    let fine = subdivide::linear(&rest);
+    for shadows in [false, true] {
+        let mut scene = scene.clone();
+        for l in &mut scene.lights {
+            l.shadows = shadows;
+        }
+        let buf = cache(&rest, &scene, 16, 8, 3);
+        for mode in [IrradianceMode::Exact, IrradianceMode::Vertex] {
+            let a = shade(&buf, &scene, &rest, mode);
+            let b = shade(&buf, &scene, &fine, mode);
+            assert_eq!(b.addressing, Addressing::ByUv);
+            let back = |s: &Shaded| s.points.iter().map(|p| p.back).collect::<Vec<_>>();
+            let e = rel_rmse(&back(&b), &back(&a));
+            println!(
+                "{mode:?}, shadows {shadows}: back on the subdivided mesh vs the rest mesh: rel RMSE {e:.4}"
+            );
+            let bound = if shadows { 0.06 } else { 0.01 };
+            assert!(e < bound, "{mode:?}, shadows {shadows}: back rel RMSE {e}");
+        }
+    }
+}

@@ -33,8 +33,13 @@ fn report_runs_small_and_writes_its_files() {
     let header = lines.next().unwrap();
     assert!(header.starts_with("method,K,mesh,deformation,time_s,front_rel_rmse,back_rel_rmse,image_rel_rmse,p99_rel_err"), "{header}");
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    // cached, cached-exact, cached-full, traced at K = 4 and 16; paper at 4, 16 and 200, twice.
-    assert_eq!(rows.len(), 4 * 2 + 3 * 2, "{csv}");
+    // cached, cached-exact, cached-full, traced at K = 4 and 16; paper at 4, 16 and 200, twice;
+    // cached-retess and traced-retess at 4 and 16.
+    assert_eq!(rows.len(), 4 * 2 + 3 * 2 + 2 * 2, "{csv}");
+    assert!(
+        header.ends_with("scatter_ms,raster_ms,scatter_samples_per_s"),
+        "{header}"
+    );
     for r in &rows {
         for v in &r[4..9] {
             let x: f64 = v.parse().unwrap();
@@ -66,6 +71,29 @@ fn report_runs_small_and_writes_its_files() {
         );
     }
     assert!(front("traced", "16") < 0.75 * front("traced", "4"));
+    // The cached rows carry their frame phases: positive times, a sample rate.
+    for r in rows.iter().filter(|r| r[0] == "cached") {
+        for v in &r[10..16] {
+            let x: f64 = v.parse().unwrap_or(-1.0);
+            assert!(x.is_finite() && x > 0.0, "phases of {r:?}");
+        }
+    }
+    // Re-tessellated (subdivided once): the rest cache through its (u,v) is as accurate as
+    // tracing the subdivided mesh. At K = 16 both errors are about 0.35 (Monte Carlo, with
+    // independent seeds), so the ratio of two such estimates over ~2,000 points is 1 within a
+    // few percent; 1.3 leaves room for the reference's own noise (K = 256) and still fails if the
+    // mapped samples were wrong (a mis-resolved sample is off by the whole kernel).
+    let retess = front("cached-retess", "16") / front("traced-retess", "16");
+    println!("re-tessellated, K = 16: cached / traced front error = {retess:.3}");
+    assert!(retess < 1.3, "cached-retess / traced-retess = {retess}");
+    assert!(front("cached-retess", "16") < 0.75 * front("cached-retess", "4"));
+    // And back: measured 1.09 at M = 8 (2.7 while contacts were floored at the frame's finer
+    // edges).
+    let retess_back = back("cached-retess", "16") / back("traced-retess", "16");
+    assert!(
+        retess_back < 1.3,
+        "cached-retess / traced-retess back = {retess_back}"
+    );
     assert!(
         std::fs::metadata(dir.path().join("report.png"))
             .unwrap()
@@ -74,4 +102,6 @@ fn report_runs_small_and_writes_its_files() {
     );
     let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
     assert!(md.contains("| K | cached s |"));
+    assert!(md.contains("| K | M | job s | sequence frame s |"), "{md}");
+    assert!(md.contains("Re-tessellated frame"), "{md}");
 }

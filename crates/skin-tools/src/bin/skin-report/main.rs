@@ -6,15 +6,30 @@
 //! - `traced`: the paper's uncached path, the pre-pass run on the deformed mesh, then the frame;
 //! - `cached-paper` / `traced-paper`: the same with the paper's sampler (3.1.0), plus K = 200;
 //! - `cached-exact`: E at every sample instead of interpolated from vertices;
-//! - `cached-full`: full-precision cache records instead of quantised ones.
+//! - `cached-full`: full-precision cache records instead of quantised ones;
+//! - `cached-retess` / `traced-retess` (demo bust only): the frame mesh subdivided once
+//!   (linear, so the surface is the same and only the tessellation changes), shaded from the rest
+//!   cache through its (u,v), and traced on the subdivided mesh; both against a reference traced
+//!   on the subdivided mesh, at the subdivided vertices that are the original ones.
+//!
+//! For `cached`, the frame phases (resolve, lighting, scatter, raster), the scatter's samples/s
+//! and the time of a frame within a sequence (a second frame on the same renderer, so the uv
+//! resolution is already done) are recorded beside the whole job's time.
 //!
 //! The reference for a frame is the mis pre-pass on that frame's own mesh at `--reference-k`
-//! (default 4096; back rays K/4), full precision, shaded with exact irradiance. Errors: relative
+//! (default 4096), full precision, shaded with exact irradiance: exact irradiance is the
+//! estimator's definition of E at a sample, so every mode is measured against the truth, and the
+//! `cached` (default, vertex-interpolated away from shadow edges and near back hits) against
+//! `cached-exact` rows show what the interpolation costs. Its back rays are 16 times the most any
+//! method uses (K/2 at the largest K), and at least K/4, so its own back noise is a quarter of
+//! the best method's or less. Errors: relative
 //! RMSE of front and back over the shading points, p99 of the per-point relative error of front,
 //! relative RMSE of the image; temporal: mean absolute difference of front between two
 //! consecutive frames (deformation magnitudes 0.9 m and m) minus the reference's.
 //!
-//! Writes `report.md`, `report.csv` and `report.png` (error against time, log-log) to `--out`.
+//! Writes `report.md`, `report.csv` and `report.png` (front and image error against time,
+//! log-log; for LeePerrySmith, Cycles' published figures on the same head beside them) to
+//! `--out`.
 //!
 //! Full run (the committed docs/report): `cargo run --release --bin skin-report -- --out docs/report`
 //! CI-sized run: `skin-report --demo-only --ks 4,16 --reference-k 256 --image 96 --out DIR`.
@@ -27,17 +42,20 @@ use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
 use skin_fixtures::deform::{Deformation, Deformer};
+use skin_fixtures::subdivide;
 use skin_frame::scatter::IrradianceMode;
 use skin_frame::shade::Image;
 use skin_frame::{FrameSettings, Renderer};
 use skin_prepass::sampler::FrontSampler;
 use skin_prepass::PrepassParams;
 use skin_tools::metrics::{mean_abs_diff, p99_rel, rel_rmse};
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-const DEMO_SCENE: &str = include_str!("../../../../fixtures/demo-scene.toml");
+mod markdown;
+mod plot;
+
+const DEMO_SCENE: &str = include_str!("../../../../../fixtures/demo-scene.toml");
 const HEAD_SCENE: &str = r#"
 mm_per_unit = 18.0
 ambient = [0.03, 0.03, 0.03]
@@ -68,7 +86,7 @@ struct Args {
     /// Front-probe counts (back rays are K/2).
     #[arg(long, default_value = "4,8,16,32,64,128,256", value_delimiter = ',')]
     ks: Vec<u32>,
-    /// K of the converged reference (back rays K/4).
+    /// K of the converged reference (back rays: 16 times the methods' most, at least K/4).
     #[arg(long, default_value_t = 4096)]
     reference_k: u32,
     /// Image size (square) for the image error.
@@ -94,6 +112,23 @@ struct Row {
     image: f64,
     p99: f64,
     temporal: Option<f64>,
+    /// Phases of a frame within a sequence (cached rows only).
+    phases: Option<Phases>,
+}
+
+/// Where a cached frame's time goes.
+#[derive(Clone, Copy)]
+struct Phases {
+    /// A second frame on the same renderer: uv resolution done, shadow maps not reusable (the
+    /// report's frames do not repeat a pose, so this is a moving-mesh frame's cost).
+    seq_s: f64,
+    /// Of the first (whole) job, in ms.
+    resolve_ms: f64,
+    /// Of the frame within the sequence, in ms.
+    lighting_ms: f64,
+    scatter_ms: f64,
+    raster_ms: f64,
+    samples_per_s: f64,
 }
 
 /// A cache held in memory, aligned as a memory map would be.
@@ -143,9 +178,9 @@ fn prepass(
     prepass_with(mesh, scene, k, (k / 2).max(1), sampler, quantised, 11)
 }
 
-/// The converged reference's pre-pass: mis, K/4 back rays, full precision, its own seed.
-fn reference(mesh: &Mesh, scene: &Scene, k: u32) -> Result<CacheBuf> {
-    Ok(prepass_with(mesh, scene, k, (k / 4).max(1), FrontSampler::Mis, false, 99)?.0)
+/// The converged reference's pre-pass: mis, `m` back rays, full precision, its own seed.
+fn reference(mesh: &Mesh, scene: &Scene, k: u32, m: u32) -> Result<CacheBuf> {
+    Ok(prepass_with(mesh, scene, k, m, FrontSampler::Mis, false, 99)?.0)
 }
 
 struct Shaded {
@@ -153,6 +188,7 @@ struct Shaded {
     back: Vec<Vec3>,
     image: Image,
     secs: f64,
+    phases: Phases,
 }
 
 /// One frame job as a farm would run it: a fresh renderer (uv resolution included), the image.
@@ -178,12 +214,69 @@ fn shade(cache: &CacheBuf, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> 
     let Some(image) = f.image else {
         bail!("the frame produced no image")
     };
+    // The next frame of a sequence: the same pose moved a hair, so that the shadow maps are
+    // re-rendered as for any moving frame while the resolution is not redone.
+    let mut next = mesh.clone();
+    for p in &mut next.positions {
+        *p += Vec3::splat(1e-4);
+    }
+    let t = Instant::now();
+    let g = r.evaluate(
+        &next,
+        &GltfExtras::default(),
+        "report",
+        true,
+        Default::default(),
+    )?;
+    let seq_s = t.elapsed().as_secs_f64();
+    let (first, again) = (&f.report.timings, &g.report.timings);
     Ok(Shaded {
         front: f.points.iter().map(|p| p.front).collect(),
         back: f.points.iter().map(|p| p.back).collect(),
         image,
         secs,
+        phases: Phases {
+            seq_s,
+            resolve_ms: first.resolve,
+            lighting_ms: again.lighting,
+            scatter_ms: again.scatter,
+            raster_ms: again.raster,
+            samples_per_s: g.report.samples_per_s,
+        },
     })
+}
+
+/// For each point of `coarse` (a mesh whose points are its vertices), the vertex of
+/// `subdivide::linear(coarse)` at the same position and uv: the subdivision keeps every original
+/// vertex as it was.
+fn original_vertices(coarse: &Mesh, fine: &Mesh) -> Result<Vec<usize>> {
+    let key = |p: Vec3, uv: glam::Vec2| {
+        [
+            p.x.to_bits(),
+            p.y.to_bits(),
+            p.z.to_bits(),
+            uv.x.to_bits(),
+            uv.y.to_bits(),
+        ]
+    };
+    let index: std::collections::HashMap<[u32; 5], usize> = fine
+        .positions
+        .iter()
+        .zip(&fine.uvs)
+        .enumerate()
+        .map(|(i, (p, uv))| (key(*p, *uv), i))
+        .collect();
+    coarse
+        .positions
+        .iter()
+        .zip(&coarse.uvs)
+        .map(|(p, uv)| {
+            index
+                .get(&key(*p, *uv))
+                .copied()
+                .ok_or_else(|| anyhow::anyhow!("a rest vertex is missing from the subdivided mesh"))
+        })
+        .collect()
 }
 
 fn image_rmse(x: &Image, r: &Image) -> f64 {
@@ -262,6 +355,9 @@ fn run() -> Result<()> {
         }
     }
 
+    // The reference's back rays: 16 times the most any method casts (K/2 at the largest K).
+    let max_m = (args.ks.iter().copied().max().unwrap_or(1) / 2).max(1);
+    let ref_m = (16 * max_m).max(args.reference_k / 4);
     let mut rows: Vec<Row> = Vec::new();
     let paper_ks: Vec<u32> = args
         .ks
@@ -305,13 +401,13 @@ fn run() -> Result<()> {
                 case.name, args.reference_k
             );
             let ref_b = shade(
-                &reference(&frame_b, scene, args.reference_k)?,
+                &reference(&frame_b, scene, args.reference_k, ref_m)?,
                 scene,
                 &frame_b,
                 IrradianceMode::Exact,
             )?;
             let ref_a = shade(
-                &reference(&frame_a, scene, args.reference_k)?,
+                &reference(&frame_a, scene, args.reference_k, ref_m)?,
                 scene,
                 &frame_a,
                 IrradianceMode::Exact,
@@ -334,6 +430,7 @@ fn run() -> Result<()> {
                         image: image_rmse(&s.image, &ref_b.image),
                         p99: p99_rel(&s.front, &ref_b.front),
                         temporal,
+                        phases: (method == "cached").then_some(s.phases),
                     });
                 };
             for (k, c) in &rest_mis {
@@ -377,13 +474,16 @@ fn run() -> Result<()> {
                 let s = shade(&cb, scene, &frame_b, IrradianceMode::Vertex)?;
                 push("traced-paper", k, &s, tp + s.secs, None);
             }
+            if case.name == "demo-bust" {
+                retessellated(&mut rows, case, &dname, &frame_b, &rest_mis, &args, ref_m)?;
+            }
             println!("skin-report: {} {dname} done", case.name);
         }
     }
-    write_csv(&args.out.join("report.csv"), &rows)?;
-    let md = markdown(&rows, &args);
+    markdown::write_csv(&args.out.join("report.csv"), &rows)?;
+    let md = markdown::markdown(&rows, &args, ref_m);
     skin_core::atomic::write_atomic(&args.out.join("report.md"), md.as_bytes())?;
-    plot(&args.out.join("report.png"), &rows)?;
+    plot::plot(&args.out.join("report.png"), &rows)?;
     println!("{md}");
     for f in ["report.md", "report.csv", "report.png"] {
         println!("wrote {}", args.out.join(f).display());
@@ -391,279 +491,68 @@ fn run() -> Result<()> {
     Ok(())
 }
 
-fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
-    let mut s = String::from("method,K,mesh,deformation,time_s,front_rel_rmse,back_rel_rmse,image_rel_rmse,p99_rel_err,temporal_excess\n");
-    for r in rows {
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
-            r.method,
-            r.k,
-            r.mesh,
-            r.deformation,
-            r.time_s,
-            r.front,
-            r.back,
-            r.image,
-            r.p99,
-            r.temporal.map(|t| format!("{t:.6}")).unwrap_or_default()
-        );
-    }
-    skin_core::atomic::write_atomic(path, s.as_bytes())?;
-    Ok(())
-}
-
-fn find<'a>(rows: &'a [Row], method: &str, k: u32, mesh: &str, d: &str) -> Option<&'a Row> {
-    rows.iter()
-        .find(|r| r.method == method && r.k == k && r.mesh == mesh && r.deformation == d)
-}
-
-fn markdown(rows: &[Row], args: &Args) -> String {
-    let mut s = String::new();
-    let _ = writeln!(s, "# Speed against error\n");
-    let _ = writeln!(
-        s,
-        "Generated by `skin-report` ({} threads). Reference: mis pre-pass at K = {} (back K/4) on each frame's own mesh, full-precision records, exact irradiance. \
-         Errors are relative RMSE over shading points (front, back) or pixels (image), p99 of the per-point relative front error; \
-         temporal = mean |front(frame) - front(previous frame)| minus the reference's (deformation magnitude 0.9 m to m). \
-         Times: cached = one frame job (uv resolution, lighting, scatter, a {}x{} image; median of 3); traced = pre-pass on the frame's mesh + the same frame job.\n",
-        rayon::current_num_threads(),
-        args.reference_k,
-        args.image,
-        args.image
+/// The re-tessellated block: `frame` subdivided once (linear: the same surface, four times the
+/// triangles, every original vertex kept), shaded from the rest caches through their (u,v) and
+/// traced on the subdivided mesh, both measured at the original vertices against a reference
+/// traced on the subdivided mesh. Demo bust only: on LeePerrySmith the subdivided reference at
+/// K = 4096 would trace four times the head's points and dominate the report's time.
+fn retessellated(
+    rows: &mut Vec<Row>,
+    case: &Case,
+    dname: &str,
+    frame: &Mesh,
+    rest_caches: &[(u32, CacheBuf)],
+    args: &Args,
+    ref_m: u32,
+) -> Result<()> {
+    let scene = &case.scene;
+    let fine = subdivide::linear(frame);
+    let orig = original_vertices(frame, &fine)?;
+    let pick = |v: &[Vec3]| orig.iter().map(|&i| v[i]).collect::<Vec<Vec3>>();
+    println!(
+        "skin-report: {} {dname}: subdivided reference ({} points)",
+        case.name,
+        fine.positions.len()
     );
-    let mut groups: Vec<(String, String)> = Vec::new();
-    for r in rows {
-        if !groups.contains(&(r.mesh.clone(), r.deformation.clone())) {
-            groups.push((r.mesh.clone(), r.deformation.clone()));
-        }
-    }
-    for (mesh, d) in &groups {
-        let _ = writeln!(s, "## {mesh}, {d}\n");
-        let _ = writeln!(s, "| K | cached s | cached front | traced s | traced front | speed-up | cached back | traced back | cached image | traced image | cached p99 | traced p99 | cached temporal | traced temporal |");
-        let _ = writeln!(
-            s,
-            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
-        );
-        let mut ks: Vec<u32> = rows
-            .iter()
-            .filter(|r| &r.mesh == mesh && &r.deformation == d && r.method == "cached")
-            .map(|r| r.k)
-            .collect();
-        ks.sort();
-        for &k in &ks {
-            if let (Some(c), Some(t)) = (
-                find(rows, "cached", k, mesh, d),
-                find(rows, "traced", k, mesh, d),
-            ) {
-                let _ = writeln!(
-                    s,
-                    "| {k} | {:.3} | {:.4} | {:.3} | {:.4} | {:.1}x | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} | {:.3} | {:.2e} | {:.2e} |",
-                    c.time_s,
-                    c.front,
-                    t.time_s,
-                    t.front,
-                    t.time_s / c.time_s,
-                    c.back,
-                    t.back,
-                    c.image,
-                    t.image,
-                    c.p99,
-                    t.p99,
-                    c.temporal.unwrap_or(0.0),
-                    t.temporal.unwrap_or(0.0)
-                );
-            }
-        }
-        let _ = writeln!(
-            s,
-            "\nSamplers, irradiance, record precision (front relative RMSE):\n"
-        );
-        let _ = writeln!(
-            s,
-            "| K | cached (mis) | cached-paper | traced-paper | cached-exact | cached-full |"
-        );
-        let _ = writeln!(s, "|---:|---:|---:|---:|---:|---:|");
-        let mut pks: Vec<u32> = rows
-            .iter()
-            .filter(|r| &r.mesh == mesh && &r.deformation == d && r.method == "cached-paper")
-            .map(|r| r.k)
-            .collect();
-        pks.sort();
-        for &k in &pks {
-            let f = |m: &str| {
-                find(rows, m, k, mesh, d)
-                    .map(|r| format!("{:.4}", r.front))
-                    .unwrap_or_else(|| "-".into())
-            };
-            let _ = writeln!(
-                s,
-                "| {k} | {} | {} | {} | {} | {} |",
-                f("cached"),
-                f("cached-paper"),
-                f("traced-paper"),
-                f("cached-exact"),
-                f("cached-full")
-            );
-        }
-        // The issue's two targets, stated as measured.
-        if let (Some(c), Some(t)) = (
-            find(rows, "cached", 64, mesh, d),
-            find(rows, "traced", 64, mesh, d),
-        ) {
-            let _ = writeln!(
-                s,
-                "\nTarget 1 (K = 64): cached front error {:.4} vs traced {:.4} = {:.2}x (target <= 1.5x: {}); cached {:.1}x faster (target >= 50x: {}).",
-                c.front,
-                t.front,
-                c.front / t.front,
-                if c.front <= 1.5 * t.front { "met" } else { "not met" },
-                t.time_s / c.time_s,
-                if t.time_s >= 50.0 * c.time_s { "met" } else { "not met" }
-            );
-        }
-        if let (Some(m), Some(p)) = (
-            find(rows, "traced", 32, mesh, d),
-            find(rows, "traced-paper", 200, mesh, d),
-        ) {
-            let _ = writeln!(
-                s,
-                "Target 2: mis at K = 32 front error {:.4}, paper at K = 200 {:.4} (target: mis <= paper: {}).\n",
-                m.front,
-                p.front,
-                if m.front <= p.front { "met" } else { "not met" }
-            );
-        }
-    }
-    s
-}
-
-fn plot(path: &Path, rows: &[Row]) -> Result<()> {
-    use plotters::prelude::*;
-    let font = [
-        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    ]
-    .iter()
-    .find_map(|p| std::fs::read(p).ok());
-    let have_font = match font {
-        Some(bytes) => {
-            let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).is_ok()
-        }
-        None => false,
-    };
-    let mut groups: Vec<(String, String)> = Vec::new();
-    for r in rows {
-        if !groups.contains(&(r.mesh.clone(), r.deformation.clone())) {
-            groups.push((r.mesh.clone(), r.deformation.clone()));
-        }
-    }
-    let (w, h) = (900u32, 420 * groups.len().max(1) as u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let areas = root.split_evenly((groups.len().max(1), 1));
-        let methods = [
-            "cached",
-            "traced",
-            "cached-paper",
-            "traced-paper",
-            "cached-exact",
-            "cached-full",
-        ];
-        let colours = [
-            RGBColor(200, 30, 30),
-            RGBColor(30, 30, 200),
-            RGBColor(230, 130, 20),
-            RGBColor(20, 150, 150),
-            RGBColor(120, 60, 160),
-            RGBColor(60, 160, 60),
-        ];
-        for ((mesh, d), area) in groups.iter().zip(areas) {
-            let sel: Vec<&Row> = rows
-                .iter()
-                .filter(|r| {
-                    &r.mesh == mesh && &r.deformation == d && r.front > 0.0 && r.time_s > 0.0
-                })
-                .collect();
-            if sel.is_empty() {
-                continue;
-            }
-            let (tmin, tmax) = sel.iter().fold((f64::INFINITY, 0.0f64), |(a, b), r| {
-                (a.min(r.time_s), b.max(r.time_s))
+    let reference = shade(
+        &reference(&fine, scene, args.reference_k, ref_m)?,
+        scene,
+        &fine,
+        IrradianceMode::Exact,
+    )?;
+    let (ref_front, ref_back) = (pick(&reference.front), pick(&reference.back));
+    let mut push =
+        |method: &'static str, k: u32, front: &[Vec3], back: &[Vec3], s: &Shaded, time: f64| {
+            rows.push(Row {
+                method,
+                k,
+                mesh: case.name.clone(),
+                deformation: dname.to_string(),
+                time_s: time,
+                front: rel_rmse(front, &ref_front),
+                back: rel_rmse(back, &ref_back),
+                image: image_rmse(&s.image, &reference.image),
+                p99: p99_rel(front, &ref_front),
+                temporal: None,
+                phases: None,
             });
-            let (emin, emax) = sel.iter().fold((f64::INFINITY, 0.0f64), |(a, b), r| {
-                (a.min(r.front), b.max(r.front))
-            });
-            let mut chart = ChartBuilder::on(&area);
-            chart.margin(12);
-            if have_font {
-                chart
-                    .caption(
-                        format!("{mesh}, {d}: front error vs time"),
-                        ("sans-serif", 18),
-                    )
-                    .x_label_area_size(36)
-                    .y_label_area_size(56);
-            }
-            let mut chart = chart
-                .build_cartesian_2d(
-                    (tmin * 0.8..tmax * 1.25).log_scale(),
-                    (emin * 0.8..emax * 1.25).log_scale(),
-                )
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            if have_font {
-                chart
-                    .configure_mesh()
-                    .x_desc("time per frame (s)")
-                    .y_desc("front relative RMSE")
-                    .x_label_formatter(&|v| format!("{v:.3}"))
-                    .y_label_formatter(&|v| format!("{v:.3}"))
-                    .draw()
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-            }
-            for (m, c) in methods.iter().zip(colours) {
-                let mut pts: Vec<(f64, f64)> = sel
-                    .iter()
-                    .filter(|r| r.method == *m)
-                    .map(|r| (r.time_s, r.front))
-                    .collect();
-                pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-                if pts.is_empty() {
-                    continue;
-                }
-                let series = chart
-                    .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-                if have_font {
-                    series.label(*m).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                    });
-                }
-                chart
-                    .draw_series(pts.iter().map(|p| Circle::new(*p, 3, c.filled())))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-            }
-            if have_font {
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-            }
-        }
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+        };
+    for (k, c) in rest_caches {
+        // The rest cache's points are the rest vertices, mapped onto the subdivided mesh by uv.
+        let s = shade(c, scene, &fine, IrradianceMode::Vertex)?;
+        push("cached-retess", *k, &s.front, &s.back, &s, s.secs);
     }
-    if !have_font {
-        println!("skin-report: no DejaVuSans.ttf found; report.png has curves but no text");
+    for &k in &args.ks {
+        let (c, tp) = prepass(&fine, scene, k, FrontSampler::Mis, true)?;
+        let s = shade(&c, scene, &fine, IrradianceMode::Vertex)?;
+        push(
+            "traced-retess",
+            k,
+            &pick(&s.front),
+            &pick(&s.back),
+            &s,
+            tp + s.secs,
+        );
     }
-    let img =
-        image::RgbImage::from_raw(w, h, buf).ok_or_else(|| anyhow::anyhow!("plot buffer size"))?;
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png)?;
-    skin_core::atomic::write_atomic(path, &out.into_inner())?;
     Ok(())
 }
