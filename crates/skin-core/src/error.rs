@@ -1,5 +1,5 @@
 //! The one error type of the core library. Every message names the file and the item, and says
-//! what to do next; binaries add context with `anyhow` and exit with status 1.
+//! what to do next; binaries add context with `anyhow` and exit with the status [`crate::cli::exit_status`] gives.
 
 use std::path::PathBuf;
 
@@ -9,6 +9,15 @@ pub enum SkinError {
     Io {
         path: PathBuf,
         source: std::io::Error,
+    },
+    /// An output could not be written (disk full, no permission, no such folder). The previous
+    /// file, if any, is untouched (see [`crate::atomic`]).
+    // `error`, not `source`: the message already says it, so it is not a separate cause that
+    // `{:#}` would print twice.
+    #[error("writing {}: {error}; free space or fix the folder's permissions and run again (any previous file there is untouched)", path.display())]
+    Write {
+        path: PathBuf,
+        error: std::io::Error,
     },
     #[error("scene file {}: {message}", path.display())]
     Scene { path: PathBuf, message: String },

@@ -13,6 +13,7 @@
 //! - [`cache`]: the `.skc` UV sample cache, byte for byte as `cache-format.md` specifies.
 //! - [`frames`]: frame lists and `####` frame-number patterns.
 //! - [`atomic`]: atomic file replacement, for every file the tools write.
+//! - [`cli`]: the tools' exit statuses (bad input, usage, I/O, signalled) and their signal exit.
 //!
 //! No ray tracing and no rasterising happen here: those belong to the two binaries' crates.
 //! Procedural shapes, deformations and the glTF writer are workbench code (`skin-fixtures`).
@@ -20,6 +21,7 @@
 pub mod asset;
 pub mod atomic;
 pub mod cache;
+pub mod cli;
 mod error;
 pub mod fastmath;
 pub mod frames;

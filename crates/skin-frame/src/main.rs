@@ -1,17 +1,29 @@
 //! `skin-frame --cache CACHE.skc --mesh FRAME.glb [-o OUT.exr|OUT.png]`: shade one deformed frame,
 //! a sequence of per-frame meshes (`--frames LIST` with `####` in `--mesh`), or a rigged glTF's
 //! own animation (`--animation NAME --frames LIST`), from the cache, without tracing.
+//!
+//! Exit status: 0 done, 1 bad input, 2 usage, 3 an output could not be written, 130/143
+//! interrupted (see `skin_core::cli`).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Parser;
 use skin_core::asset::PoseAt;
 use skin_core::cache::Cache;
+use skin_core::cli::{exit_status, UsageError, EXIT_USAGE};
 use skin_core::frames::{chunk, frame_path, has_frame_pattern, parse_chunk, parse_frame_list};
 use skin_core::scene::Scene;
 use skin_frame::scatter::IrradianceMode;
 use skin_frame::{FrameSettings, Outputs, Renderer, Timings};
-use std::path::PathBuf;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// A command-line error: exit status 2.
+macro_rules! usage {
+    ($($t:tt)*) => {
+        return Err(anyhow::Error::new(UsageError(format!($($t)*))))
+    };
+}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -69,37 +81,59 @@ struct Args {
     /// Each frame's report as JSON: one file per frame with `####`, else one object per line.
     #[arg(long)]
     stats_json: Option<PathBuf>,
+    /// Skip frames whose outputs all exist already (every output is written whole, by rename,
+    /// so one that exists is complete): a killed farm task resumes where it stopped.
+    #[arg(long)]
+    skip_existing: bool,
+    /// Progress for farm dashboards: one JSON line per frame appended as it finishes (frame,
+    /// outputs, status `rendered` or `skipped`, timings in ms, samples, warnings).
+    #[arg(long)]
+    log_json: Option<PathBuf>,
 }
 
 fn main() {
+    if let Err(e) = skin_core::cli::exit_on_signals("skin-frame") {
+        eprintln!("skin-frame: warning: cannot catch SIGINT/SIGTERM ({e}); an interrupted run may leave a temporary file");
+    }
     if let Err(e) = run() {
         eprintln!("skin-frame: error: {e:#}");
-        std::process::exit(1);
+        std::process::exit(exit_status(e.chain(), |c| match c.downcast_ref() {
+            Some(skin_frame::FrameError::Skin(s)) => Some(s),
+            _ => None,
+        }));
     }
+}
+
+/// Every output of one frame that exists and is not empty (what `--skip-existing` asks).
+fn all_exist(paths: &[&Path]) -> bool {
+    !paths.is_empty()
+        && paths
+            .iter()
+            .all(|p| std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.len() > 0))
 }
 
 fn run() -> Result<()> {
     let args = Args::try_parse().unwrap_or_else(|e| {
         let _ = e.print();
-        std::process::exit(if e.use_stderr() { 1 } else { 0 });
+        std::process::exit(if e.use_stderr() { EXIT_USAGE } else { 0 });
     });
     if args.output.is_none() && args.scatter_map.is_none() && args.dump_points.is_none() {
-        bail!("nothing to write: give -o OUT.exr|OUT.png, --scatter-map MAP.exr or --dump-points FILE.csv");
+        usage!("nothing to write: give -o OUT.exr|OUT.png, --scatter-map MAP.exr or --dump-points FILE.csv");
     }
     let irradiance = match args.irradiance.as_str() {
         "vertex" => IrradianceMode::Vertex,
         "exact" => IrradianceMode::Exact,
         "vertex-only" => IrradianceMode::VertexOnly,
-        other => bail!("--irradiance `{other}`: expected `vertex`, `exact` or `vertex-only`"),
+        other => usage!("--irradiance `{other}`: expected `vertex`, `exact` or `vertex-only`"),
     };
     if !(1..=8).contains(&args.spp) {
-        bail!("--spp {}: expected 1 to 8", args.spp);
+        usage!("--spp {}: expected 1 to 8", args.spp);
     }
     if !(16..=16384).contains(&args.shadow_res) {
-        bail!("--shadow-res {}: expected 16 to 16384", args.shadow_res);
+        usage!("--shadow-res {}: expected 16 to 16384", args.shadow_res);
     }
     if !(args.fps.is_finite() && args.fps > 0.0) {
-        bail!(
+        usage!(
             "--fps {}: expected a positive number of frames per second",
             args.fps
         );
@@ -110,20 +144,23 @@ fn run() -> Result<()> {
         ("--dump-points", &args.dump_points),
         ("--stats-json", &args.stats_json),
     ];
+    // The first frame of the whole list (before any --chunk): the camera is framed on it.
+    let mut first_frame: Option<u32> = None;
     let frames: Option<Vec<u32>> = match &args.frames {
         Some(f) => {
-            let mut list = parse_frame_list(f).map_err(anyhow::Error::msg)?;
+            let mut list = parse_frame_list(f).map_err(UsageError)?;
+            first_frame = list.first().copied();
             if let Some(c) = &args.chunk {
-                let (i, n) = parse_chunk(c).map_err(anyhow::Error::msg)?;
+                let (i, n) = parse_chunk(c).map_err(UsageError)?;
                 list = chunk(&list, i, n).to_vec();
             }
             if args.animation.is_none() && !has_frame_pattern(&args.mesh) {
-                bail!("--frames without --animation needs `####` in --mesh for the frame number (or --animation NAME to play the mesh's own animation)");
+                usage!("--frames without --animation needs `####` in --mesh for the frame number (or --animation NAME to play the mesh's own animation)");
             }
             for (flag, p) in &outputs[..3] {
                 if let Some(p) = p.as_ref().filter(|p| !has_frame_pattern(p)) {
                     if list.len() > 1 {
-                        bail!("{flag} {}: with several frames every output needs `####` for the frame number, or each frame would overwrite the last", p.display());
+                        usage!("{flag} {}: with several frames every output needs `####` for the frame number, or each frame would overwrite the last", p.display());
                     }
                 }
             }
@@ -131,14 +168,14 @@ fn run() -> Result<()> {
         }
         None => {
             if args.animation.is_some() {
-                bail!("--animation needs --frames (e.g. --frames 1-24): frame f is posed at f / --fps seconds");
+                usage!("--animation needs --frames (e.g. --frames 1-24): frame f is posed at f / --fps seconds");
             }
             if args.chunk.is_some() {
-                bail!("--chunk splits a frame list: give --frames too");
+                usage!("--chunk splits a frame list: give --frames too");
             }
             for (flag, p) in outputs {
                 if let Some(p) = p.as_ref().filter(|p| has_frame_pattern(p)) {
-                    bail!(
+                    usage!(
                         "{flag} {} has `#` for a frame number but there is no --frames",
                         p.display()
                     );
@@ -147,6 +184,11 @@ fn run() -> Result<()> {
             None
         }
     };
+    for p in [&args.output, &args.scatter_map].into_iter().flatten() {
+        if let Err(e) = skin_frame::output::format_of(p) {
+            usage!("{e}");
+        }
+    }
     let scene = match &args.scene {
         Some(p) => Scene::load(p)?,
         None => Scene::default(),
@@ -175,6 +217,33 @@ fn run() -> Result<()> {
         .is_some_and(|p| has_frame_pattern(p));
     let mut json_lines = String::new();
     let mut warned = 0;
+    let mut log = match &args.log_json {
+        Some(p) => Some(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(p)
+                .map_err(|e| skin_core::SkinError::Write {
+                    path: p.clone(),
+                    error: e,
+                })?,
+        ),
+        None => None,
+    };
+    // One line per frame in a single write, so that a dashboard tailing the file never reads
+    // half a line.
+    let mut log_line = |value: serde_json::Value| -> Result<()> {
+        if let (Some(f), Some(p)) = (log.as_mut(), &args.log_json) {
+            let mut line = serde_json::to_string(&value)?;
+            line.push('\n');
+            f.write_all(line.as_bytes())
+                .map_err(|e| skin_core::SkinError::Write {
+                    path: p.clone(),
+                    error: e,
+                })?;
+        }
+        Ok(())
+    };
     pool.install(|| -> Result<()> {
         // With --animation: the character once, posed per frame into one reused mesh.
         let mut character = match &args.animation {
@@ -186,6 +255,26 @@ fn run() -> Result<()> {
             }
             None => None,
         };
+        // Frame the camera on the list's first frame whichever frame this task renders first
+        // (see Renderer::frame_camera_on).
+        if let Some(first) = first_frame.filter(|_| renderer.scene.camera.is_none()) {
+            match character.as_mut() {
+                Some((ch, mesh, index, _)) => {
+                    ch.pose_into(
+                        PoseAt::Animation {
+                            index: *index,
+                            time: first as f32 / args.fps,
+                        },
+                        mesh,
+                    );
+                    renderer.frame_camera_on(mesh);
+                }
+                None => {
+                    let (mesh, _) = renderer.load_mesh(&frame_path(&args.mesh, first))?;
+                    renderer.frame_camera_on(&mesh);
+                }
+            }
+        }
         for f in list {
             let sub = |p: &Option<PathBuf>| {
                 p.as_ref()
@@ -196,6 +285,35 @@ fn run() -> Result<()> {
                 scatter_map: sub(&args.scatter_map),
                 dump_points: sub(&args.dump_points),
             };
+            let per_frame_json = json_per_frame
+                .then(|| {
+                    args.stats_json
+                        .as_ref()
+                        .map(|p| frame_path(p, f.unwrap_or(0)))
+                })
+                .flatten();
+            let written: Vec<PathBuf> = [
+                &outputs.image,
+                &outputs.scatter_map,
+                &outputs.dump_points,
+                &per_frame_json,
+            ]
+            .into_iter()
+            .flatten()
+            .cloned()
+            .collect();
+            if args.skip_existing
+                && all_exist(&written.iter().map(|p| p.as_path()).collect::<Vec<_>>())
+            {
+                let name = f.map_or_else(|| "the frame".to_string(), |f| format!("frame {f}"));
+                println!("skipped {name}: its outputs exist");
+                log_line(serde_json::json!({
+                    "frame": f,
+                    "status": "skipped",
+                    "outputs": written,
+                }))?;
+                continue;
+            }
             let report = match character.as_mut() {
                 Some((ch, mesh, index, load_ms)) => {
                     let frame = f.unwrap_or(0);
@@ -248,6 +366,17 @@ fn run() -> Result<()> {
                     json_lines.push('\n');
                 }
             }
+            log_line(serde_json::json!({
+                "frame": f,
+                "status": "rendered",
+                "outputs": written,
+                "timings_ms": report.timings,
+                "total_ms": report.timings.total(),
+                "points": report.points,
+                "samples": report.samples,
+                "samples_per_s": report.samples_per_s,
+                "warnings": report.warnings,
+            }))?;
         }
         Ok(())
     })?;

@@ -85,9 +85,11 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>, OutputError> {
     }
 }
 
-pub fn write_image(img: &Image, path: &Path) -> Result<(), OutputError> {
+/// Encode and write; a failed write is the core's `SkinError::Write` (exit status 3), an image
+/// that cannot be encoded an [`OutputError`].
+pub fn write_image(img: &Image, path: &Path) -> Result<(), crate::FrameError> {
     let bytes = encode_image(img, path)?;
-    write_atomic(path, &bytes).map_err(|e| err(path, e.to_string()))
+    Ok(write_atomic(path, &bytes)?)
 }
 
 /// The CSV dump: exactly `u,v,x,y,z,front_r,front_g,front_b,back_r,back_g,back_b`, one row per
@@ -116,6 +118,6 @@ pub fn encode_points_csv(points: &[PointScatter]) -> Vec<u8> {
     s.into_bytes()
 }
 
-pub fn write_points_csv(points: &[PointScatter], path: &Path) -> Result<(), OutputError> {
-    write_atomic(path, &encode_points_csv(points)).map_err(|e| err(path, e.to_string()))
+pub fn write_points_csv(points: &[PointScatter], path: &Path) -> Result<(), crate::FrameError> {
+    Ok(write_atomic(path, &encode_points_csv(points))?)
 }

@@ -220,6 +220,15 @@ impl<'a> Renderer<'a> {
         }]
     }
 
+    /// Frame the sequence's camera on `mesh` (where neither the scene nor the glTF gives one).
+    /// The command calls it with the first frame of the whole frame list, so that every chunk of
+    /// a shot, and a resumed run that skips finished frames, looks through the same camera (and
+    /// the default light at the camera sits in the same place): their frames are byte-identical
+    /// to one process rendering the whole list.
+    pub fn frame_camera_on(&mut self, mesh: &Mesh) {
+        self.framing = Some(shade::framing_camera(mesh));
+    }
+
     pub fn camera(&mut self, extras: &GltfExtras, mesh: &Mesh) -> Camera {
         if let Some(c) = self.scene.camera.clone().or_else(|| extras.camera.clone()) {
             return c;

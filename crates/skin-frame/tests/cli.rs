@@ -57,16 +57,22 @@ fn run_ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
-fn run_err(args: &[&str]) -> String {
+/// Run expecting failure with exit status `code` (1 bad input, 2 usage, 3 I/O).
+fn run_err_with(code: i32, args: &[&str]) -> String {
     let out = frame().args(args).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert_eq!(
         out.status.code(),
-        Some(1),
-        "expected exit 1 from {args:?}: {err}"
+        Some(code),
+        "expected exit {code} from {args:?}: {err}"
     );
     assert!(!err.contains("panicked"), "{err}");
     err
+}
+
+/// Bad input: exit status 1.
+fn run_err(args: &[&str]) -> String {
+    run_err_with(1, args)
 }
 
 #[test]
@@ -214,31 +220,40 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     ]);
     assert!(e.contains("flip.skc") && e.contains("corrupt"), "{e}");
 
-    // Unknown output format, unknown flag value.
-    let e = run_err(&[
-        "--cache",
-        c,
-        "--mesh",
-        rest.to_str().unwrap(),
-        "-o",
-        &format!("{}/x.tif", dir.path().display()),
-    ]);
+    // Unknown output format, unknown flag value: usage errors (status 2).
+    let e = run_err_with(
+        2,
+        &[
+            "--cache",
+            c,
+            "--mesh",
+            rest.to_str().unwrap(),
+            "-o",
+            &format!("{}/x.tif", dir.path().display()),
+        ],
+    );
     assert!(e.contains("x.tif") && e.contains(".exr"), "{e}");
-    let e = run_err(&[
-        "--cache",
-        c,
-        "--mesh",
-        rest.to_str().unwrap(),
-        "-o",
-        o,
-        "--irradiance",
-        "fast",
-    ]);
+    let e = run_err_with(
+        2,
+        &[
+            "--cache",
+            c,
+            "--mesh",
+            rest.to_str().unwrap(),
+            "-o",
+            o,
+            "--irradiance",
+            "fast",
+        ],
+    );
     assert!(e.contains("--irradiance"), "{e}");
 
     // A sequence whose output has no `####` would overwrite one file frame after frame.
     let seq = format!("{}/f.####.glb", dir.path().display());
-    let e = run_err(&["--cache", c, "--mesh", &seq, "--frames", "1-3", "-o", o]);
+    let e = run_err_with(
+        2,
+        &["--cache", c, "--mesh", &seq, "--frames", "1-3", "-o", o],
+    );
     assert!(e.contains("####") && e.contains("out.png"), "{e}");
 
     assert!(!out.exists(), "an image was written for bad input");

@@ -1,13 +1,24 @@
 //! `skin-prepass REST.glb -o CACHE.skc`: trace the rest pose once, write the UV sample cache.
+//!
+//! Exit status: 0 done, 1 bad input, 2 usage, 3 the cache could not be written, 130/143
+//! interrupted (see `skin_core::cli`).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Parser;
+use skin_core::cli::{exit_status, UsageError, EXIT_USAGE};
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
 use skin_prepass::sampler::FrontSampler;
 use skin_prepass::{PointsKind, PrepassParams};
 use std::path::PathBuf;
 use std::time::Instant;
+
+/// A command-line error: exit status 2.
+macro_rules! usage {
+    ($($t:tt)*) => {
+        return Err(anyhow::Error::new(UsageError(format!($($t)*))))
+    };
+}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -94,17 +105,19 @@ struct Stats {
 }
 
 fn main() {
+    if let Err(e) = skin_core::cli::exit_on_signals("skin-prepass") {
+        eprintln!("skin-prepass: warning: cannot catch SIGINT/SIGTERM ({e}); an interrupted run may leave a temporary file");
+    }
     if let Err(e) = run() {
         eprintln!("skin-prepass: error: {e:#}");
-        std::process::exit(1);
+        std::process::exit(exit_status(e.chain(), |_| None));
     }
 }
 
 fn run() -> Result<()> {
-    // Usage errors exit with status 1 like every other bad input (clap's default is 2).
     let args = Args::try_parse().unwrap_or_else(|e| {
         let _ = e.print();
-        std::process::exit(if e.use_stderr() { 1 } else { 0 });
+        std::process::exit(if e.use_stderr() { EXIT_USAGE } else { 0 });
     });
     let wall = Instant::now();
     let scene = match &args.scene {
@@ -116,23 +129,23 @@ fn run() -> Result<()> {
         "paper" => FrontSampler::Paper {
             reprobe: !args.no_reprobe,
         },
-        other => bail!("--sampler `{other}`: expected `mis` or `paper`"),
+        other => usage!("--sampler `{other}`: expected `mis` or `paper`"),
     };
     let precision = match args.precision.as_str() {
         "quantised" => Some(true),
         "full" => Some(false),
         "auto" => None,
-        other => bail!("--precision `{other}`: expected `auto`, `quantised` or `full`"),
+        other => usage!("--precision `{other}`: expected `auto`, `quantised` or `full`"),
     };
     if args.front == 0 && scene.material.front {
-        bail!("--front 0 with front scatter on: give at least one probe, or set `front = false` in [material]");
+        usage!("--front 0 with front scatter on: give at least one probe, or set `front = false` in [material]");
     }
     if args.back == 0 && scene.material.back {
-        bail!("--back 0 with back scatter on: give at least one ray, or set `back = false` in [material]");
+        usage!("--back 0 with back scatter on: give at least one ray, or set `back = false` in [material]");
     }
     if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
         if !dir.is_dir() {
-            bail!(
+            usage!(
                 "output directory {} does not exist; create it first",
                 dir.display()
             );
@@ -145,10 +158,10 @@ fn run() -> Result<()> {
         .context("starting the worker threads")?;
 
     if !args.time.is_finite() {
-        bail!("--time {}: expected a number of seconds", args.time);
+        usage!("--time {}: expected a number of seconds", args.time);
     }
     if args.animation.is_none() && args.time != 0.0 {
-        bail!("--time needs --animation: the time of which animation?");
+        usage!("--time needs --animation: the time of which animation?");
     }
     let character = skin_core::asset::Character::load(&args.rest, &scene.skin)?;
     for note in &character.notes {

@@ -109,12 +109,23 @@ fn concurrent_reader_never_sees_a_partial_cache() {
     assert!(leftovers.is_empty());
 }
 
-fn run_err(args: &[&str]) -> String {
+/// Run expecting failure with exit status `code` (1 bad input, 2 usage, 3 I/O).
+fn run_err_with(code: i32, args: &[&str]) -> String {
     let out = bin().args(args).output().unwrap();
-    assert_eq!(out.status.code(), Some(1), "expected exit 1 from {args:?}");
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "expected exit {code} from {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let err = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(!err.contains("panicked"), "{err}");
     err
+}
+
+/// Bad input: exit status 1.
+fn run_err(args: &[&str]) -> String {
+    run_err_with(1, args)
 }
 
 #[test]
@@ -166,7 +177,10 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
         "{e}"
     );
 
-    let e = run_err(&[good.to_str().unwrap(), "-o", o, "--points", "texels:abc"]);
+    let e = run_err_with(
+        2,
+        &[good.to_str().unwrap(), "-o", o, "--points", "texels:abc"],
+    );
     assert!(e.contains("texels:"), "{e}");
 
     assert!(!out.exists(), "an output was written for bad input");
@@ -355,7 +369,7 @@ fn rest_pose_from_an_animation_frame() {
             && err.contains("'Run'"),
         "{err}"
     );
-    let err = run_err(&[f, "-o", a.to_str().unwrap(), "--time", "0.5"]);
+    let err = run_err_with(2, &[f, "-o", a.to_str().unwrap(), "--time", "0.5"]);
     assert!(err.contains("--time needs --animation"), "{err}");
 }
 
