@@ -10,8 +10,10 @@
 //!   plain, quantised or meshopt-compressed.
 //! - [`subdivide`]: linear and Loop subdivision and vertex renumbering, all keeping the UV layout.
 //! - [`shared`]: the shared fixtures beside the repository, or why a test skips without them.
+//! - [`fuzzing`]: the fuzz harnesses (`fuzz/` and the corpus replay call the same functions).
 
 pub mod deform;
+pub mod fuzzing;
 pub mod glb;
 pub mod rig;
 pub mod shapes;

@@ -28,6 +28,9 @@ struct Args {
     /// M * f / F, F the last frame listed.
     #[arg(long, default_value = "1")]
     frames: String,
+    /// Write only part I of N of the frame list (`3/8`): the split `skin-frame --chunk` uses.
+    #[arg(long)]
+    chunk: Option<String>,
     /// Output path with `####` for the zero-padded frame number.
     #[arg(short = 'o', long = "output")]
     output: PathBuf,
@@ -54,8 +57,14 @@ fn run() -> Result<()> {
             args.magnitude
         );
     }
-    let frames = skin_core::frames::parse_frame_list(&args.frames).map_err(anyhow::Error::msg)?;
+    let mut frames =
+        skin_core::frames::parse_frame_list(&args.frames).map_err(anyhow::Error::msg)?;
+    // The magnitude ramps over the whole list, whichever chunk this task writes.
     let last = frames.iter().copied().max().unwrap_or(1).max(1);
+    if let Some(c) = &args.chunk {
+        let (i, n) = skin_core::frames::parse_chunk(c).map_err(anyhow::Error::msg)?;
+        frames = skin_core::frames::chunk(&frames, i, n).to_vec();
+    }
     if frames.len() > 1 && !args.output.to_string_lossy().contains('#') {
         bail!(
             "-o {}: a sequence needs `####` in the path for the frame number",

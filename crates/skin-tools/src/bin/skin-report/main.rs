@@ -494,8 +494,9 @@ fn run() -> Result<()> {
 /// The re-tessellated block: `frame` subdivided once (linear: the same surface, four times the
 /// triangles, every original vertex kept), shaded from the rest caches through their (u,v) and
 /// traced on the subdivided mesh, both measured at the original vertices against a reference
-/// traced on the subdivided mesh. Demo bust only: on LeePerrySmith the subdivided reference at
-/// K = 4096 would trace four times the head's points and dominate the report's time.
+/// traced on the subdivided mesh (at a quarter of the reference K, at least four times the
+/// methods' largest K). Demo bust only: on LeePerrySmith the subdivided reference would trace
+/// four times the head's points and dominate the report's time.
 fn retessellated(
     rows: &mut Vec<Row>,
     case: &Case,
@@ -514,8 +515,13 @@ fn retessellated(
         case.name,
         fine.positions.len()
     );
+    // A quarter of the reference K (at least four times the methods' largest): the subdivided
+    // mesh has four times the points, and this block compares cached with traced on it, whose
+    // errors the reference's own noise inflates alike.
+    let max_k = args.ks.iter().copied().max().unwrap_or(1);
+    let ref_k = (args.reference_k / 4).max(4 * max_k).min(args.reference_k);
     let reference = shade(
-        &reference(&fine, scene, args.reference_k, ref_m)?,
+        &reference(&fine, scene, ref_k, ref_m)?,
         scene,
         &fine,
         IrradianceMode::Exact,

@@ -224,7 +224,7 @@ fn retess(s: &mut String, rows: &[Row], mesh: &str, d: &str) {
     ks.sort();
     let _ = writeln!(
         s,
-        "\nRe-tessellated frame (subdivided once, linear; the rest cache shaded through its (u,v)) against a reference traced on the subdivided mesh, at the original vertices:\n"
+        "\nRe-tessellated frame (subdivided once, linear; the rest cache shaded through its (u,v)) against a reference traced on the subdivided mesh (at a quarter of the reference K), at the original vertices:\n"
     );
     let _ = writeln!(
         s,
