@@ -1,26 +1,67 @@
-//! Frame throughput on the scanned head: `cargo bench -p skin-frame --bench frame`.
+//! Frame throughput on the scanned head: `cargo bench -p skin-tools --bench frame`.
 //!
-//! LeePerrySmith under a 15% squash, K = 64 front and 32 back samples, a 512 x 512 image:
-//! - a frame job from the rest cache (fresh process state: uv resolution included), per phase;
-//! - a frame of a sequence (resolution reused from the previous frame);
-//! - the same frame re-traced: pre-pass on the squashed mesh, then the frame.
+//! LeePerrySmith under a 15% squash, lit by three lights (a shadowed directional key, a shadowed
+//! point rim from behind, an unshadowed spot fill), a 512 x 512 image, at K/M = 64/32 and
+//! 256/128, side by side in one run:
+//! - a frame job from the rest cache (fresh renderer: uv resolution included), per phase;
+//! - a frame within a sequence: the next pose on the same renderer (resolution reused, shadow
+//!   maps re-rendered because the mesh moved), and the same pose again (shadow maps reused);
+//! - the scatter alone, optimised (packed records, eight lanes) against the plain scalar
+//!   implementation of the same sums, on the same data;
+//! - the frame re-traced: the pre-pass on the squashed mesh, then the frame.
 //!
-//! Medians of 5, side by side in one run, each with its front error (relative RMSE over the
-//! shading points) against a reference traced on the squashed mesh at K = 1024 (back 256).
+//! Medians of 5, each speed with its error beside it: relative RMSE of front, back (over the
+//! shading points) and of the image against a reference traced on the squashed mesh at K = 1024
+//! (M = 2048: 16 times the most the methods use), full precision, exact irradiance.
 
+use glam::Vec3;
 use skin_core::cache::{AlignedBuf, CacheView};
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
 use skin_fixtures::deform::{Deformation, Deformer};
-use skin_frame::scatter::IrradianceMode;
-use skin_frame::{FrameSettings, Renderer, Timings};
+use skin_frame::lighting::Lighting;
+use skin_frame::packed::PackedSamples;
+use skin_frame::resolve::Resolution;
+use skin_frame::scatter::{
+    scatter_points, scatter_points_plain, BackWeighting, FrameSurface, IrradianceMode,
+    ScatterParams,
+};
+use skin_frame::shade::Image;
+use skin_frame::{Frame, FrameSettings, Renderer, Timings};
 use skin_prepass::PrepassParams;
 use skin_tools::metrics::rel_rmse;
 use std::path::Path;
 use std::time::Instant;
 
-const SCENE: &str = "mm_per_unit = 18.0\n[[lights]]\nkind = \"directional\"\ndirection = [-1.0, -0.3, -0.5]\n[[lights]]\nkind = \"point\"\nposition = [0.0, 3.0, -12.0]\nintensity = 0.8\n[camera]\nposition = [0.0, 1.0, 22.0]\ntarget = [0.0, 0.5, 0.0]\n";
+const SCENE: &str = r#"
+mm_per_unit = 18.0
+ambient = [0.03, 0.03, 0.03]
+[material]
+albedo = [0.8, 0.55, 0.45]
+[[lights]]
+kind = "directional"
+direction = [-1.0, -0.3, -0.5]
+intensity = 1.0
+shadows = true
+[[lights]]
+kind = "point"
+position = [0.0, 3.0, -12.0]
+intensity = 0.8
+shadows = true
+[[lights]]
+kind = "spot"
+position = [10.0, 2.0, 14.0]
+direction = [-0.55, -0.1, -0.8]
+cone_deg = 35.0
+intensity = 0.4
+shadows = false
+[camera]
+position = [0.0, 1.0, 22.0]
+target = [0.0, 0.5, 0.0]
+width = 512
+height = 512
+"#;
 
 fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, quantised: bool) -> AlignedBuf {
     let layout = UvLayout::analyse(mesh, 1024);
@@ -47,6 +88,43 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+fn renderer<'a>(buf: &'a AlignedBuf, scene: &Scene, mode: IrradianceMode) -> Renderer<'a> {
+    Renderer::new(
+        view(buf),
+        Path::new("bench"),
+        scene.clone(),
+        FrameSettings {
+            irradiance: mode,
+            ..FrameSettings::default()
+        },
+    )
+    .expect("renderer")
+}
+
+fn eval(r: &mut Renderer, mesh: &Mesh) -> Frame {
+    r.evaluate(mesh, &GltfExtras::default(), "bench", true, Timings::default())
+        .expect("the frame evaluates")
+}
+
+struct Truth {
+    front: Vec<Vec3>,
+    back: Vec<Vec3>,
+    image: Image,
+}
+
+/// Front, back and image errors of a frame against the reference.
+fn errors(f: &Frame, t: &Truth) -> String {
+    let front: Vec<Vec3> = f.points.iter().map(|p| p.front).collect();
+    let back: Vec<Vec3> = f.points.iter().map(|p| p.back).collect();
+    let img = f.image.as_ref().expect("an image");
+    format!(
+        "error front {:.4} back {:.4} image {:.4}",
+        rel_rmse(&front, &t.front),
+        rel_rmse(&back, &t.back),
+        rel_rmse(&img.pixels, &t.image.pixels)
+    )
+}
+
 fn main() {
     let head = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/fixtures/LeePerrySmith/LeePerrySmith.glb");
@@ -57,126 +135,112 @@ fn main() {
     let scene = Scene::from_toml(SCENE, Path::new("bench")).expect("scene");
     let (rest, _) = skin_core::mesh::load_gltf(&head, &scene.skin).expect("head");
     let frame = Deformer::new(Deformation::Squash, 0.15, &rest).deform(&rest);
-    let settings = FrameSettings::default();
-    let reference = cache(&frame, &scene, 1024, 256, false);
-    let mut rr = Renderer::new(
-        view(&reference),
-        Path::new("ref"),
-        scene.clone(),
-        FrameSettings {
-            irradiance: IrradianceMode::Exact,
-            ..settings.clone()
-        },
-    )
-    .expect("renderer");
-    let ref_front: Vec<_> = rr
-        .evaluate(
-            &frame,
-            &GltfExtras::default(),
-            "ref",
-            false,
-            Timings::default(),
-        )
-        .expect("the frame evaluates")
-        .points
-        .iter()
-        .map(|p| p.front)
-        .collect();
-
-    let rest_cache = cache(&rest, &scene, 64, 32, true);
-    let (mut job, mut seq, mut phases) = (Vec::new(), Vec::new(), Vec::new());
-    let mut err = 0.0;
-    let mut samples = 0;
-    for _ in 0..5 {
-        let t = Instant::now();
-        let mut r = Renderer::new(
-            view(&rest_cache),
-            Path::new("bench"),
-            scene.clone(),
-            settings.clone(),
-        )
-        .expect("renderer");
-        let f = r
-            .evaluate(
-                &frame,
-                &GltfExtras::default(),
-                "job",
-                true,
-                Timings::default(),
-            )
-            .expect("the frame evaluates");
-        job.push(t.elapsed().as_secs_f64());
-        phases.push(f.report.timings);
-        samples = f.report.samples;
-        err = rel_rmse(
-            &f.points.iter().map(|p| p.front).collect::<Vec<_>>(),
-            &ref_front,
-        );
-        let t = Instant::now();
-        let _ = r
-            .evaluate(
-                &frame,
-                &GltfExtras::default(),
-                "seq",
-                true,
-                Timings::default(),
-            )
-            .expect("the frame evaluates");
-        seq.push(t.elapsed().as_secs_f64());
-    }
-    let (mut traced, mut traced_err) = (Vec::new(), 0.0);
-    for _ in 0..5 {
-        let t = Instant::now();
-        let c = cache(&frame, &scene, 64, 32, true);
-        let mut r = Renderer::new(
-            view(&c),
-            Path::new("bench"),
-            scene.clone(),
-            settings.clone(),
-        )
-        .expect("renderer");
-        let f = r
-            .evaluate(
-                &frame,
-                &GltfExtras::default(),
-                "traced",
-                true,
-                Timings::default(),
-            )
-            .expect("the frame evaluates");
-        traced.push(t.elapsed().as_secs_f64());
-        traced_err = rel_rmse(
-            &f.points.iter().map(|p| p.front).collect::<Vec<_>>(),
-            &ref_front,
-        );
-    }
-    let ph = |f: fn(&Timings) -> f64| median(phases.iter().map(f).collect());
+    let next = Deformer::new(Deformation::Squash, 0.16, &rest).deform(&rest);
+    let reference = cache(&frame, &scene, 1024, 2048, false);
+    let truth = {
+        let mut r = renderer(&reference, &scene, IrradianceMode::Exact);
+        let f = eval(&mut r, &frame);
+        Truth {
+            front: f.points.iter().map(|p| p.front).collect(),
+            back: f.points.iter().map(|p| p.back).collect(),
+            image: f.image.expect("an image"),
+        }
+    };
     println!(
-        "LeePerrySmith, squash 15%, K=64 M=32, 512x512, {} threads (medians of 5):",
+        "LeePerrySmith, squash 15%, three lights (two shadowed), 512x512, {} threads, medians of 5; errors against K=1024 M=2048 exact:",
         rayon::current_num_threads()
     );
-    println!(
-        "  cached frame job  {:.3} s  (resolve {:.1} ms, lighting {:.1} ms, scatter {:.1} ms = {:.1} M samples/s, raster {:.1} ms)  front rel RMSE {:.4}",
-        median(job.clone()),
-        ph(|t| t.resolve),
-        ph(|t| t.lighting),
-        ph(|t| t.scatter),
-        samples as f64 / (ph(|t| t.scatter) / 1e3) / 1e6,
-        ph(|t| t.raster),
-        err
-    );
-    println!(
-        "  cached, sequence  {:.3} s  (uv resolution reused)",
-        median(seq.clone())
-    );
-    println!(
-        "  re-traced         {:.3} s  (pre-pass on the frame's mesh + frame)  front rel RMSE {:.4}",
-        median(traced.clone()),
-        traced_err
-    );
-    println!(
-        "  ratio re-traced / cached job {:.1}x, / sequence frame {:.1}x",
-        median(traced.clone()) / median(job),
-        median(traced) / median(seq)
-    );
+    for (k, m) in [(64u32, 32u32), (256, 128)] {
+        let rest_cache = cache(&rest, &scene, k, m, true);
+        let (mut job, mut seq, mut same, mut phases) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut samples = 0;
+        let mut err = String::new();
+        for _ in 0..5 {
+            let t = Instant::now();
+            let mut r = renderer(&rest_cache, &scene, IrradianceMode::Vertex);
+            let f = eval(&mut r, &frame);
+            job.push(t.elapsed().as_secs_f64());
+            samples = f.report.samples;
+            err = errors(&f, &truth);
+            let t = Instant::now();
+            let g = eval(&mut r, &next);
+            seq.push(t.elapsed().as_secs_f64());
+            phases.push(g.report.timings);
+            let t = Instant::now();
+            let _ = eval(&mut r, &next);
+            same.push(t.elapsed().as_secs_f64());
+        }
+        let ph = |f: fn(&Timings) -> f64| median(phases.iter().map(f).collect());
+        println!("K={k} M={m}: {samples} samples per frame");
+        println!(
+            "  cached frame job   {:.3} s  {err}",
+            median(job.clone())
+        );
+        println!(
+            "  sequence frame     {:.3} s  (resolve {:.1} ms, lighting {:.1} ms, scatter {:.1} ms = {:.1} M samples/s, raster {:.1} ms)",
+            median(seq.clone()),
+            ph(|t| t.resolve),
+            ph(|t| t.lighting),
+            ph(|t| t.scatter),
+            samples as f64 / (ph(|t| t.scatter) / 1e3) / 1e6,
+            ph(|t| t.raster),
+        );
+        println!(
+            "  same pose again    {:.3} s  (shadow maps reused)",
+            median(same)
+        );
+
+        // The scatter alone, both implementations on the same resolved data.
+        let cv = view(&rest_cache);
+        let res = Resolution::new(&cv, &next, Path::new("bench"), Path::new("next")).expect("resolve");
+        let packed = PackedSamples::new(&cv, &res, &next);
+        let lighting = Lighting::new(&scene.lights, &next, Vec3::from(scene.ambient), scene.material.ka, scene.material.kd, 2048);
+        let params = ScatterParams {
+            s: scene.attenuation_per_unit(),
+            front: true,
+            back: true,
+            blocking: scene.material.blocking,
+            blocking_map: None,
+            back_cone: skin_core::model::BackCone::new(cv.header.back_cone_deg),
+            back_weighting: BackWeighting::Reweighted,
+        };
+        for mode in [IrradianceMode::Vertex, IrradianceMode::VertexOnly] {
+            let surf = FrameSurface::new(&next, &lighting, mode);
+            let (mut fast, mut plain) = (Vec::new(), Vec::new());
+            for _ in 0..5 {
+                let t = Instant::now();
+                std::hint::black_box(scatter_points(&cv, &res, &packed, &surf, &params));
+                fast.push(t.elapsed().as_secs_f64());
+                let t = Instant::now();
+                std::hint::black_box(scatter_points_plain(&cv, &res, &surf, &params));
+                plain.push(t.elapsed().as_secs_f64());
+            }
+            let (f, p) = (median(fast), median(plain));
+            println!(
+                "  scatter ({mode:?} irradiance): optimised {:.1} ms = {:.1} M samples/s, plain {:.1} ms = {:.1} M samples/s, {:.2}x",
+                f * 1e3,
+                samples as f64 / f / 1e6,
+                p * 1e3,
+                samples as f64 / p / 1e6,
+                p / f
+            );
+        }
+
+        let mut traced = Vec::new();
+        let mut traced_err = String::new();
+        for _ in 0..3 {
+            let t = Instant::now();
+            let c = cache(&frame, &scene, k, m, true);
+            let mut r = renderer(&c, &scene, IrradianceMode::Vertex);
+            let f = eval(&mut r, &frame);
+            traced.push(t.elapsed().as_secs_f64());
+            traced_err = errors(&f, &truth);
+        }
+        println!(
+            "  re-traced (median of 3) {:.3} s  {traced_err}; {:.1}x the cached job, {:.1}x the sequence frame",
+            median(traced.clone()),
+            median(traced.clone()) / median(job),
+            median(traced) / median(seq)
+        );
+    }
 }
