@@ -102,8 +102,14 @@ fn renderer<'a>(buf: &'a AlignedBuf, scene: &Scene, mode: IrradianceMode) -> Ren
 }
 
 fn eval(r: &mut Renderer, mesh: &Mesh) -> Frame {
-    r.evaluate(mesh, &GltfExtras::default(), "bench", true, Timings::default())
-        .expect("the frame evaluates")
+    r.evaluate(
+        mesh,
+        &GltfExtras::default(),
+        "bench",
+        true,
+        Timings::default(),
+    )
+    .expect("the frame evaluates")
 }
 
 struct Truth {
@@ -152,7 +158,8 @@ fn main() {
     );
     for (k, m) in [(64u32, 32u32), (256, 128)] {
         let rest_cache = cache(&rest, &scene, k, m, true);
-        let (mut job, mut seq, mut same, mut phases) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut job, mut seq, mut same, mut phases) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut samples = 0;
         let mut err = String::new();
         for _ in 0..5 {
@@ -172,10 +179,7 @@ fn main() {
         }
         let ph = |f: fn(&Timings) -> f64| median(phases.iter().map(f).collect());
         println!("K={k} M={m}: {samples} samples per frame");
-        println!(
-            "  cached frame job   {:.3} s  {err}",
-            median(job.clone())
-        );
+        println!("  cached frame job   {:.3} s  {err}", median(job.clone()));
         println!(
             "  sequence frame     {:.3} s  (resolve {:.1} ms, lighting {:.1} ms, scatter {:.1} ms = {:.1} M samples/s, raster {:.1} ms)",
             median(seq.clone()),
@@ -192,9 +196,17 @@ fn main() {
 
         // The scatter alone, both implementations on the same resolved data.
         let cv = view(&rest_cache);
-        let res = Resolution::new(&cv, &next, Path::new("bench"), Path::new("next")).expect("resolve");
+        let res =
+            Resolution::new(&cv, &next, Path::new("bench"), Path::new("next")).expect("resolve");
         let packed = PackedSamples::new(&cv, &res, &next);
-        let lighting = Lighting::new(&scene.lights, &next, Vec3::from(scene.ambient), scene.material.ka, scene.material.kd, 2048);
+        let lighting = Lighting::new(
+            &scene.lights,
+            &next,
+            Vec3::from(scene.ambient),
+            scene.material.ka,
+            scene.material.kd,
+            2048,
+        );
         let params = ScatterParams {
             s: scene.attenuation_per_unit(),
             front: true,

@@ -1,6 +1,7 @@
 //! Tests of the parent module.
 
 use super::*;
+use glam::DVec2;
 use skin_fixtures::shapes;
 
 fn index_for(mesh: &Mesh) -> (UvIndex, UvLayout) {
