@@ -10,7 +10,51 @@
 //! | 3 | I/O: an output could not be written (disk full, permissions) |
 //! | 130 / 143 | interrupted by SIGINT / SIGTERM: finished outputs kept, nothing half-written |
 
+use crate::limits::Limits;
 use crate::SkinError;
+
+/// The `--max-*` flags both commands take: what an input may make them allocate (see
+/// [`crate::limits`]). Every limit error names the flag that raises it.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LimitFlags {
+    /// Largest glTF, buffer or image file read, in MiB.
+    #[arg(long, default_value_t = Limits::default().max_file_bytes >> 20)]
+    pub max_file_mb: u64,
+    /// Most vertices of a mesh.
+    #[arg(long, default_value_t = Limits::default().max_vertices)]
+    pub max_vertices: u64,
+    /// Most triangles of a mesh.
+    #[arg(long, default_value_t = Limits::default().max_triangles)]
+    pub max_triangles: u64,
+    /// Most pixels of a texture image.
+    #[arg(long, default_value_t = Limits::default().max_image_pixels)]
+    pub max_image_pixels: u64,
+    /// Most front probes or back rays per shading point.
+    #[arg(long, default_value_t = Limits::default().max_samples_per_point)]
+    pub max_samples: u64,
+    /// Largest N of `--points texels:N`.
+    #[arg(long, default_value_t = Limits::default().max_texels_per_side)]
+    pub max_texels: u64,
+    /// Largest cache written or mapped, in MiB.
+    #[arg(long, default_value_t = Limits::default().max_cache_bytes >> 20)]
+    pub max_cache_mb: u64,
+}
+
+impl LimitFlags {
+    pub fn limits(&self) -> Limits {
+        Limits {
+            max_file_bytes: self.max_file_mb.saturating_mul(1 << 20),
+            max_vertices: self.max_vertices,
+            max_triangles: self.max_triangles,
+            max_image_pixels: self.max_image_pixels,
+            max_samples_per_point: self.max_samples,
+            max_texels_per_side: self.max_texels,
+            max_cache_bytes: self.max_cache_mb.saturating_mul(1 << 20),
+            // An accessor holds at most a few elements per vertex (or per index of a triangle).
+            max_accessor_elements: self.max_vertices.max(self.max_triangles).saturating_mul(4),
+        }
+    }
+}
 
 pub const EXIT_BAD_INPUT: i32 = 1;
 pub const EXIT_USAGE: i32 = 2;

@@ -18,6 +18,12 @@ pub struct Limits {
     pub max_accessor_elements: u64,
     /// Pixels of one texture image (`--max-image-pixels`).
     pub max_image_pixels: u64,
+    /// Front probes or back rays per shading point (`--max-samples`).
+    pub max_samples_per_point: u64,
+    /// N of `--points texels:N` (`--max-texels`).
+    pub max_texels_per_side: u64,
+    /// Bytes of a cache, to write or to map (`--max-cache-mb`).
+    pub max_cache_bytes: u64,
 }
 
 impl Default for Limits {
@@ -28,6 +34,22 @@ impl Default for Limits {
             max_triangles: 32 << 20,
             max_accessor_elements: 64 << 20,
             max_image_pixels: 1 << 28,
+            max_samples_per_point: 1 << 16,
+            max_texels_per_side: 16384,
+            max_cache_bytes: 16 << 30,
+        }
+    }
+}
+
+impl Limits {
+    /// `Err` naming `what`, the limit and the flag that raises it when `value` exceeds `limit`.
+    pub fn check(value: u64, limit: u64, what: &str, flag: &str) -> Result<(), String> {
+        if value > limit {
+            Err(format!(
+                "{what}: {value}, more than the limit of {limit}; raise it with {flag} if this is intended"
+            ))
+        } else {
+            Ok(())
         }
     }
 }

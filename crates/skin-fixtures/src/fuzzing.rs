@@ -21,6 +21,7 @@ fn fuzz_limits() -> Limits {
         max_triangles: 1 << 17,
         max_accessor_elements: 1 << 18,
         max_image_pixels: 1 << 20,
+        ..Limits::default()
     }
 }
 

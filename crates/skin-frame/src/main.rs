@@ -9,7 +9,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use skin_core::asset::PoseAt;
 use skin_core::cache::Cache;
-use skin_core::cli::{exit_status, UsageError, EXIT_USAGE};
+use skin_core::cli::{exit_status, LimitFlags, UsageError, EXIT_USAGE};
 use skin_core::frames::{chunk, frame_path, has_frame_pattern, parse_chunk, parse_frame_list};
 use skin_core::scene::Scene;
 use skin_frame::scatter::IrradianceMode;
@@ -89,6 +89,8 @@ struct Args {
     /// outputs, status `rendered` or `skipped`, timings in ms, samples, warnings).
     #[arg(long)]
     log_json: Option<PathBuf>,
+    #[command(flatten)]
+    limits: LimitFlags,
 }
 
 fn main() {
@@ -197,13 +199,25 @@ fn run() -> Result<()> {
         .num_threads(args.threads.unwrap_or(0))
         .build()
         .context("starting the worker threads")?;
-    // Map and validate the cache once for the whole sequence.
+    // Map and validate the cache once for the whole sequence; its size bounds what the
+    // resolution allocates (a few times the file).
+    let limits = args.limits.limits();
+    if let Ok(m) = std::fs::metadata(&args.cache) {
+        skin_core::limits::Limits::check(
+            m.len(),
+            limits.max_cache_bytes,
+            &format!("cache {}: bytes", args.cache.display()),
+            "--max-cache-mb",
+        )
+        .map_err(anyhow::Error::msg)?;
+    }
     let cache = Cache::open(&args.cache)?;
     let view = cache.view()?;
     let settings = FrameSettings {
         irradiance,
         spp: args.spp,
         shadow_res: args.shadow_res,
+        limits,
         ..FrameSettings::default()
     };
     let mut renderer = Renderer::new(view, &args.cache, scene, settings)?;

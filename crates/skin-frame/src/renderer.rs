@@ -32,6 +32,8 @@ pub struct FrameSettings {
     /// Supersampling: spp x spp camera samples per pixel, box filtered.
     pub spp: u32,
     pub shadow_res: u32,
+    /// What a glTF, a texture or the cache may make the frame allocate.
+    pub limits: skin_core::limits::Limits,
 }
 
 impl Default for FrameSettings {
@@ -41,6 +43,7 @@ impl Default for FrameSettings {
             back_weighting: BackWeighting::Reweighted,
             spp: 1,
             shadow_res: lighting::DEFAULT_SHADOW_RES,
+            limits: skin_core::limits::Limits::default(),
         }
     }
 }
@@ -99,7 +102,9 @@ impl<'a> Renderer<'a> {
     ) -> Result<Renderer<'a>, FrameError> {
         let m = &scene.material;
         let load = |p: &Option<PathBuf>, srgb: bool| {
-            p.as_ref().map(|p| Texture::load(p, srgb)).transpose()
+            p.as_ref()
+                .map(|p| Texture::load(p, srgb, settings.limits.max_image_pixels))
+                .transpose()
         };
         let color_map = load(&m.color_map, true)?;
         let specular_map = if m.ks > 0.0 {
@@ -158,7 +163,7 @@ impl<'a> Renderer<'a> {
             return;
         }
         let (mats, warnings) =
-            GltfMaterials::from_character(ch, crate::texture::MAX_TEXTURE_PIXELS);
+            GltfMaterials::from_character(ch, self.settings.limits.max_image_pixels);
         self.warnings.extend(warnings);
         if !self.scene.material.overrides_albedo() || mats.list.iter().any(|m| m.normal.is_some()) {
             self.gltf_materials = Some(mats);
@@ -188,7 +193,7 @@ impl<'a> Renderer<'a> {
     /// Load a character for playback: its rest pose must have the cache's UV layout (every pose
     /// then does: posing moves positions only).
     pub fn load_character(&mut self, path: &Path) -> Result<(Character, Mesh), FrameError> {
-        let ch = Character::load(path, &self.scene.skin)?;
+        let ch = Character::load_with(path, &self.scene.skin, &self.settings.limits)?;
         let (mesh, _) = ch.pose(PoseAt::Rest);
         self.prepare(&mesh, path)?;
         self.use_materials(&ch);
@@ -197,7 +202,7 @@ impl<'a> Renderer<'a> {
 
     /// Load a frame mesh (a glTF in its rest pose) and check it against the cache's layout.
     pub fn load_mesh(&mut self, path: &Path) -> Result<(Mesh, GltfExtras), FrameError> {
-        let ch = Character::load(path, &self.scene.skin)?;
+        let ch = Character::load_with(path, &self.scene.skin, &self.settings.limits)?;
         let (mesh, extras) = ch.pose(PoseAt::Rest);
         mesh.validate().map_err(|e| e.in_file(path))?;
         self.use_materials(&ch);

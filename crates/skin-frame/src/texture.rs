@@ -28,16 +28,14 @@ fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
-/// The most pixels a texture may have before it is decoded (`--max-image-pixels` raises it).
-pub const MAX_TEXTURE_PIXELS: u64 = 1 << 28;
-
 impl Texture {
-    pub fn load(path: &Path, srgb: bool) -> Result<Texture, TextureError> {
+    /// Read and decode a PNG or JPEG of at most `max_pixels` (`--max-image-pixels`).
+    pub fn load(path: &Path, srgb: bool, max_pixels: u64) -> Result<Texture, TextureError> {
         let bytes = std::fs::read(path).map_err(|e| TextureError {
             path: path.to_path_buf(),
             message: format!("{e}; give a PNG the scene file's path points to"),
         })?;
-        Texture::decode(&bytes, srgb, path, MAX_TEXTURE_PIXELS)
+        Texture::decode(&bytes, srgb, path, max_pixels)
     }
 
     /// Decode an encoded image (PNG or JPEG), refusing one of more than `max_pixels` before its

@@ -195,6 +195,15 @@ fn exit_statuses_tell_the_failure_kind() {
     assert_eq!(run(&a).0, 2, "a bad frame list");
     let (code, _, err) = run(&["--no-such-flag".to_string()]);
     assert_eq!(code, 2, "{err}");
+    // A cache over --max-cache-mb: refused before it is mapped, naming the flag.
+    let mut a = sequence(dir.path(), &cache, &out, "1-2");
+    a.extend(["--max-cache-mb".to_string(), "0".to_string()]);
+    let (code, _, err) = run(&a);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("--max-cache-mb") && err.contains("c.skc"),
+        "{err}"
+    );
     let a = sequence(dir.path(), &cache, &out, "1-9");
     let (code, _, err) = run(&a);
     assert_eq!(code, 1, "a missing frame mesh: {err}");

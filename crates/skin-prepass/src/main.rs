@@ -5,7 +5,8 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use skin_core::cli::{exit_status, UsageError, EXIT_USAGE};
+use skin_core::cli::{exit_status, LimitFlags, UsageError, EXIT_USAGE};
+use skin_core::limits::Limits;
 use skin_core::scene::Scene;
 use skin_core::uv::UvLayout;
 use skin_prepass::sampler::FrontSampler;
@@ -63,6 +64,8 @@ struct Args {
     /// Worker threads (default: all cores). Does not change the output.
     #[arg(long)]
     threads: Option<usize>,
+    #[command(flatten)]
+    limits: LimitFlags,
     /// Record precision: `quantised` (8-byte front samples), `full` (24 bytes: f64 uv, f32 pdf), or
     /// `auto`: quantised unless rounding the uvs would move samples by more than a tenth of the
     /// fastest channel's 1/s.
@@ -163,7 +166,23 @@ fn run() -> Result<()> {
     if args.animation.is_none() && args.time != 0.0 {
         usage!("--time needs --animation: the time of which animation?");
     }
-    let character = skin_core::asset::Character::load(&args.rest, &scene.skin)?;
+    let limits = args.limits.limits();
+    for (what, n, flag) in [
+        ("--front", args.front, "--max-samples"),
+        ("--back", args.back, "--max-samples"),
+    ] {
+        Limits::check(n as u64, limits.max_samples_per_point, what, flag).map_err(UsageError)?;
+    }
+    if let PointsKind::Texels(n) = args.points {
+        Limits::check(
+            n as u64,
+            limits.max_texels_per_side,
+            "--points texels:N",
+            "--max-texels",
+        )
+        .map_err(UsageError)?;
+    }
+    let character = skin_core::asset::Character::load_with(&args.rest, &scene.skin, &limits)?;
     for note in &character.notes {
         eprintln!("skin-prepass: note: {note}");
     }
@@ -187,6 +206,23 @@ fn run() -> Result<()> {
     params.sampler = sampler;
     params.seed = args.seed;
 
+    // The cache cannot be larger than this (a point per vertex or per texel, full-precision
+    // records, every probe kept): checked before any sample is allocated.
+    let points_at_most = match params.points {
+        PointsKind::Vertices => mesh.positions.len() as u64,
+        PointsKind::Texels(n) => n as u64 * n as u64,
+    };
+    let per_point = params.front_probes as u64 + params.back_rays as u64;
+    Limits::check(
+        points_at_most.saturating_mul(per_point).saturating_mul(16),
+        limits.max_cache_bytes,
+        &format!(
+            "{}: up to {points_at_most} points x {per_point} samples, bytes of cache",
+            args.rest.display()
+        ),
+        "--max-cache-mb",
+    )
+    .map_err(anyhow::Error::msg)?;
     let (layout, result, contents) = pool.install(|| {
         let layout = UvLayout::analyse(&mesh, 1024);
         params.quantised = precision.unwrap_or_else(|| {
@@ -201,6 +237,7 @@ fn run() -> Result<()> {
             safe
         });
         let points = skin_prepass::shading_points(&mesh, &layout, params.points).len() as u64;
+
         let bar = indicatif::ProgressBar::new(points);
         bar.set_style(
             indicatif::ProgressStyle::with_template(

@@ -175,3 +175,36 @@ fn concurrent_writers_and_mapped_readers() {
     );
     assert!(temporaries(dir.path()).is_empty());
 }
+
+/// Limits are checked before allocation, and the error names the limit and the flag that raises
+/// it: samples per point and texels:N are usage errors (status 2), a mesh over `--max-vertices`
+/// or a cache over `--max-cache-mb` is bad input (status 1); nothing is written.
+#[test]
+fn limits_name_the_flag_that_raises_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write_mesh(dir.path(), "s.glb", &shapes::uv_sphere(1.0, 32, 16));
+    let cache = dir.path().join("c.skc");
+    for (args, code, want) in [
+        (vec!["--front", "70000"], 2, "--max-samples"),
+        (
+            vec!["--points", "texels:9000", "--max-texels", "4096"],
+            2,
+            "--max-texels",
+        ),
+        (vec!["--max-vertices", "100"], 1, "--max-vertices"),
+        (vec!["--max-cache-mb", "0"], 1, "--max-cache-mb"),
+    ] {
+        let out = bin()
+            .args([s(&mesh), "-o", s(&cache)])
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {err}");
+        assert!(
+            err.contains(want) && err.contains("limit"),
+            "{args:?}: {err}"
+        );
+        assert!(!cache.exists(), "{args:?} wrote a cache");
+    }
+}
