@@ -284,8 +284,15 @@ fn run() -> Result<()> {
                     renderer.frame_camera_on(mesh);
                 }
                 None => {
-                    let (mesh, _) = renderer.load_mesh(&frame_path(&args.mesh, first))?;
-                    renderer.frame_camera_on(&mesh);
+                    // Not fatal: a task whose own frames are all there still renders, framed on
+                    // its own first frame (and says that chunks may then differ).
+                    let path = frame_path(&args.mesh, first);
+                    match renderer.load_mesh(&path) {
+                        Ok((mesh, _)) => renderer.frame_camera_on(&mesh),
+                        Err(e) => eprintln!(
+                            "skin-frame: warning: cannot read the list's first frame to frame the camera on ({e}); framing on this task's first frame instead, so its images may differ from other chunks'"
+                        ),
+                    }
                 }
             }
         }
