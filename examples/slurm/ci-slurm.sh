@@ -32,7 +32,7 @@ start() {
     host=$(hostname -s)
     cat > "$SLURM_CONF" <<CONF
 ClusterName=skin-ci
-SlurmctldHost=$host
+SlurmctldHost=$host(127.0.0.1)
 SlurmUser=root
 SlurmdUser=root
 AuthType=auth/munge
@@ -53,7 +53,7 @@ SlurmdLogFile=$d/slurmd.log
 AccountingStorageType=accounting_storage/none
 JobAcctGatherType=jobacct_gather/none
 JobCompType=jobcomp/none
-NodeName=$host CPUs=$(nproc) State=UNKNOWN
+NodeName=$host NodeAddr=127.0.0.1 CPUs=$(nproc) State=UNKNOWN
 PartitionName=ci Nodes=$host Default=YES MaxTime=INFINITE State=UP
 CONF
     slurmctld -f "$SLURM_CONF"
@@ -93,7 +93,11 @@ test_array() {
     SKIN_FRAME="$root/target/release/skin-frame" CACHE="$work/demo/bust.skc" MESH="$work/demo/bust.####.glb" \
         FRAMES=1-8 OUT="$work/farm/img.####.png" LOG_DIR="$work/logs" \
         SKIN_FRAME_ARGS="--scene $root/$scene --shadow-res 512 --dump-points $work/farm/pts.####.csv" \
-        sbatch --wait --array=0-3 --chdir="$work" --export=ALL --quiet examples/slurm/render-shot.sbatch
+        sbatch --wait --array=0-3 --chdir="$work" --export=ALL --quiet examples/slurm/render-shot.sbatch || {
+        echo "ci-slurm: the job array failed; task logs:" >&2
+        tail -n 20 "$work"/slurm-*.out >&2 || true
+        exit 1
+    }
     n=0
     for f in "$work"/one/*; do
         cmp "$f" "$work/farm/$(basename "$f")"
