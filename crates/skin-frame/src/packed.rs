@@ -13,7 +13,7 @@
 use crate::resolve::{Resolution, SampleSet};
 use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
-use skin_core::cache::CacheView;
+use skin_core::cache::{CacheView, PointRecord};
 use skin_core::mesh::Mesh;
 
 /// One resolved sample as the hot loop reads it.
@@ -30,6 +30,18 @@ pub struct HotSample {
     pub inv_pdf: f32,
     /// Back hits: [`SampleSet::floor_scale`] (1 for front samples), in what would be padding.
     pub floor_scale: f32,
+}
+
+impl HotSample {
+    /// A placeholder the packing overwrites.
+    const EMPTY: HotSample = HotSample {
+        v: [0; 3],
+        tri: 0,
+        b1: 0.0,
+        b2: 0.0,
+        inv_pdf: 0.0,
+        floor_scale: 1.0,
+    };
 }
 
 /// A frame vertex as the hot loop reads it (see the module comment).
@@ -55,56 +67,116 @@ pub struct PackedSamples {
 }
 
 impl PackedSamples {
+    /// Two passes: the vertex renumbering by first use is sequential by nature but touches only
+    /// the corners; the 32-byte records are then written in parallel, point by point, in the
+    /// same order.
     pub fn new(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
         let nv = mesh.positions.len();
         let mut rank = vec![u32::MAX; nv];
         let mut order = Vec::with_capacity(nv);
-        let mut number = |v: u32| -> u32 {
+        let mut number = |v: u32| {
             let r = &mut rank[v as usize];
             if *r == u32::MAX {
                 *r = order.len() as u32;
                 order.push(v);
             }
-            *r
         };
-        let mut pack = |set: &SampleSet, first: u32, count: u32, out: &mut Vec<HotSample>| {
-            let start = out.len() as u32;
-            for j in first as usize..(first + count) as usize {
-                let tri = set.tri[j];
-                if tri == u32::MAX {
-                    continue;
+        // Pass 1: ranges of resolved samples per point, and the renumbering.
+        let count =
+            |set: &SampleSet, first: u32, count: u32, at: &mut u32, number: &mut dyn FnMut(u32)| {
+                let start = *at;
+                for &tri in &set.tri[first as usize..(first + count) as usize] {
+                    if tri == u32::MAX {
+                        continue;
+                    }
+                    for v in mesh.triangles[tri as usize] {
+                        number(v);
+                    }
+                    *at += 1;
                 }
-                let corners = mesh.triangles[tri as usize];
-                out.push(HotSample {
-                    v: corners.map(&mut number),
-                    tri,
-                    b1: set.bary[j][0],
-                    b2: set.bary[j][1],
-                    inv_pdf: set.inv_pdf[j],
-                    floor_scale: set.floor_scale(j),
-                });
-            }
-            [start, out.len() as u32]
-        };
-        let (mut front, mut back) = (
-            Vec::with_capacity(res.front.tri.len()),
-            Vec::with_capacity(res.back.tri.len()),
-        );
+                [start, *at]
+            };
+        let (mut nf, mut nb) = (0u32, 0u32);
         let mut front_range = Vec::with_capacity(cache.points.len());
         let mut back_range = Vec::with_capacity(cache.points.len());
         for rec in cache.points.iter() {
-            front_range.push(pack(
+            front_range.push(count(
                 &res.front,
                 rec.front_first,
                 rec.front_count,
-                &mut front,
+                &mut nf,
+                &mut number,
             ));
-            back_range.push(pack(&res.back, rec.back_first, rec.back_count, &mut back));
+            back_range.push(count(
+                &res.back,
+                rec.back_first,
+                rec.back_count,
+                &mut nb,
+                &mut number,
+            ));
         }
         // Vertices no sample uses still get a slot (the loop never reads them).
         for v in 0..nv as u32 {
             number(v);
         }
+        // Pass 2: the records, in parallel, in point order.
+        fn pack<'a>(
+            set: &'a SampleSet,
+            mesh: &'a Mesh,
+            rank: &'a [u32],
+            first: u32,
+            count: u32,
+        ) -> impl Iterator<Item = HotSample> + 'a {
+            (first as usize..(first + count) as usize).filter_map(move |j| {
+                let tri = set.tri[j];
+                (tri != u32::MAX).then(|| HotSample {
+                    v: mesh.triangles[tri as usize].map(|v| rank[v as usize]),
+                    tri,
+                    b1: set.bary[j][0],
+                    b2: set.bary[j][1],
+                    inv_pdf: set.inv_pdf[j],
+                    floor_scale: set.floor_scale(j),
+                })
+            })
+        }
+        let rank = &rank;
+        // The output cut into blocks of points (each block's records are contiguous), filled in
+        // parallel.
+        let fill = |set: &SampleSet,
+                    ranges: &[[u32; 2]],
+                    total: u32,
+                    of: fn(&PointRecord) -> (u32, u32)| {
+            let mut out = vec![HotSample::EMPTY; total as usize];
+            const BLOCK: usize = 256;
+            let mut slices = Vec::with_capacity(cache.points.len() / BLOCK + 1);
+            let mut rest: &mut [HotSample] = &mut out;
+            for (b, r) in ranges.chunks(BLOCK).enumerate() {
+                let len = (r[r.len() - 1][1] - r[0][0]) as usize;
+                let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
+                slices.push((b * BLOCK, head));
+                rest = tail;
+            }
+            slices.into_par_iter().for_each(|(p0, slice)| {
+                let mut at = 0;
+                for rec in &cache.points[p0..(p0 + BLOCK).min(cache.points.len())] {
+                    let (first, count) = of(rec);
+                    for h in pack(set, mesh, rank, first, count) {
+                        slice[at] = h;
+                        at += 1;
+                    }
+                }
+            });
+            out
+        };
+        let (front, back) = rayon::join(
+            || {
+                fill(&res.front, &front_range, nf, |r| {
+                    (r.front_first, r.front_count)
+                })
+            },
+            || fill(&res.back, &back_range, nb, |r| (r.back_first, r.back_count)),
+        );
+        debug_assert_eq!((front.len(), back.len()), (nf as usize, nb as usize));
         PackedSamples {
             front,
             back,

@@ -159,16 +159,30 @@ fn rest_tri_uv(cache: &CacheView, t: u32) -> [Vec2; 3] {
 /// Decode a sample set for the rest topology: the records as they are, densities inverted.
 fn decode_same(s: &Samples) -> SampleSet {
     let n = s.len();
-    let idx: Vec<usize> = (0..n).collect();
-    let bary = idx.par_iter().with_min_len(4096).map(|&i| {
-        let (b1, b2) = s.bary(i);
-        [b1, b2]
-    });
-    let inv_pdf = idx.par_iter().with_min_len(4096).map(|&i| 1.0 / s.pdf(i));
+    let (mut bary, mut inv_pdf) = (Vec::new(), Vec::new());
+    rayon::join(
+        || {
+            (0..n)
+                .into_par_iter()
+                .with_min_len(8192)
+                .map(|i| {
+                    let (b1, b2) = s.bary(i);
+                    [b1, b2]
+                })
+                .collect_into_vec(&mut bary)
+        },
+        || {
+            (0..n)
+                .into_par_iter()
+                .with_min_len(8192)
+                .map(|i| 1.0 / s.pdf(i))
+                .collect_into_vec(&mut inv_pdf)
+        },
+    );
     SampleSet {
         tri: s.tri.to_vec(),
-        bary: bary.collect(),
-        inv_pdf: inv_pdf.collect(),
+        bary,
+        inv_pdf,
         floor_scale: Vec::new(),
     }
 }
