@@ -10,9 +10,11 @@
 //!   plain, quantised or meshopt-compressed.
 //! - [`subdivide`]: linear and Loop subdivision and vertex renumbering, all keeping the UV layout.
 //! - [`shared`]: the shared fixtures beside the repository, or why a test skips without them.
+//! - [`disk`]: a small tmpfs for full-disk tests.
 //! - [`fuzzing`]: the fuzz harnesses (`fuzz/` and the corpus replay call the same functions).
 
 pub mod deform;
+pub mod disk;
 pub mod fuzzing;
 pub mod glb;
 pub mod rig;

@@ -228,31 +228,13 @@ fn a_full_disk_leaves_previous_outputs_whole() {
     let dir = tempfile::tempdir().unwrap();
     let cache = setup(dir.path());
     let small = dir.path().join("small");
-    std::fs::create_dir_all(&small).unwrap();
-    let mounted = Command::new("mount")
-        .args(["-t", "tmpfs", "-o", "size=96k", "tmpfs"])
-        .arg(&small)
-        .output();
-    match mounted {
-        Ok(o) if o.status.success() => {}
-        other => {
-            println!(
-                "cannot mount a small tmpfs here ({}); the full-disk case is not run",
-                match other {
-                    Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
-                    Err(e) => e.to_string(),
-                }
-            );
+    let _disk = match skin_fixtures::disk::SmallDisk::mount(&small, "96k") {
+        Ok(d) => d,
+        Err(why) => {
+            println!("cannot mount a small tmpfs here ({why}); the full-disk case is not run");
             return;
         }
-    }
-    struct Unmount(PathBuf);
-    impl Drop for Unmount {
-        fn drop(&mut self) {
-            let _ = Command::new("umount").arg(&self.0).status();
-        }
-    }
-    let _guard = Unmount(small.clone());
+    };
     // A previous, complete image of frame 1 (a 64 x 64 PNG: small), then frame 1 again at a
     // size whose points CSV (about 100 kB) cannot fit.
     let img = small.join("img.0001.png");

@@ -65,31 +65,13 @@ fn a_full_disk_keeps_the_previous_cache() {
     let dir = tempfile::tempdir().unwrap();
     let mesh = write_mesh(dir.path(), "s.glb", &shapes::uv_sphere(1.0, 64, 32));
     let small = dir.path().join("small");
-    std::fs::create_dir_all(&small).unwrap();
-    match Command::new("mount")
-        .args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"])
-        .arg(&small)
-        .output()
-    {
-        Ok(o) if o.status.success() => {}
-        other => {
-            println!(
-                "cannot mount a small tmpfs here ({}); the full-disk case is not run",
-                match other {
-                    Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
-                    Err(e) => e.to_string(),
-                }
-            );
+    let _disk = match skin_fixtures::disk::SmallDisk::mount(&small, "64k") {
+        Ok(d) => d,
+        Err(why) => {
+            println!("cannot mount a small tmpfs here ({why}); the full-disk case is not run");
             return;
         }
-    }
-    struct Unmount(PathBuf);
-    impl Drop for Unmount {
-        fn drop(&mut self) {
-            let _ = Command::new("umount").arg(&self.0).status();
-        }
-    }
-    let _guard = Unmount(small.clone());
+    };
     let cache = small.join("c.skc");
     std::fs::write(&cache, b"the previous cache").unwrap();
     // 2k points at K = 64: about 1.5 MB of samples, far over 64 kB.
