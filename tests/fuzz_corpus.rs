@@ -1,8 +1,7 @@
 //! The fuzz corpus replayed on stable: every input committed under `fuzz/corpus/<target>/` goes
 //! through the same harness `cargo fuzz` runs (`skin_fixtures::fuzzing`), so an input that once
-//! crashed a reader, and was fixed, is checked on every run. `write_seeds` (ignored) writes the
-//! corpus's starting inputs, all made by the project's own code:
-//! `cargo test --release -p skin-tests --test fuzz_corpus -- --ignored write_seeds`.
+//! crashed a reader, and was fixed, is checked on every run. The corpus's starting inputs
+//! (`seed-*`) are made by the project's own code, and checked to be what it makes today.
 
 use std::path::{Path, PathBuf};
 
@@ -75,16 +74,33 @@ fn cache_seeds() -> Vec<(String, Vec<u8>)> {
     out
 }
 
+/// The corpus's seeds are the project's own inputs, byte for byte: what the code generates today
+/// is what is committed (a change to an encoder shows here, and the seeds are rewritten with
+/// `SKIN_WRITE_SEEDS=1 cargo test --release -p skin-tests --test fuzz_corpus`).
 #[test]
-#[ignore = "writes the corpus seeds into fuzz/corpus; run by hand"]
-fn write_seeds() {
+fn seeds_are_the_projects_own_inputs() {
     let mut all: Vec<(&str, String, Vec<u8>)> = skin_fixtures::fuzzing::seeds();
     for (name, bytes) in cache_seeds() {
         all.push(("cache_reader", name, bytes));
     }
+    let write = std::env::var_os("SKIN_WRITE_SEEDS").is_some();
     for (target, name, bytes) in all {
         let dir = corpus_dir(target);
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(dir.join(format!("seed-{name}")), bytes).unwrap();
+        let path = dir.join(format!("seed-{name}"));
+        if write {
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(&path, &bytes).unwrap();
+        }
+        let committed = std::fs::read(&path).unwrap_or_else(|e| {
+            panic!(
+                "{}: {e}; rewrite the seeds with SKIN_WRITE_SEEDS=1",
+                path.display()
+            )
+        });
+        assert!(
+            committed == bytes,
+            "{} differs from what the code generates; rewrite the seeds with SKIN_WRITE_SEEDS=1",
+            path.display()
+        );
     }
 }

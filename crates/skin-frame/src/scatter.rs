@@ -185,6 +185,20 @@ pub struct PointScatter {
     pub resolved: bool,
 }
 
+impl PointScatter {
+    /// A cached point the frame mesh does not carry: no scatter.
+    pub fn unresolved(uv: Vec2) -> PointScatter {
+        PointScatter {
+            uv,
+            p: Vec3::ZERO,
+            n: Vec3::Z,
+            front: Vec3::ZERO,
+            back: Vec3::ZERO,
+            resolved: false,
+        }
+    }
+}
+
 /// What to evaluate.
 pub struct ScatterParams<'a> {
     /// s per channel per scene unit, at frame time.
@@ -222,14 +236,7 @@ pub fn scatter_points_plain(
             let uv = Vec2::new(rec.u, rec.v);
             let pr = res.points[i];
             if !pr.is_resolved() {
-                return PointScatter {
-                    uv,
-                    p: Vec3::ZERO,
-                    n: Vec3::Z,
-                    front: Vec3::ZERO,
-                    back: Vec3::ZERO,
-                    resolved: false,
-                };
+                return PointScatter::unresolved(uv);
             }
             let (p, n) = surf.point(pr);
             let mut front = Vec3::ZERO;
@@ -372,14 +379,7 @@ pub fn scatter_points(
             let uv = Vec2::new(rec.u, rec.v);
             let pr = res.points[i];
             if !pr.is_resolved() {
-                return PointScatter {
-                    uv,
-                    p: Vec3::ZERO,
-                    n: Vec3::Z,
-                    front: Vec3::ZERO,
-                    back: Vec3::ZERO,
-                    resolved: false,
-                };
+                return PointScatter::unresolved(uv);
             }
             let (p, n) = surf.point(pr);
             let mut front = Vec3::ZERO;

@@ -294,6 +294,36 @@ impl Bvh4 {
         dir: Vec3A,
         tmin: f32,
         tmax: f32,
+        leaf: impl FnMut(usize, usize),
+    ) {
+        self.traverse(org, dir, tmin, tmax, || {}, leaf);
+    }
+
+    /// Nodes visited and triangles tested by an all-hits query of the segment: the profile the
+    /// benchmarks report (the traversal of [`Bvh4::for_each_leaf`], counted).
+    pub fn visit_counts(&self, org: Vec3A, dir: Vec3A, tmin: f32, tmax: f32) -> (u32, u32) {
+        let (mut nodes, mut tris) = (0u32, 0u32);
+        self.traverse(
+            org,
+            dir,
+            tmin,
+            tmax,
+            || nodes += 1,
+            |_, count| tris += count as u32,
+        );
+        (nodes, tris)
+    }
+
+    /// The all-hits traversal: `node()` at every node visited, `leaf(index, count)` at every leaf
+    /// whose box the segment overlaps.
+    #[inline(always)]
+    fn traverse(
+        &self,
+        org: Vec3A,
+        dir: Vec3A,
+        tmin: f32,
+        tmax: f32,
+        mut node: impl FnMut(),
         mut leaf: impl FnMut(usize, usize),
     ) {
         if self.nodes.is_empty() {
@@ -305,6 +335,7 @@ impl Bvh4 {
         while sp > 0 {
             sp -= 1;
             let n = &self.nodes[stack[sp] as usize];
+            node();
             let (hit, _) = self.overlap(n, &r, tmin, tmax);
             let mut mask = hit.bitmask();
             while mask != 0 {
@@ -318,36 +349,6 @@ impl Bvh4 {
                 }
             }
         }
-    }
-
-    /// Nodes visited and triangles tested by an all-hits query of the segment: the profile the
-    /// benchmarks report (the same traversal as [`Bvh4::for_each_leaf`], counted).
-    pub fn visit_counts(&self, org: Vec3A, dir: Vec3A, tmin: f32, tmax: f32) -> (u32, u32) {
-        if self.nodes.is_empty() {
-            return (0, 0);
-        }
-        let r = BoxRay::new(org, dir);
-        let mut stack = [0u32; STACK];
-        let mut sp = 1;
-        let (mut nodes, mut tris) = (0, 0);
-        while sp > 0 {
-            sp -= 1;
-            let n = &self.nodes[stack[sp] as usize];
-            nodes += 1;
-            let (hit, _) = self.overlap(n, &r, tmin, tmax);
-            let mut mask = hit.bitmask();
-            while mask != 0 {
-                let i = mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                if n.count[i] == 0 {
-                    stack[sp] = n.child[i];
-                    sp += 1;
-                } else {
-                    tris += n.count[i];
-                }
-            }
-        }
-        (nodes, tris)
     }
 
     /// Visit leaves nearest first (by box entry), calling `leaf(index, count, tmax)` which returns

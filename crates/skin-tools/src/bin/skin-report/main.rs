@@ -188,11 +188,32 @@ struct Shaded {
     back: Vec<Vec3>,
     image: Image,
     secs: f64,
-    phases: Phases,
+    /// Only where asked for ([`shade_sequence`]): it costs a second frame.
+    phases: Option<Phases>,
 }
 
 /// One frame job as a farm would run it: a fresh renderer (uv resolution included), the image.
 fn shade(cache: &CacheBuf, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> Result<Shaded> {
+    shade_frames(cache, scene, mesh, mode, false)
+}
+
+/// [`shade`], then the next frame of a sequence on the same renderer, for the phases.
+fn shade_sequence(
+    cache: &CacheBuf,
+    scene: &Scene,
+    mesh: &Mesh,
+    mode: IrradianceMode,
+) -> Result<Shaded> {
+    shade_frames(cache, scene, mesh, mode, true)
+}
+
+fn shade_frames(
+    cache: &CacheBuf,
+    scene: &Scene,
+    mesh: &Mesh,
+    mode: IrradianceMode,
+    sequence: bool,
+) -> Result<Shaded> {
     let t = Instant::now();
     let mut r = Renderer::new(
         cache.view()?,
@@ -214,35 +235,40 @@ fn shade(cache: &CacheBuf, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> 
     let Some(image) = f.image else {
         bail!("the frame produced no image")
     };
-    // The next frame of a sequence: the same pose moved a hair, so that the shadow maps are
-    // re-rendered as for any moving frame while the resolution is not redone.
-    let mut next = mesh.clone();
-    for p in &mut next.positions {
-        *p += Vec3::splat(1e-4);
-    }
-    let t = Instant::now();
-    let g = r.evaluate(
-        &next,
-        &GltfExtras::default(),
-        "report",
-        true,
-        Default::default(),
-    )?;
-    let seq_s = t.elapsed().as_secs_f64();
-    let (first, again) = (&f.report.timings, &g.report.timings);
-    Ok(Shaded {
-        front: f.points.iter().map(|p| p.front).collect(),
-        back: f.points.iter().map(|p| p.back).collect(),
-        image,
-        secs,
-        phases: Phases {
+    let phases = if sequence {
+        // The next frame of a sequence: the same pose moved a hair, so that the shadow maps are
+        // re-rendered as for any moving frame while the resolution is not redone.
+        let mut next = mesh.clone();
+        for p in &mut next.positions {
+            *p += Vec3::splat(1e-4);
+        }
+        let t = Instant::now();
+        let g = r.evaluate(
+            &next,
+            &GltfExtras::default(),
+            "report",
+            true,
+            Default::default(),
+        )?;
+        let seq_s = t.elapsed().as_secs_f64();
+        let (first, again) = (&f.report.timings, &g.report.timings);
+        Some(Phases {
             seq_s,
             resolve_ms: first.resolve,
             lighting_ms: again.lighting,
             scatter_ms: again.scatter,
             raster_ms: again.raster,
             samples_per_s: g.report.samples_per_s,
-        },
+        })
+    } else {
+        None
+    };
+    Ok(Shaded {
+        front: f.points.iter().map(|p| p.front).collect(),
+        back: f.points.iter().map(|p| p.back).collect(),
+        image,
+        secs,
+        phases,
     })
 }
 
@@ -430,14 +456,14 @@ fn run() -> Result<()> {
                         image: image_rmse(&s.image, &ref_b.image),
                         p99: p99_rel(&s.front, &ref_b.front),
                         temporal,
-                        phases: (method == "cached").then_some(s.phases),
+                        phases: if method == "cached" { s.phases } else { None },
                     });
                 };
             for (k, c) in &rest_mis {
                 // Median of three: frame times are short and the machine is shared.
                 let mut runs = Vec::new();
                 for _ in 0..3 {
-                    runs.push(shade(c, scene, &frame_b, IrradianceMode::Vertex)?);
+                    runs.push(shade_sequence(c, scene, &frame_b, IrradianceMode::Vertex)?);
                 }
                 runs.sort_by(|a, b| a.secs.total_cmp(&b.secs));
                 let s = runs.swap_remove(1);
