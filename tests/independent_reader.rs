@@ -75,6 +75,10 @@ mod reader {
         pub tri_chart: Vec<u32>,
         pub front: Vec<Sample>,
         pub back: Vec<Sample>,
+        /// Header words 148 and 152: the normalisation's probe and ray counts.
+        pub norm_counts: (u32, u32),
+        /// NORM, when those are not both 0: per point, front then back factors per channel.
+        pub norm: Option<Vec<[f32; 6]>>,
     }
 
     pub fn parse(b: &[u8]) -> Result<Parsed, String> {
@@ -225,7 +229,25 @@ mod reader {
                 return Err("point out of range".into());
             }
         }
+        let norm_counts = (u32_at(b, 148), u32_at(b, 152));
+        let norm = if norm_counts != (0, 0) {
+            let ns = sec("NORM", 24)?;
+            if ns.length / 24 != points.len() {
+                return Err("NORM count".into());
+            }
+            let recs: Vec<[f32; 6]> = (0..points.len())
+                .map(|i| std::array::from_fn(|c| f32_at(b, ns.offset + 24 * i + 4 * c)))
+                .collect();
+            if recs.iter().flatten().any(|v| !(v.is_finite() && *v >= 0.0)) {
+                return Err("NORM factor negative or not finite".into());
+            }
+            Some(recs)
+        } else {
+            None
+        };
         Ok(Parsed {
+            norm_counts,
+            norm,
             version,
             flags: u32_at(b, 20),
             sampler: u32_at(b, 24),
@@ -320,6 +342,15 @@ fn independent_reader_agrees_with_the_crate() {
         assert_eq!(ours.attenuation, h.attenuation);
         assert_eq!((ours.r_max, ours.back_cone_deg), (h.r_max, h.back_cone_deg));
         assert_eq!(ours.topology_hash, h.topology_hash);
+        // The ratio estimator's normalisation (front only by default: 8 K probes).
+        assert_eq!(ours.norm_counts, (h.norm_front_probes, h.norm_back_rays));
+        assert_eq!(ours.norm_counts, (16 * 8, 0));
+        let norm = ours.norm.as_ref().expect("NORM is written by default");
+        let theirs_norm = theirs.norm.expect("the crate reads NORM");
+        for (a, b) in norm.iter().zip(theirs_norm) {
+            assert_eq!(a[..3], b.front);
+            assert_eq!(a[3..], b.back);
+        }
         // The topology hash recomputed from the mesh's own arrays, as the document defines it.
         let tris: Vec<([u32; 3], bool, [f32; 6])> = mesh
             .triangles

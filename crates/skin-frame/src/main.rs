@@ -69,6 +69,10 @@ struct Args {
     /// `vertex-only` (interpolated everywhere, for comparison).
     #[arg(long, default_value = "vertex")]
     irradiance: String,
+    /// Shade with the plain estimator even where the cache has the ratio estimator's
+    /// normalisation (noisier; for comparison).
+    #[arg(long)]
+    no_ratio: bool,
     /// Supersampling: N x N camera samples per pixel.
     #[arg(long, default_value_t = 1)]
     spp: u32,
@@ -217,6 +221,7 @@ fn run() -> Result<()> {
         irradiance,
         spp: args.spp,
         shadow_res: args.shadow_res,
+        ratio_estimator: !args.no_ratio,
         limits,
         ..FrameSettings::default()
     };

@@ -32,6 +32,9 @@ pub struct FrameSettings {
     /// Supersampling: spp x spp camera samples per pixel, box filtered.
     pub spp: u32,
     pub shadow_res: u32,
+    /// Shade with the ratio estimator where the cache has its normalisation (section NORM) and
+    /// the scene's attenuation is the cache's; false: the plain estimator (for comparison).
+    pub ratio_estimator: bool,
     /// What a glTF, a texture or the cache may make the frame allocate.
     pub limits: skin_core::limits::Limits,
 }
@@ -43,6 +46,7 @@ impl Default for FrameSettings {
             back_weighting: BackWeighting::Reweighted,
             spp: 1,
             shadow_res: lighting::DEFAULT_SHADOW_RES,
+            ratio_estimator: true,
             limits: skin_core::limits::Limits::default(),
         }
     }
@@ -130,6 +134,14 @@ impl<'a> Renderer<'a> {
                 r_cache,
                 cache.header.attenuation,
                 100.0 * lost
+            ));
+        }
+        if settings.ratio_estimator && cache.norm.is_some() && !scatter::norm_applies(&cache, atten)
+        {
+            warnings.push(format!(
+                "the scene's attenuation {:?} per unit is not the one the cache was sampled for ({:?}): its ratio-estimator normalisation does not apply, and frames are shaded with the plain estimator, which is noisier; re-run skin-prepass with this scene",
+                atten.to_array(),
+                cache.header.attenuation,
             ));
         }
         if scene.material.front && cache.header.front_probes == 0 {
@@ -317,12 +329,29 @@ impl<'a> Renderer<'a> {
                 self.cache.header.back_cone_deg.clamp(1e-3, 90.0),
             ),
             back_weighting: self.settings.back_weighting,
+            norm: if self.settings.ratio_estimator
+                && scatter::norm_applies(&self.cache, scene.attenuation_per_unit())
+            {
+                self.cache.norm
+            } else {
+                None
+            },
         };
         let points = scatter::scatter_points(&self.cache, res, packed, &surf, &params);
         t.scatter = ms(t0);
         if front_on {
-            computed
-                .push(format!("front ({:?} irradiance)", self.settings.irradiance).to_lowercase());
+            computed.push(
+                format!(
+                    "front ({:?} irradiance{})",
+                    self.settings.irradiance,
+                    if params.norm.is_some() {
+                        ", ratio estimator"
+                    } else {
+                        ""
+                    }
+                )
+                .to_lowercase(),
+            );
         }
         if back_on {
             computed.push("back".into());

@@ -36,7 +36,7 @@ use crate::resolve::{Resolution, Resolved};
 use crate::texture::Texture;
 use glam::{Vec2, Vec3, Vec4};
 use rayon::prelude::*;
-use skin_core::cache::CacheView;
+use skin_core::cache::{CacheView, NormRecord};
 use skin_core::kernel::KernelProfile;
 use skin_core::mesh::Mesh;
 use skin_core::model::{back_scatter_sample, front_scatter_sample, BackCone};
@@ -210,6 +210,48 @@ pub struct ScatterParams<'a> {
     pub blocking_map: Option<&'a Texture>,
     pub back_cone: BackCone,
     pub back_weighting: BackWeighting,
+    /// The ratio estimator's per-point normalisation (cache section NORM), where the frame
+    /// shades with the attenuation the cache was sampled for; None: the plain estimator. See
+    /// [`ScatterParams::normalisation`].
+    pub norm: Option<&'a [NormRecord]>,
+}
+
+/// The ratio estimator's factor is used within [1/8, 8]. At rest the ratio estimate is a weighted
+/// mean of the samples' E times the precise mass, bounded whatever the factor; on a deformed frame
+/// it multiplies sums whose weights have changed with the pose, and a factor beyond 8 (the K
+/// samples' mass off by that much: at K = 4, or back rays that nearly all missed what N rays
+/// found) turns a small change of a far sample's weight into a large error. Measured on the demo
+/// bust, frame 4 of its sequence, back normalised with M = 2: back relative RMSE 54 unclamped,
+/// 0.56 with this clamp, 0.67 plain; at K = 16 or more the clamp changes nothing measurable.
+pub const NORM_CLAMP: f32 = 8.0;
+
+impl ScatterParams<'_> {
+    /// The factors point `i`'s front and back sums are multiplied by: `1/K` and `1/M` for the
+    /// plain estimator, times the ratio estimator's `m_N / m_K` with NORM (skin-prepass's
+    /// `pass` module explains it). Points with no front or no back samples get 0.
+    #[inline]
+    pub fn normalisation(&self, i: usize, k: u32, m: u32) -> (Vec3, Vec3) {
+        let (fk, bm) = (
+            if k > 0 { 1.0 / k as f32 } else { 0.0 },
+            if m > 0 { 1.0 / m as f32 } else { 0.0 },
+        );
+        let clamp = |v: [f32; 3]| {
+            Vec3::from(v).clamp(Vec3::splat(1.0 / NORM_CLAMP), Vec3::splat(NORM_CLAMP))
+        };
+        match self.norm {
+            Some(n) => (clamp(n[i].front) * fk, clamp(n[i].back) * bm),
+            None => (Vec3::splat(fk), Vec3::splat(bm)),
+        }
+    }
+}
+
+/// Whether a cache's NORM section applies to a frame shaded with attenuation `s`: its masses
+/// are those of the kernel `R` for the cache's own `s`, so a material changed at frame time
+/// (another `s`) must shade with the plain estimator. Agreement to 1e-5 relative per channel
+/// (the scene's millimetre-to-unit conversion is recomputed in f32 on both sides).
+pub fn norm_applies(cache: &CacheView, s: Vec3) -> bool {
+    let c = Vec3::from(cache.header.attenuation);
+    cache.norm.is_some() && ((s - c).abs().cmple(c.abs() * 1e-5)).all()
 }
 
 /// Front and back of every cached shading point on this frame: the plain scalar implementation,
@@ -267,7 +309,7 @@ pub fn scatter_points_plain(
                         w,
                     );
                 }
-                front /= k as f32;
+                front *= params.normalisation(i, k, m).0;
             }
             let mut back = Vec3::ZERO;
             if params.back && m > 0 {
@@ -305,7 +347,7 @@ pub fn scatter_points_plain(
                     back += back_scatter_sample(p, x, surf.irradiance(r, x, nx, near), s) * w;
                 }
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);
-                back *= kb / m as f32;
+                back *= params.normalisation(i, k, m).1 * kb;
             }
             PointScatter {
                 uv,
@@ -390,7 +432,7 @@ pub fn scatter_points(
                     &packed.front[a as usize..b as usize],
                     &front_frame,
                 );
-                front = f / k as f32;
+                front = f * params.normalisation(i, k, m).0;
             }
             let mut back = Vec3::ZERO;
             if params.back && m > 0 {
@@ -401,7 +443,7 @@ pub fn scatter_points(
                     &back_frame,
                 );
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);
-                back = sum * (kb / m as f32);
+                back = sum * (params.normalisation(i, k, m).1 * kb);
             }
             PointScatter {
                 uv,

@@ -29,12 +29,16 @@ fn view(buf: &AlignedBuf) -> CacheView<'_> {
     buf.view(Path::new("test.skc")).unwrap()
 }
 
+/// The plain estimator's caches (no NORM): these tests hold the frame's sums to what they must
+/// reproduce; the ratio estimator, a per-point factor on top, has its own tests (`ratio.rs`).
 fn params(scene: &Scene, k: u32, m: u32, quantised: bool) -> PrepassParams {
     PrepassParams {
         front_probes: k,
         back_rays: m,
         quantised,
         seed: 3,
+        norm_front: 0,
+        norm_back: 0,
         ..PrepassParams::from_scene(scene)
     }
 }

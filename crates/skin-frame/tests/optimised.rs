@@ -109,6 +109,7 @@ fn optimised_scatter_matches_the_plain_implementation() {
                 blocking_map: None,
                 back_cone: skin_core::model::BackCone::new(cache.header.back_cone_deg),
                 back_weighting,
+                norm: cache.norm,
             };
             let fast = scatter_points(&cache, &res, &packed, &surf, &params);
             let plain = scatter_points_plain(&cache, &res, &surf, &params);

@@ -18,13 +18,28 @@ use skin_prepass::PrepassParams;
 use std::path::Path;
 
 fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, seed: u64) -> AlignedBuf {
+    cache_with(mesh, scene, k, m, seed, true)
+}
+
+/// `normalised`: with the ratio estimator's NORM (the default), or plain.
+fn cache_with(
+    mesh: &Mesh,
+    scene: &Scene,
+    k: u32,
+    m: u32,
+    seed: u64,
+    normalised: bool,
+) -> AlignedBuf {
     let layout = UvLayout::analyse(mesh, 256);
-    let p = PrepassParams {
+    let mut p = PrepassParams {
         front_probes: k,
         back_rays: m,
         seed,
         ..PrepassParams::from_scene(scene)
     };
+    if !normalised {
+        p.norm_front = 0;
+    }
     let r = skin_prepass::run(mesh, &layout, &p, &|_| {});
     AlignedBuf::new(
         &skin_prepass::cache_contents(mesh, &layout, &r, &p)
@@ -132,10 +147,12 @@ fn lee_perry_smith_subdivided_and_renumbered_shades_like_the_rest_mesh() {
 }
 
 /// The demo bust Loop-subdivided (positions smoothed, uvs interpolated: the same layout on a
-/// surface that moved a little): the rest cache shaded on it has the same error ratio against a
-/// pre-pass traced on it as on the rest mesh, within 25% (images at 128 x 128 against a
-/// reference traced on each mesh at K = 256; methods at K = 32, so the reference's own noise
-/// inflates both errors alike by sqrt(1 + 1/8)).
+/// surface that moved a little): with the plain estimator, the rest cache shaded on it has the
+/// same error ratio against a pre-pass traced on it as on the rest mesh, within 25% (images at
+/// 128 x 128 against a plain reference traced on each mesh at K = 256; methods at K = 32, so the
+/// reference's own noise inflates both errors alike by sqrt(1 + 1/8)). With the ratio estimator
+/// the rest cache's factors describe the rest surface, not the smoothed one, so part of its gain
+/// is lost there: it must still beat the plain estimator on the Loop mesh.
 #[test]
 fn loop_subdivided_bust_keeps_the_error_ratio() {
     let mut scene = Scene::from_toml(
@@ -149,37 +166,44 @@ fn loop_subdivided_bust_keeps_the_error_ratio() {
     }
     let rest = shapes::bust();
     let sub = subdivide::loop_subdivide(&rest);
-    let rest_cache = cache(&rest, &scene, 32, 16, 1);
+    let rest_cache = cache_with(&rest, &scene, 32, 16, 1, false);
+    let rest_ratio_cache = cache(&rest, &scene, 32, 16, 1);
     let mut ratios = Vec::new();
+    let mut loop_errors = Vec::new();
     for (name, mesh) in [("rest", &rest), ("loop", &sub)] {
         let reference = shade(
-            &cache(mesh, &scene, 256, 128, 3),
+            &cache_with(mesh, &scene, 256, 128, 3, false),
             &scene,
             mesh,
             IrradianceMode::Vertex,
         );
-        let cached = shade(&rest_cache, &scene, mesh, IrradianceMode::Vertex);
-        let traced = shade(
-            &cache(mesh, &scene, 32, 16, 2),
-            &scene,
-            mesh,
-            IrradianceMode::Vertex,
-        );
+        let err = |buf: &AlignedBuf| {
+            let s = shade(buf, &scene, mesh, IrradianceMode::Vertex);
+            rel_rmse(&s.image.pixels, &reference.image.pixels)
+        };
         let (ec, et) = (
-            rel_rmse(&cached.image.pixels, &reference.image.pixels),
-            rel_rmse(&traced.image.pixels, &reference.image.pixels),
+            err(&rest_cache),
+            err(&cache_with(mesh, &scene, 32, 16, 2, false)),
         );
+        let er = err(&rest_ratio_cache);
         println!(
-            "{name}: cached-from-rest image error {ec:.4}, traced {et:.4}, ratio {:.3}",
+            "{name}: cached-from-rest image error {ec:.4}, traced {et:.4}, ratio {:.3}; with the ratio estimator cached {er:.4}",
             ec / et
         );
         ratios.push(ec / et);
+        loop_errors = vec![ec, er];
     }
     assert!(
         ratios[1] <= 1.25 * ratios[0],
         "ratio on the Loop mesh {} vs {} on the rest mesh",
         ratios[1],
         ratios[0]
+    );
+    assert!(
+        loop_errors[1] < loop_errors[0],
+        "on the Loop mesh the ratio estimator's error {} is not below the plain one's {}",
+        loop_errors[1],
+        loop_errors[0]
     );
 }
 

@@ -30,6 +30,17 @@ use skin_core::cache::SamplerKind;
 use skin_core::kernel::KernelProfile;
 use skin_core::scene::Scene;
 
+/// The default `norm_front`: N = 8 K leaves the mass's noise a third of the K-sample weight noise
+/// it removes (Monte Carlo error goes as 1/sqrt(N)). Measured on the demo bust (frame 4 of its
+/// sequence, K = 64, against K = 2048): front relative RMSE 0.087 plain, 0.050 with F = 4,
+/// 0.043 with 8, 0.039 with 16; 8 costs about 4 times the plain pre-pass.
+pub const DEFAULT_NORM_FRONT: u32 = 8;
+/// The default `norm_back`: off. Back transmittance is heavy-tailed (a ray grazing the surface
+/// near P outweighs every ray through the head), so its ratio gains little: on the same frame,
+/// M = 32, back error 0.117 plain against 0.100 with F = 8, for 8 times the back rays (which cost
+/// about twice a front probe each). More back rays buy the same for less.
+pub const DEFAULT_NORM_BACK: u32 = 0;
+
 /// Everything that decides the pass's output.
 #[derive(Debug, Clone)]
 pub struct PrepassParams {
@@ -46,6 +57,11 @@ pub struct PrepassParams {
     pub back_cone_deg: f32,
     pub front_enabled: bool,
     pub back_enabled: bool,
+    /// The ratio estimator's normalisation: the front mass is estimated with this many times the
+    /// point's K probes (0 or 1: front is not normalised). See [`pass`].
+    pub norm_front: u32,
+    /// The same for the back cone's transmittance, in multiples of M.
+    pub norm_back: u32,
 }
 
 impl PrepassParams {
@@ -62,6 +78,8 @@ impl PrepassParams {
             back_cone_deg: scene.material.back_cone_deg,
             front_enabled: scene.material.front,
             back_enabled: scene.material.back,
+            norm_front: DEFAULT_NORM_FRONT,
+            norm_back: DEFAULT_NORM_BACK,
         }
     }
 
@@ -81,6 +99,26 @@ impl PrepassParams {
     pub fn effective_back(&self) -> u32 {
         if self.back_enabled {
             self.back_rays
+        } else {
+            0
+        }
+    }
+
+    /// N, the front probes of the ratio estimator's mass (the K kept ones included); 0 for none.
+    pub fn norm_front_probes(&self) -> u32 {
+        let k = self.effective_front();
+        if self.norm_front > 1 {
+            k.saturating_mul(self.norm_front)
+        } else {
+            0
+        }
+    }
+
+    /// The back rays of the ratio estimator's cone transmittance (the M kept ones included).
+    pub fn norm_back_rays(&self) -> u32 {
+        let m = self.effective_back();
+        if self.norm_back > 1 {
+            m.saturating_mul(self.norm_back)
         } else {
             0
         }

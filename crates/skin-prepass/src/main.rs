@@ -52,6 +52,16 @@ struct Args {
     /// Back-scatter rays per shading point (M).
     #[arg(long, default_value_t = 32)]
     back: u32,
+    /// The ratio estimator's normalisation: each point's front kernel mass is estimated with F
+    /// times its K probes (geometry only; 24 bytes per point are stored), and frames multiply
+    /// their front sums by the precise mass over the K-sample one. Halves the front noise at
+    /// K = 64 for about F times the front tracing; 0 or 1: off.
+    #[arg(long, default_value_t = skin_prepass::DEFAULT_NORM_FRONT)]
+    norm_front: u32,
+    /// The same for back scatter: the cone's transmittance from F times M rays; 0 or 1: off (the
+    /// default: it gains about 15% of back error at M = 32 for F times the back tracing).
+    #[arg(long, default_value_t = skin_prepass::DEFAULT_NORM_BACK)]
+    norm_back: u32,
     /// Front sampler: `mis` (kernel importance sampling, MIS over axes and channels) or `paper` (3.1.0).
     #[arg(long, default_value = "mis")]
     sampler: String,
@@ -205,6 +215,8 @@ fn run() -> Result<()> {
     params.back_rays = args.back;
     params.sampler = sampler;
     params.seed = args.seed;
+    params.norm_front = args.norm_front;
+    params.norm_back = args.norm_back;
 
     // The cache cannot be larger than this (a point per vertex or per texel, full-precision
     // records, every probe kept): checked before any sample is allocated.
@@ -265,7 +277,7 @@ fn run() -> Result<()> {
     } else {
         0.0
     };
-    let rays_per_s = c.rays as f64 / result.trace_seconds.max(1e-9);
+    let rays_per_s = (c.rays + c.norm_rays) as f64 / result.trace_seconds.max(1e-9);
     let wall_s = wall.elapsed().as_secs_f64();
     let what = match (params.front_enabled, params.back_enabled) {
         (true, true) => "front+back",
@@ -274,12 +286,13 @@ fn run() -> Result<()> {
         (false, false) => "no scatter",
     };
     println!(
-        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced, {:.2} M rays/s; front kept {} (rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
+        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced ({} more for the ratio estimator's masses), {:.2} M rays/s; front kept {} (rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
         result.points.len(),
         params.sampler_kind().name(),
         params.effective_front(),
         params.effective_back(),
         c.rays,
+        c.norm_rays,
         rays_per_s / 1e6,
         c.front_kept,
         c.miss,

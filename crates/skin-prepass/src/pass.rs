@@ -1,6 +1,18 @@
 //! The parallel pass over the shading points: front probes and back rays for each, gathered in
 //! point order so the output does not depend on the thread count; and the rest-pose estimates
 //! straight from the traced hits (what the cache must reproduce at rest).
+//!
+//! The ratio estimator's normalisation (cache section NORM). Much of front scatter's noise at a
+//! few tens of samples is not the light varying between samples but the weights
+//! `R(d) Ca / pdf` varying: on a curved, bounded surface they do not sum to the kernel's mass.
+//! With E = 1 the same K samples estimate that mass, `m_K = 1/K sum R Ca / pdf`; N more probes,
+//! continuing the point's Sobol sequence (`K..N`, geometry only, nothing kept), give `m_N` far
+//! more precisely. The frame multiplies its K-sample sum by `m_N / m_K` per channel: the classic
+//! ratio estimator with the rest-pose weights as the auxiliary variable. At rest it is a weighted
+//! mean of the samples' E times `m_N`, so it cannot exceed `max E m_N`, and under uniform light it
+//! has the noise of N samples rather than K. Its bias is O(1/K) (the ratio of two correlated
+//! means). Back scatter gets the same with `exp(-s d)` over the cone's M rays and N more rays:
+//! misses are no longer a source of noise once the hit fraction is normalised.
 
 use crate::points::{shading_points, ShadingPoint};
 use crate::sampler::{
@@ -11,6 +23,7 @@ use crate::trace::{HitList, Tracer};
 use crate::PrepassParams;
 use glam::Vec3;
 use rayon::prelude::*;
+use skin_core::cache::NormRecord;
 use skin_core::kernel::KernelProfile;
 use skin_core::mesh::Mesh;
 use skin_core::model::{back_scatter_sample, front_scatter_sample};
@@ -26,6 +39,9 @@ pub struct PrepassResult {
     pub back_ranges: Vec<(u32, u32)>,
     pub front: Vec<FrontHit>,
     pub back: Vec<BackHit>,
+    /// Per point, the ratio estimator's `m_N / m_K` (see the module comment); empty when the
+    /// normalisation is off.
+    pub norm: Vec<NormRecord>,
     pub counters: Counters,
     /// Seconds spent tracing (the parallel loop), BVH build excluded.
     pub trace_seconds: f64,
@@ -85,12 +101,15 @@ pub fn run_points(
     let kernel = params.kernel();
     let cone = skin_core::model::BackCone::new(params.back_cone_deg);
     let (k, m) = (params.effective_front(), params.effective_back());
+    let (nk, nm) = (params.norm_front_probes(), params.norm_back_rays());
+    let normalised = nk > 0 || nm > 0;
 
     struct Chunk {
         front: Vec<FrontHit>,
         back: Vec<BackHit>,
         fr: Vec<(u32, u32)>,
         br: Vec<(u32, u32)>,
+        norm: Vec<NormRecord>,
         cnt: Counters,
     }
     let t1 = Instant::now();
@@ -103,9 +122,14 @@ pub fn run_points(
                 back: Vec::with_capacity(pts.len() * m as usize),
                 fr: Vec::with_capacity(pts.len()),
                 br: Vec::with_capacity(pts.len()),
+                norm: Vec::with_capacity(if normalised { pts.len() } else { 0 }),
                 cnt: Counters::default(),
             };
             let mut hits = HitList::default();
+            // The mass probes' hits, reused point after point; their counters are kept apart so
+            // that the kept-sample statistics describe the cache.
+            let (mut extra_front, mut extra_back) = (Vec::new(), Vec::new());
+            let mut norm_cnt = Counters::default();
             for (j, sp) in pts.iter().enumerate() {
                 let idx = (ci * CHUNK + j) as u32;
                 let seed = sampler::point_seed(params.seed, idx);
@@ -116,7 +140,7 @@ pub fn run_points(
                         &surf,
                         &fr,
                         &kernel,
-                        k,
+                        0..k,
                         seed,
                         &mut hits,
                         &mut c.front,
@@ -126,7 +150,7 @@ pub fn run_points(
                         &surf,
                         &fr,
                         &kernel,
-                        k,
+                        0..k,
                         seed,
                         reprobe,
                         &mut c.front,
@@ -135,9 +159,59 @@ pub fn run_points(
                 }
                 c.fr.push((f0, c.front.len() as u32 - f0));
                 let b0 = c.back.len() as u32;
-                back_cone(&surf, &fr, &cone, m, seed, &mut c.back, &mut c.cnt);
+                back_cone(&surf, &fr, &cone, 0..m, seed, &mut c.back, &mut c.cnt);
                 c.br.push((b0, c.back.len() as u32 - b0));
+                if !normalised {
+                    continue;
+                }
+                let mut rec = NormRecord::IDENTITY;
+                if nk > 0 {
+                    extra_front.clear();
+                    match params.sampler {
+                        FrontSampler::Mis => front_mis(
+                            &surf,
+                            &fr,
+                            &kernel,
+                            k..nk,
+                            seed,
+                            &mut hits,
+                            &mut extra_front,
+                            &mut norm_cnt,
+                        ),
+                        FrontSampler::Paper { reprobe } => front_paper(
+                            &surf,
+                            &fr,
+                            &kernel,
+                            k..nk,
+                            seed,
+                            reprobe,
+                            &mut extra_front,
+                            &mut norm_cnt,
+                        ),
+                    }
+                    let kept = front_mass(mesh, sp, &c.front[f0 as usize..], &kernel);
+                    let extra = front_mass(mesh, sp, &extra_front, &kernel);
+                    rec.front = mass_ratio(kept + extra, nk, kept, k).into();
+                }
+                if nm > 0 {
+                    extra_back.clear();
+                    back_cone(
+                        &surf,
+                        &fr,
+                        &cone,
+                        m..nm,
+                        seed,
+                        &mut extra_back,
+                        &mut norm_cnt,
+                    );
+                    let s = params.attenuation;
+                    let kept = back_mass(mesh, sp, &c.back[b0 as usize..], s);
+                    let extra = back_mass(mesh, sp, &extra_back, s);
+                    rec.back = mass_ratio(kept + extra, nm, kept, m).into();
+                }
+                c.norm.push(rec);
             }
+            c.cnt.norm_rays += norm_cnt.rays;
             progress(pts.len() as u64);
             c
         })
@@ -162,9 +236,37 @@ pub fn run_points(
             .extend(c.br.iter().map(|&(a, n)| (a + bo, n)));
         out.front.extend(c.front);
         out.back.extend(c.back);
+        out.norm.extend(c.norm);
         out.counters.add(&c.cnt);
     }
     out
+}
+
+/// The front kernel's mass over `hits`: `sum R(|P-x|) Ca / pdf_area` with E = 1, the sum the
+/// frame's estimator makes at rest with uniform light (not divided by the probe count).
+fn front_mass(mesh: &Mesh, sp: &ShadingPoint, hits: &[FrontHit], kernel: &KernelProfile) -> Vec3 {
+    hits.iter()
+        .map(|h| {
+            let t = h.tri as usize;
+            let (x, nx) = (mesh.point_at(t, h.bary), mesh.shading_normal(t, h.bary));
+            front_scatter_sample(sp.p, sp.n, x, nx, Vec3::ONE, kernel, 1.0 / h.pdf_area)
+        })
+        .sum()
+}
+
+/// The back cone's transmittance over `hits`: `sum exp(-s |P-x|)` with E = 1 (the rest weight is
+/// 1), not divided by the ray count.
+fn back_mass(mesh: &Mesh, sp: &ShadingPoint, hits: &[BackHit], s: Vec3) -> Vec3 {
+    hits.iter()
+        .map(|h| back_scatter_sample(sp.p, mesh.point_at(h.tri as usize, h.bary), Vec3::ONE, s))
+        .sum()
+}
+
+/// `m_N / m_K` per channel from the two sums and their probe counts; 1 where the K samples carry
+/// no mass (their sum is then zero whatever it is multiplied by).
+fn mass_ratio(sum_n: Vec3, n: u32, sum_k: Vec3, k: u32) -> Vec3 {
+    let (mn, mk) = (sum_n / n as f32, sum_k / k as f32);
+    Vec3::select(mk.cmpgt(Vec3::ZERO), mn / mk, Vec3::ONE)
 }
 
 /// front(P) at rest from the traced hits, without any uv round trip:

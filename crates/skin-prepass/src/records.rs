@@ -173,5 +173,8 @@ pub fn cache_contents(
         rest_points,
         front,
         back,
+        norm: result.norm.clone(),
+        norm_front_probes: params.norm_front_probes(),
+        norm_back_rays: params.norm_back_rays(),
     }
 }

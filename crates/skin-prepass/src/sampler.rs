@@ -13,6 +13,7 @@ use skin_core::model::BackCone;
 use skin_core::uv::NO_CHART;
 use skin_core::{mesh::Mesh, uv::UvLayout};
 use std::f32::consts::PI;
+use std::ops::Range;
 
 /// Which way of finding front samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -102,6 +103,9 @@ pub struct Counters {
     pub probes_by_axis: [u64; 3],
     /// MIS front samples kept from each axis's probes (N, B1, B2).
     pub kept_by_axis: [u64; 3],
+    /// Rays fired for the ratio estimator's masses (front probes and back rays beyond K and M;
+    /// nothing they hit is kept, and they are in no other bucket).
+    pub norm_rays: u64,
 }
 
 impl Counters {
@@ -118,6 +122,7 @@ impl Counters {
         self.out_of_range += o.out_of_range;
         self.overflow += o.overflow;
         self.reprobes += o.reprobes;
+        self.norm_rays += o.norm_rays;
         for a in 0..3 {
             self.probes_by_axis[a] += o.probes_by_axis[a];
             self.kept_by_axis[a] += o.kept_by_axis[a];
@@ -252,19 +257,21 @@ pub fn mis_probe(fr: &ShadingBasis, kernel: &KernelProfile, i: u32, seed: u32) -
     }
 }
 
-/// Front samples of one point, MIS sampler. Appends kept hits to `out`.
+/// Front samples of one point, MIS sampler: the probes numbered `probes` of the point's Sobol
+/// sequence (`0..K` for the cache's samples; `K..N` continue the same sequence for the ratio
+/// estimator's mass, see [`crate::pass`]). Appends kept hits to `out`.
 #[allow(clippy::too_many_arguments)]
 pub fn front_mis(
     surf: &Surface,
     fr: &ShadingBasis,
     kernel: &KernelProfile,
-    k: u32,
+    probes: Range<u32>,
     seed: u32,
     hits: &mut HitList,
     out: &mut Vec<FrontHit>,
     cnt: &mut Counters,
 ) {
-    for i in 0..k {
+    for i in probes {
         let MisProbe {
             axis,
             org,
@@ -309,7 +316,7 @@ pub fn front_mis(
 
 /// Front samples of one point, the paper's sampler (3.1.0): uniform on the tangent disk of radius
 /// r_max, a probe along -N from just above the plane; with `reprobe`, a hit facing away is
-/// replaced by the first hit of a ray along +N from the disk point.
+/// replaced by the first hit of a ray along +N from the disk point. `probes` as for [`front_mis`].
 ///
 /// Density of a kept hit: `|N . ng| / (pi r_max^2)` (the uniform disk density carried onto the
 /// surface). It is exact for surfaces that are single-valued over the tangent plane (flat, convex);
@@ -319,7 +326,7 @@ pub fn front_paper(
     surf: &Surface,
     fr: &ShadingBasis,
     kernel: &KernelProfile,
-    k: u32,
+    probes: Range<u32>,
     seed: u32,
     reprobe: bool,
     out: &mut Vec<FrontHit>,
@@ -327,7 +334,7 @@ pub fn front_paper(
 ) {
     let area = PI * kernel.r_max * kernel.r_max;
     let lift = surf.tracer.epsilon.max(1e-4 * kernel.r_max);
-    for i in 0..k {
+    for i in probes {
         let r = kernel.r_max * rng(i, 0, seed).sqrt();
         let phi = 2.0 * PI * rng(i, 1, seed);
         let disk = fr.p + (fr.b1 * phi.cos() + fr.b2 * phi.sin()) * r;
@@ -375,19 +382,20 @@ pub fn front_paper(
 
 /// Back-scatter rays of one point (paper 3.2.0): `m` directions uniform in solid angle in the cone
 /// around -N, from P; the first hit is kept if it is skin and addressable. Misses and other
-/// surfaces are not stored: they count as zero in the mean over all `m` rays.
+/// surfaces are not stored: they count as zero in the mean over all `m` rays. `rays` numbers
+/// them in the point's sequence, as `probes` does for [`front_mis`].
 #[allow(clippy::too_many_arguments)]
 pub fn back_cone(
     surf: &Surface,
     fr: &ShadingBasis,
     cone: &BackCone,
-    m: u32,
+    rays: Range<u32>,
     seed: u32,
     out: &mut Vec<BackHit>,
     cnt: &mut Counters,
 ) {
     let eps = surf.tracer.epsilon;
-    for i in 0..m {
+    for i in rays {
         // Dimensions 8.. keep the back rays independent of the front probes of the same point.
         let w = cone.sample(rng(i, 8, seed), rng(i, 9, seed), -fr.n);
         cnt.back_rays += 1;

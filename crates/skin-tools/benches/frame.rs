@@ -12,7 +12,9 @@
 //!
 //! Medians of 5, each speed with its error beside it: relative RMSE of front, back (over the
 //! shading points) and of the image against a reference traced on the squashed mesh at K = 1024
-//! (M = 2048: 16 times the most the methods use), full precision, exact irradiance.
+//! (M = 2048: 16 times the most the methods use), full precision, exact irradiance, the plain
+//! estimator. The cached job's errors are given with the ratio estimator (the default) and with
+//! the plain one on the same cache.
 
 use glam::Vec3;
 use skin_core::cache::{AlignedBuf, CacheView};
@@ -63,14 +65,19 @@ width = 512
 height = 512
 "#;
 
+/// The pre-pass's cache: quantised and with the ratio estimator's normalisation (the defaults),
+/// or full precision and plain (the reference).
 fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, quantised: bool) -> AlignedBuf {
     let layout = UvLayout::analyse(mesh, 1024);
-    let p = PrepassParams {
+    let mut p = PrepassParams {
         front_probes: k,
         back_rays: m,
         quantised,
         ..PrepassParams::from_scene(scene)
     };
+    if !quantised {
+        p.norm_front = 0;
+    }
     let r = skin_prepass::run(mesh, &layout, &p, &|_| {});
     AlignedBuf::new(
         &skin_prepass::cache_contents(mesh, &layout, &r, &p)
@@ -89,12 +96,22 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn renderer<'a>(buf: &'a AlignedBuf, scene: &Scene, mode: IrradianceMode) -> Renderer<'a> {
+    renderer_with(buf, scene, mode, true)
+}
+
+fn renderer_with<'a>(
+    buf: &'a AlignedBuf,
+    scene: &Scene,
+    mode: IrradianceMode,
+    ratio_estimator: bool,
+) -> Renderer<'a> {
     Renderer::new(
         view(buf),
         Path::new("bench"),
         scene.clone(),
         FrameSettings {
             irradiance: mode,
+            ratio_estimator,
             ..FrameSettings::default()
         },
     )
@@ -157,7 +174,9 @@ fn main() {
         rayon::current_num_threads()
     );
     for (k, m) in [(64u32, 32u32), (256, 128)] {
+        let t = Instant::now();
         let rest_cache = cache(&rest, &scene, k, m, true);
+        let prepass_s = t.elapsed().as_secs_f64();
         let (mut job, mut seq, mut same, mut phases) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut samples = 0;
@@ -178,8 +197,15 @@ fn main() {
             same.push(t.elapsed().as_secs_f64());
         }
         let ph = |f: fn(&Timings) -> f64| median(phases.iter().map(f).collect());
-        println!("K={k} M={m}: {samples} samples per frame");
+        println!("K={k} M={m}: {samples} samples per frame, pre-pass {prepass_s:.2} s");
         println!("  cached frame job   {:.3} s  {err}", median(job.clone()));
+        // The same cache through the plain estimator: what the ratio estimator's normalisation
+        // (section NORM, 8 K mass probes in the pre-pass) buys.
+        let plain = eval(
+            &mut renderer_with(&rest_cache, &scene, IrradianceMode::Vertex, false),
+            &frame,
+        );
+        println!("    plain estimator         {}", errors(&plain, &truth));
         println!(
             "  sequence frame     {:.3} s  (resolve {:.1} ms, lighting {:.1} ms, scatter {:.1} ms = {:.1} M samples/s, raster {:.1} ms)",
             median(seq.clone()),
@@ -215,6 +241,7 @@ fn main() {
             blocking_map: None,
             back_cone: skin_core::model::BackCone::new(cv.header.back_cone_deg),
             back_weighting: BackWeighting::Reweighted,
+            norm: cv.norm,
         };
         for mode in [IrradianceMode::Vertex, IrradianceMode::VertexOnly] {
             let surf = FrameSurface::new(&next, &lighting, mode);

@@ -33,9 +33,9 @@ fn report_runs_small_and_writes_its_files() {
     let header = lines.next().unwrap();
     assert!(header.starts_with("method,K,mesh,deformation,time_s,front_rel_rmse,back_rel_rmse,image_rel_rmse,p99_rel_err"), "{header}");
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    // cached, cached-exact, cached-full, traced at K = 4 and 16; paper at 4, 16 and 200, twice;
-    // cached-retess and traced-retess at 4 and 16.
-    assert_eq!(rows.len(), 4 * 2 + 3 * 2 + 2 * 2, "{csv}");
+    // cached, cached-exact, cached-plain, cached-full, traced at K = 4 and 16; paper at 4, 16
+    // and 200, twice; cached-retess and traced-retess at 4 and 16.
+    assert_eq!(rows.len(), 5 * 2 + 3 * 2 + 2 * 2, "{csv}");
     assert!(
         header.ends_with("scatter_ms,raster_ms,scatter_samples_per_s"),
         "{header}"
@@ -71,6 +71,13 @@ fn report_runs_small_and_writes_its_files() {
         );
     }
     assert!(front("traced", "16") < 0.75 * front("traced", "4"));
+    // The ratio estimator against the plain one on the same cache, K = 16: measured 0.37x on
+    // this bust against a K = 2048 reference (0.085 against 0.231). Against this K = 256
+    // reference, whose own noise is about 0.06, expect about 0.45x; 0.7 fails if the
+    // normalisation were lost or wrong (a factor of the wrong point or channel adds noise).
+    let gain = front("cached", "16") / front("cached-plain", "16");
+    println!("ratio estimator, K = 16: front error {gain:.3} of the plain estimator's");
+    assert!(gain < 0.7, "ratio / plain front error = {gain}");
     // The cached rows carry their frame phases: positive times, a sample rate.
     for r in rows.iter().filter(|r| r[0] == "cached") {
         for v in &r[10..16] {

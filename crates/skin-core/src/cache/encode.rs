@@ -35,6 +35,11 @@ pub struct CacheContents {
     pub rest_points: Vec<[u32; 3]>,
     pub front: Vec<Sample>,
     pub back: Vec<Sample>,
+    /// The ratio estimator's normalisation, one record per point, or empty for none.
+    pub norm: Vec<NormRecord>,
+    /// The probes and rays the normalisation's masses were estimated with (0 when `norm` is empty).
+    pub norm_front_probes: u32,
+    pub norm_back_rays: u32,
 }
 
 fn pad_to(buf: &mut Vec<u8>, align: usize) {
@@ -113,11 +118,34 @@ impl CacheContents {
                 ),
             });
         }
+        if !self.norm.is_empty() && self.norm.len() != self.point_records.len() {
+            return Err(SkinError::Cache {
+                path: PathBuf::new(),
+                message: format!(
+                    "{} normalisation records for {} points: a pre-pass bug, please report it",
+                    self.norm.len(),
+                    self.point_records.len()
+                ),
+            });
+        }
+        if let Some(bad) = self
+            .norm
+            .iter()
+            .flat_map(|r| r.front.iter().chain(&r.back))
+            .find(|v| !(v.is_finite() && **v >= 0.0))
+        {
+            return Err(SkinError::Cache {
+                path: PathBuf::new(),
+                message: format!(
+                    "a normalisation factor is {bad}: a pre-pass bug, please report it"
+                ),
+            });
+        }
         let fscale = pdf_scale(&self.front);
         let bscale = pdf_scale(&self.back);
         let [ft, fb, fp] = sample_sections(&self.front, self.quantised, fscale);
         let [bt, bb, bp] = sample_sections(&self.back, self.quantised, bscale);
-        let sections: [([u8; 4], u32, Vec<u8>); 11] = [
+        let mut sections: Vec<([u8; 4], u32, Vec<u8>)> = vec![
             (
                 TAG_POINTS,
                 std::mem::size_of::<PointRecord>() as u32,
@@ -150,6 +178,15 @@ impl CacheContents {
             (TAG_BACK_BARY, bb.1, bb.0),
             (TAG_BACK_PDF, bp.1, bp.0),
         ];
+        let normalised =
+            !self.norm.is_empty() && (self.norm_front_probes > 0 || self.norm_back_rays > 0);
+        if normalised {
+            sections.push((
+                TAG_NORM,
+                std::mem::size_of::<NormRecord>() as u32,
+                bytemuck::cast_slice(&self.norm).to_vec(),
+            ));
+        }
         let table_size = sections.len() * std::mem::size_of::<SectionEntry>();
         let mut offset = (HEADER_SIZE + table_size).div_ceil(SECTION_ALIGN) * SECTION_ALIGN;
         let mut entries = Vec::with_capacity(sections.len());
@@ -205,7 +242,13 @@ impl CacheContents {
             back_pdf_log2_min: bscale.0,
             back_pdf_log2_step: bscale.1,
             header_crc: 0,
-            reserved: [0; 3],
+            norm_front_probes: if normalised {
+                self.norm_front_probes
+            } else {
+                0
+            },
+            norm_back_rays: if normalised { self.norm_back_rays } else { 0 },
+            reserved: 0,
         };
         header.header_crc = crc32fast::hash(bytemuck::bytes_of(&header));
         let mut out = Vec::with_capacity(offset);

@@ -53,6 +53,9 @@ pub const TAG_FRONT_PDF: [u8; 4] = *b"FPDF";
 pub const TAG_BACK_TRI: [u8; 4] = *b"BTRI";
 pub const TAG_BACK_BARY: [u8; 4] = *b"BBAR";
 pub const TAG_BACK_PDF: [u8; 4] = *b"BPDF";
+/// The ratio estimator's per-point normalisation: optional (header `norm_front_probes` and
+/// `norm_back_rays` both 0 when absent), after the eleven.
+pub const TAG_NORM: [u8; 4] = *b"NORM";
 
 /// Every section of a version-2 file, in the order writers emit them.
 pub const SECTIONS: [[u8; 4]; 11] = [
@@ -184,7 +187,11 @@ pub struct Header {
     pub back_pdf_log2_step: f32,
     /// CRC-32 (IEEE) of the header's 160 bytes with this field set to zero.
     pub header_crc: u32,
-    pub reserved: [u32; 3],
+    /// N, the front probes (K included) the NORM masses were estimated with; 0: no NORM.
+    pub norm_front_probes: u32,
+    /// The back rays (M included) of NORM's cone transmittance; 0 with no NORM.
+    pub norm_back_rays: u32,
+    pub reserved: u32,
 }
 
 /// One entry of the section table that follows the header.
@@ -218,6 +225,25 @@ pub struct PointRecord {
     pub back_first: u32,
     pub back_count: u32,
     pub reserved: u32,
+}
+
+/// One shading point's ratio-estimator normalisation (section NORM): per channel, the rest pose's
+/// kernel mass estimated with N probes over the same from the point's own K samples (front), and
+/// likewise the cone's transmittance with N rays over M (back). The frame multiplies its sums by
+/// them when it shades with the attenuation the cache was sampled for.
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+#[repr(C)]
+pub struct NormRecord {
+    pub front: [f32; 3],
+    pub back: [f32; 3],
+}
+
+impl NormRecord {
+    /// No normalisation: the plain estimator.
+    pub const IDENTITY: NormRecord = NormRecord {
+        front: [1.0; 3],
+        back: [1.0; 3],
+    };
 }
 
 /// A UV chart and what identifies it on another tessellation: its UV box, orientation, UV area

@@ -64,6 +64,12 @@ fn contents(quantised: bool) -> CacheContents {
             s(2, 0.0, 0.0, 0.02),
         ],
         back: vec![s(4, 0.25, 0.5, 7.0)],
+        norm: vec![NormRecord {
+            front: [0.9, 1.1, 1.3],
+            back: [2.5, 1.0, 0.0],
+        }],
+        norm_front_probes: 32,
+        norm_back_rays: 64,
     }
 }
 
@@ -78,6 +84,11 @@ fn round_trip_full_is_exact_and_quantised_is_close() {
         assert_eq!(v.points, &c.point_records[..]);
         assert_eq!(v.charts, &c.charts[..]);
         assert_eq!(v.rest_uv, &c.rest_uv[..]);
+        assert_eq!(v.norm, Some(&c.norm[..]));
+        assert_eq!(
+            (v.header.norm_front_probes, v.header.norm_back_rays),
+            (32, 64)
+        );
         for (set, got) in [(&c.front, &v.front), (&c.back, &v.back)] {
             for (i, s) in set.iter().enumerate() {
                 let d = got.get(i);
@@ -190,11 +201,47 @@ fn samples_off_every_chart_are_refused() {
 }
 
 #[test]
+fn normalisation_is_optional_and_checked() {
+    // A cache without it (an older pre-pass, or --norm-factor 0) reads as the plain estimator.
+    let mut c = contents(false);
+    c.norm.clear();
+    let bytes = c.encode().unwrap();
+    let v = AlignedBuf::new(&bytes);
+    let v = v.view(Path::new("t.skc")).unwrap();
+    assert_eq!(v.norm, None);
+    assert_eq!(v.header.section_count, 11);
+    // The writer refuses what no reader could use.
+    let mut c = contents(false);
+    c.norm[0].back[1] = f32::NAN;
+    assert!(c
+        .encode()
+        .unwrap_err()
+        .to_string()
+        .contains("normalisation"));
+    let mut c = contents(false);
+    c.norm.push(NormRecord::IDENTITY);
+    assert!(c
+        .encode()
+        .unwrap_err()
+        .to_string()
+        .contains("2 normalisation records for 1 points"));
+    // Fewer mass probes than samples is not a file any pre-pass writes.
+    let mut c = contents(false);
+    c.norm_front_probes = 1;
+    let e = AlignedBuf::new(&c.encode().unwrap())
+        .view(Path::new("t.skc"))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("fewer than the samples"), "{e}");
+}
+
+#[test]
 fn record_sizes_are_as_documented() {
     assert_eq!(HEADER_SIZE, 160);
     assert_eq!(std::mem::size_of::<SectionEntry>(), 32);
     assert_eq!(std::mem::size_of::<PointRecord>(), 48);
     assert_eq!(std::mem::size_of::<ChartRecord>(), 48);
+    assert_eq!(std::mem::size_of::<NormRecord>(), 24);
     assert_eq!(sample_record_size(true), 10);
     assert_eq!(sample_record_size(false), 16);
 }

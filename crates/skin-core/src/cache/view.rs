@@ -86,6 +86,8 @@ pub struct CacheView<'a> {
     pub rest_points: &'a [[u32; 3]],
     pub front: Samples<'a>,
     pub back: Samples<'a>,
+    /// The ratio estimator's normalisation, one record per point (None: the cache has none).
+    pub norm: Option<&'a [NormRecord]>,
 }
 
 fn cache_err(path: &Path, message: impl Into<String>) -> SkinError {
@@ -244,6 +246,14 @@ impl<'a> CacheView<'a> {
                 header.back_pdf_log2_min,
                 header.back_pdf_log2_step,
             )?,
+            norm: if header.norm_front_probes > 0 || header.norm_back_rays > 0 {
+                Some(bytemuck::cast_slice(find(
+                    TAG_NORM,
+                    std::mem::size_of::<NormRecord>(),
+                )?))
+            } else {
+                None
+            },
         };
         view.check_references(path)?;
         Ok(view)
@@ -268,6 +278,27 @@ impl<'a> CacheView<'a> {
         same("RTUV", self.rest_uv.len(), nt)?;
         if !self.rest_points.is_empty() {
             same("RTPT", self.rest_points.len(), nt)?;
+        }
+        if let Some(norm) = self.norm {
+            same("NORM", norm.len(), h.point_count as usize)?;
+            if (h.norm_front_probes > 0 && h.norm_front_probes < h.front_probes)
+                || (h.norm_back_rays > 0 && h.norm_back_rays < h.back_rays)
+            {
+                return Err(err(format!(
+                    "its normalisation used {} front probes and {} back rays, fewer than the samples' K = {} and M = {}: corrupt",
+                    h.norm_front_probes, h.norm_back_rays, h.front_probes, h.back_rays
+                )));
+            }
+            if let Some(i) = norm.iter().position(|r| {
+                !r.front
+                    .iter()
+                    .chain(&r.back)
+                    .all(|v| v.is_finite() && *v >= 0.0)
+            }) {
+                return Err(err(format!(
+                    "section NORM: point {i} has a normalisation factor that is negative or not finite: corrupt; re-run skin-prepass"
+                )));
+            }
         }
         for (name, s, n) in [
             ("front", &self.front, h.front_sample_count),

@@ -151,10 +151,11 @@ fn prepass_with(
     sampler: FrontSampler,
     quantised: bool,
     seed: u64,
+    normalised: bool,
 ) -> Result<(CacheBuf, f64)> {
     let t = Instant::now();
     let layout = UvLayout::analyse(mesh, 1024);
-    let params = PrepassParams {
+    let mut params = PrepassParams {
         front_probes: k,
         back_rays: m,
         sampler,
@@ -162,6 +163,9 @@ fn prepass_with(
         seed,
         ..PrepassParams::from_scene(scene)
     };
+    if !normalised {
+        (params.norm_front, params.norm_back) = (0, 0);
+    }
     let res = skin_prepass::run(mesh, &layout, &params, &|_| {});
     let bytes = skin_prepass::cache_contents(mesh, &layout, &res, &params).encode()?;
     Ok((CacheBuf(AlignedBuf::new(&bytes)), t.elapsed().as_secs_f64()))
@@ -175,12 +179,13 @@ fn prepass(
     sampler: FrontSampler,
     quantised: bool,
 ) -> Result<(CacheBuf, f64)> {
-    prepass_with(mesh, scene, k, (k / 2).max(1), sampler, quantised, 11)
+    prepass_with(mesh, scene, k, (k / 2).max(1), sampler, quantised, 11, true)
 }
 
-/// The converged reference's pre-pass: mis, `m` back rays, full precision, its own seed.
+/// The converged reference's pre-pass: mis, `m` back rays, full precision, its own seed, the
+/// plain estimator (its K is converged; the ratio estimator's masses would cost 16 times that).
 fn reference(mesh: &Mesh, scene: &Scene, k: u32, m: u32) -> Result<CacheBuf> {
-    Ok(prepass_with(mesh, scene, k, m, FrontSampler::Mis, false, 99)?.0)
+    Ok(prepass_with(mesh, scene, k, m, FrontSampler::Mis, false, 99, false)?.0)
 }
 
 struct Shaded {
@@ -194,7 +199,23 @@ struct Shaded {
 
 /// One frame job as a farm would run it: a fresh renderer (uv resolution included), the image.
 fn shade(cache: &CacheBuf, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> Result<Shaded> {
-    shade_frames(cache, scene, mesh, mode, false)
+    shade_frames(cache, scene, mesh, settings(mode), false)
+}
+
+/// [`shade`] with the plain estimator: the cache's ratio-estimator normalisation unused.
+fn shade_plain(cache: &CacheBuf, scene: &Scene, mesh: &Mesh) -> Result<Shaded> {
+    let plain = FrameSettings {
+        ratio_estimator: false,
+        ..settings(IrradianceMode::Vertex)
+    };
+    shade_frames(cache, scene, mesh, plain, false)
+}
+
+fn settings(irradiance: IrradianceMode) -> FrameSettings {
+    FrameSettings {
+        irradiance,
+        ..FrameSettings::default()
+    }
 }
 
 /// [`shade`], then the next frame of a sequence on the same renderer, for the phases.
@@ -204,14 +225,14 @@ fn shade_sequence(
     mesh: &Mesh,
     mode: IrradianceMode,
 ) -> Result<Shaded> {
-    shade_frames(cache, scene, mesh, mode, true)
+    shade_frames(cache, scene, mesh, settings(mode), true)
 }
 
 fn shade_frames(
     cache: &CacheBuf,
     scene: &Scene,
     mesh: &Mesh,
-    mode: IrradianceMode,
+    settings: FrameSettings,
     sequence: bool,
 ) -> Result<Shaded> {
     let t = Instant::now();
@@ -219,10 +240,7 @@ fn shade_frames(
         cache.view()?,
         Path::new("report.skc"),
         scene.clone(),
-        FrameSettings {
-            irradiance: mode,
-            ..FrameSettings::default()
-        },
+        settings,
     )?;
     let f = r.evaluate(
         mesh,
@@ -472,6 +490,8 @@ fn run() -> Result<()> {
                 push("cached", *k, &s, s.secs, Some(temporal));
                 let e = shade(c, scene, &frame_b, IrradianceMode::Exact)?;
                 push("cached-exact", *k, &e, e.secs, None);
+                let p = shade_plain(c, scene, &frame_b)?;
+                push("cached-plain", *k, &p, p.secs, None);
             }
             for (k, c) in &rest_full {
                 let s = shade(c, scene, &frame_b, IrradianceMode::Vertex)?;

@@ -38,6 +38,31 @@ pub(crate) fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
     Ok(())
 }
 
+/// The ratio estimator (cached, the default) against the plain one on the same cache.
+fn ratio(s: &mut String, rows: &[Row], ks: &[u32], mesh: &str, d: &str) {
+    let _ = writeln!(
+        s,
+        "\nRatio estimator (the default: front sums normalised by the rest kernel mass from 8 times the probes, cache section NORM; back not normalised by default) against the plain estimator, same cache, relative RMSE:\n"
+    );
+    let _ = writeln!(
+        s,
+        "| K | front plain | front ratio | back plain | back ratio | image plain | image ratio |"
+    );
+    let _ = writeln!(s, "|---:|---:|---:|---:|---:|---:|---:|");
+    for &k in ks {
+        if let (Some(c), Some(p)) = (
+            find(rows, "cached", k, mesh, d),
+            find(rows, "cached-plain", k, mesh, d),
+        ) {
+            let _ = writeln!(
+                s,
+                "| {k} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+                p.front, c.front, p.back, c.back, p.image, c.image
+            );
+        }
+    }
+}
+
 fn find<'a>(rows: &'a [Row], method: &str, k: u32, mesh: &str, d: &str) -> Option<&'a Row> {
     rows.iter()
         .find(|r| r.method == method && r.k == k && r.mesh == mesh && r.deformation == d)
@@ -133,6 +158,7 @@ pub(crate) fn markdown(rows: &[Row], args: &Args, ref_m: u32) -> String {
                 f("cached-full")
             );
         }
+        ratio(&mut s, rows, &ks, mesh, d);
         phases(&mut s, rows, mesh, d);
         retess(&mut s, rows, mesh, d);
         if mesh == "LeePerrySmith" {
