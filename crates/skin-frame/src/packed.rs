@@ -10,14 +10,14 @@
 //! side by side in that order (48 bytes, three SIMD registers), so one sample's corner costs one
 //! or two cache lines instead of three scattered arrays.
 
-use crate::resolve::{Resolution, SampleSet};
+use crate::resolve::{Addressing, Resolution, SampleSet};
 use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
-use skin_core::cache::{CacheView, PointRecord};
+use skin_core::cache::{CacheView, PointRecord, Samples};
 use skin_core::mesh::Mesh;
 
 /// One resolved sample as the hot loop reads it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, bytemuck::Zeroable)]
 #[repr(C, align(32))]
 pub struct HotSample {
     /// The frame triangle's corners, in [`PackedSamples::order`] numbering.
@@ -32,16 +32,33 @@ pub struct HotSample {
     pub floor_scale: f32,
 }
 
-impl HotSample {
-    /// A placeholder the packing overwrites.
-    const EMPTY: HotSample = HotSample {
-        v: [0; 3],
-        tri: 0,
-        b1: 0.0,
-        b2: 0.0,
-        inv_pdf: 0.0,
-        floor_scale: 1.0,
-    };
+/// Where a sample set's records come from: the resolution's arrays (another tessellation), or
+/// the mapped cache itself (the rest topology, whose records are the frame's as they are).
+#[derive(Clone, Copy)]
+enum Source<'a> {
+    Resolved(&'a SampleSet),
+    Cache(&'a Samples<'a>),
+}
+
+impl<'a> Source<'a> {
+    fn tri(&self) -> &'a [u32] {
+        match self {
+            Source::Resolved(s) => &s.tri,
+            Source::Cache(c) => c.tri,
+        }
+    }
+
+    /// Sample `j`'s barycentrics, `1 / pdf_uv` and floor scale.
+    #[inline]
+    fn record(&self, j: usize) -> (f32, f32, f32, f32) {
+        match self {
+            Source::Resolved(s) => (s.bary[j][0], s.bary[j][1], s.inv_pdf[j], s.floor_scale(j)),
+            Source::Cache(c) => {
+                let (b1, b2) = c.bary(j);
+                (b1, b2, 1.0 / c.pdf(j), 1.0)
+            }
+        }
+    }
 }
 
 /// A frame vertex as the hot loop reads it (see the module comment).
@@ -71,6 +88,10 @@ impl PackedSamples {
     /// the corners; the 32-byte records are then written in parallel, point by point, in the
     /// same order.
     pub fn new(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
+        let (front_src, back_src) = match res.addressing {
+            Addressing::SameTopology => (Source::Cache(&cache.front), Source::Cache(&cache.back)),
+            Addressing::ByUv => (Source::Resolved(&res.front), Source::Resolved(&res.back)),
+        };
         let nv = mesh.positions.len();
         let mut rank = vec![u32::MAX; nv];
         let mut order = Vec::with_capacity(nv);
@@ -83,9 +104,9 @@ impl PackedSamples {
         };
         // Pass 1: ranges of resolved samples per point, and the renumbering.
         let count =
-            |set: &SampleSet, first: u32, count: u32, at: &mut u32, number: &mut dyn FnMut(u32)| {
+            |tris: &[u32], first: u32, count: u32, at: &mut u32, number: &mut dyn FnMut(u32)| {
                 let start = *at;
-                for &tri in &set.tri[first as usize..(first + count) as usize] {
+                for &tri in &tris[first as usize..(first + count) as usize] {
                     if tri == u32::MAX {
                         continue;
                     }
@@ -101,14 +122,14 @@ impl PackedSamples {
         let mut back_range = Vec::with_capacity(cache.points.len());
         for rec in cache.points.iter() {
             front_range.push(count(
-                &res.front,
+                front_src.tri(),
                 rec.front_first,
                 rec.front_count,
                 &mut nf,
                 &mut number,
             ));
             back_range.push(count(
-                &res.back,
+                back_src.tri(),
                 rec.back_first,
                 rec.back_count,
                 &mut nb,
@@ -121,60 +142,64 @@ impl PackedSamples {
         }
         // Pass 2: the records, in parallel, in point order.
         fn pack<'a>(
-            set: &'a SampleSet,
+            src: Source<'a>,
             mesh: &'a Mesh,
             rank: &'a [u32],
             first: u32,
             count: u32,
         ) -> impl Iterator<Item = HotSample> + 'a {
+            let tris = src.tri();
             (first as usize..(first + count) as usize).filter_map(move |j| {
-                let tri = set.tri[j];
-                (tri != u32::MAX).then(|| HotSample {
-                    v: mesh.triangles[tri as usize].map(|v| rank[v as usize]),
-                    tri,
-                    b1: set.bary[j][0],
-                    b2: set.bary[j][1],
-                    inv_pdf: set.inv_pdf[j],
-                    floor_scale: set.floor_scale(j),
+                let tri = tris[j];
+                (tri != u32::MAX).then(|| {
+                    let (b1, b2, inv_pdf, floor_scale) = src.record(j);
+                    HotSample {
+                        v: mesh.triangles[tri as usize].map(|v| rank[v as usize]),
+                        tri,
+                        b1,
+                        b2,
+                        inv_pdf,
+                        floor_scale,
+                    }
                 })
             })
         }
         let rank = &rank;
         // The output cut into blocks of points (each block's records are contiguous), filled in
         // parallel.
-        let fill = |set: &SampleSet,
-                    ranges: &[[u32; 2]],
-                    total: u32,
-                    of: fn(&PointRecord) -> (u32, u32)| {
-            let mut out = vec![HotSample::EMPTY; total as usize];
-            const BLOCK: usize = 256;
-            let mut slices = Vec::with_capacity(cache.points.len() / BLOCK + 1);
-            let mut rest: &mut [HotSample] = &mut out;
-            for (b, r) in ranges.chunks(BLOCK).enumerate() {
-                let len = (r[r.len() - 1][1] - r[0][0]) as usize;
-                let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
-                slices.push((b * BLOCK, head));
-                rest = tail;
-            }
-            slices.into_par_iter().for_each(|(p0, slice)| {
-                let mut at = 0;
-                for rec in &cache.points[p0..(p0 + BLOCK).min(cache.points.len())] {
-                    let (first, count) = of(rec);
-                    for h in pack(set, mesh, rank, first, count) {
-                        slice[at] = h;
-                        at += 1;
-                    }
+        // Zeroed memory comes from the allocator untouched (calloc): the parallel fill below is
+        // the first write of every page, so page faults are taken on both threads.
+        let fill =
+            |src: Source, ranges: &[[u32; 2]], total: u32, of: fn(&PointRecord) -> (u32, u32)| {
+                let mut out: Vec<HotSample> = bytemuck::zeroed_vec(total as usize);
+                const BLOCK: usize = 256;
+                let mut slices = Vec::with_capacity(cache.points.len() / BLOCK + 1);
+                let mut rest: &mut [HotSample] = &mut out;
+                for (b, r) in ranges.chunks(BLOCK).enumerate() {
+                    let len = (r[r.len() - 1][1] - r[0][0]) as usize;
+                    let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
+                    slices.push((b * BLOCK, head));
+                    rest = tail;
                 }
-            });
-            out
-        };
+                slices.into_par_iter().for_each(|(p0, slice)| {
+                    let mut at = 0;
+                    for rec in &cache.points[p0..(p0 + BLOCK).min(cache.points.len())] {
+                        let (first, count) = of(rec);
+                        for h in pack(src, mesh, rank, first, count) {
+                            slice[at] = h;
+                            at += 1;
+                        }
+                    }
+                });
+                out
+            };
         let (front, back) = rayon::join(
             || {
-                fill(&res.front, &front_range, nf, |r| {
+                fill(front_src, &front_range, nf, |r| {
                     (r.front_first, r.front_count)
                 })
             },
-            || fill(&res.back, &back_range, nb, |r| (r.back_first, r.back_count)),
+            || fill(back_src, &back_range, nb, |r| (r.back_first, r.back_count)),
         );
         debug_assert_eq!((front.len(), back.len()), (nf as usize, nb as usize));
         PackedSamples {

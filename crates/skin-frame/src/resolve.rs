@@ -34,6 +34,7 @@ use skin_core::cache::{CacheView, Samples, NO_POINT};
 use skin_core::mesh::Mesh;
 use skin_core::uv::{match_charts, topology_hash, ChartSignature, UvLayout, NO_CHART};
 use skin_core::SkinError;
+use std::borrow::Cow;
 use std::path::Path;
 
 mod index;
@@ -132,6 +133,10 @@ pub type CornerWeights = [(u32, f32); 3];
 pub struct Resolution {
     pub addressing: Addressing,
     pub points: Vec<Resolved>,
+    /// The samples on the frame mesh, for [`Addressing::ByUv`]. On the rest topology they are
+    /// the cache's records as they are, and these stay empty: the packing reads the mapped
+    /// records directly (no copy of some 16 bytes a sample), and [`Resolution::samples`] decodes
+    /// them for whoever wants them as arrays.
     pub front: SampleSet,
     pub back: SampleSet,
     /// How the front and back samples resolved.
@@ -157,7 +162,7 @@ fn rest_tri_uv(cache: &CacheView, t: u32) -> [Vec2; 3] {
 }
 
 /// Decode a sample set for the rest topology: the records as they are, densities inverted.
-fn decode_same(s: &Samples) -> SampleSet {
+pub fn decode_same(s: &Samples) -> SampleSet {
     let n = s.len();
     let (mut bary, mut inv_pdf) = (Vec::new(), Vec::new());
     rayon::join(
@@ -233,7 +238,21 @@ impl Resolution {
         Ok(Resolution::by_uv(cache, mesh, tri_chart))
     }
 
-    /// The rest topology: records decoded, nothing looked up.
+    /// The front or back samples on the frame mesh as arrays: borrowed where the resolution holds
+    /// them (another tessellation), decoded from the cache on the rest topology.
+    pub fn samples<'a>(&'a self, cache: &CacheView, back: bool) -> Cow<'a, SampleSet> {
+        let (set, records) = if back {
+            (&self.back, &cache.back)
+        } else {
+            (&self.front, &cache.front)
+        };
+        match self.addressing {
+            Addressing::SameTopology => Cow::Owned(decode_same(records)),
+            Addressing::ByUv => Cow::Borrowed(set),
+        }
+    }
+
+    /// The rest topology: nothing looked up, nothing copied.
     fn same_topology(cache: &CacheView) -> Resolution {
         let points = cache
             .points
@@ -244,8 +263,8 @@ impl Resolution {
                 b2: p.b2,
             })
             .collect::<Vec<_>>();
-        let (front, back) = rayon::join(|| decode_same(&cache.front), || decode_same(&cache.back));
-        let n = (front.tri.len() + back.tri.len()) as u64;
+        let n = (cache.front.len() + cache.back.len()) as u64;
+        let (front, back) = (SampleSet::default(), SampleSet::default());
         Resolution {
             addressing: Addressing::SameTopology,
             point_stats: ResolveStats {

@@ -269,6 +269,7 @@ pub fn scatter_points_plain(
     let kernel = KernelProfile::new(s);
     let cone = params.back_cone;
     let thin = surf.mode == IrradianceMode::Vertex;
+    let (front_set, back_set) = (res.samples(cache, false), res.samples(cache, true));
     cache
         .points
         .par_iter()
@@ -283,7 +284,7 @@ pub fn scatter_points_plain(
             let (p, n) = surf.point(pr);
             let mut front = Vec3::ZERO;
             if params.front && k > 0 {
-                let f = &res.front;
+                let f = &front_set;
                 for j in rec.front_first as usize..(rec.front_first + rec.front_count) as usize {
                     let tri = f.tri[j];
                     if tri == u32::MAX {
@@ -313,7 +314,7 @@ pub fn scatter_points_plain(
             }
             let mut back = Vec3::ZERO;
             if params.back && m > 0 {
-                let b = &res.back;
+                let b = &back_set;
                 for j in rec.back_first as usize..(rec.back_first + rec.back_count) as usize {
                     let tri = b.tri[j];
                     if tri == u32::MAX {

@@ -5,7 +5,8 @@
 //! - the probe profile: BVH nodes visited and triangles tested per MIS probe, by axis;
 //! - front scatter alone (MIS): front samples kept per second at K = 64 and K = 1024;
 //! - the whole pass at --front 64 --back 32 (BVH build excluded from rays/s, included in wall
-//!   time), MIS and the paper's sampler.
+//!   time), MIS without and with the ratio estimator's 8 K mass probes (the default), and the
+//!   paper's sampler.
 //!
 //! Beside each speed, the accuracy the same sampler reaches on an analytic sphere at the same K
 //! (relative error of the mean over 96 points against the 1-D quadrature), so a speed-up that
@@ -124,6 +125,8 @@ fn main() {
         let mut p = PrepassParams::from_scene(&scene);
         p.front_probes = k;
         p.back_enabled = false;
+        // The tracing itself: without the ratio estimator's mass probes (see the whole pass).
+        p.norm_front = 0;
         let (mut rate, mut secs) = (Vec::new(), Vec::new());
         for _ in 0..if k > 256 { 3 } else { 7 } {
             let r = run(&mesh, &layout, &p, &|_| {});
@@ -138,9 +141,14 @@ fn main() {
         );
     }
     let runs = 7;
-    for sampler in [FrontSampler::Mis, FrontSampler::Paper { reprobe: true }] {
+    for (sampler, norm) in [
+        (FrontSampler::Mis, 0),
+        (FrontSampler::Mis, skin_prepass::DEFAULT_NORM_FRONT),
+        (FrontSampler::Paper { reprobe: true }, 0),
+    ] {
         let mut p = PrepassParams::from_scene(&scene);
         p.sampler = sampler;
+        p.norm_front = norm;
         let (mut rps, mut trace, mut wall) = (Vec::new(), Vec::new(), Vec::new());
         let mut last = None;
         for _ in 0..runs {
@@ -149,18 +157,20 @@ fn main() {
             let c = cache_contents(&mesh, &layout, &r, &p);
             let bytes = c.encode().expect("encode");
             wall.push(t.elapsed().as_secs_f64());
-            rps.push(r.counters.rays as f64 / r.trace_seconds);
+            rps.push((r.counters.rays + r.counters.norm_rays) as f64 / r.trace_seconds);
             trace.push(r.trace_seconds);
             last = Some((r, c, bytes.len()));
         }
         let (r, c, nbytes) = last.expect("at least one run");
         let samples = c.front.len() + c.back.len();
         println!(
-            "  whole pass {:?} K=64 M=32, {} threads: {:.2} M rays/s ({} rays, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
+            "  whole pass {:?} K=64 M=32, ratio-estimator mass probes {}x K, {} threads: {:.2} M rays/s ({} rays + {} for the masses, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
             sampler,
+            norm,
             rayon::current_num_threads(),
             median(rps) / 1e6,
             r.counters.rays,
+            r.counters.norm_rays,
             median(trace),
             median(wall),
             c.front.len(),
