@@ -5,14 +5,15 @@
 //! The ratio estimator's normalisation (cache section NORM). Much of front scatter's noise at a
 //! few tens of samples is not the light varying between samples but the weights
 //! `R(d) Ca / pdf` varying: on a curved, bounded surface they do not sum to the kernel's mass.
-//! With E = 1 the same K samples estimate that mass, `m_K = 1/K sum R Ca / pdf`; N more probes,
-//! continuing the point's Sobol sequence (`K..N`, geometry only, nothing kept), give `m_N` far
-//! more precisely. The frame multiplies its K-sample sum by `m_N / m_K` per channel: the classic
+//! With E = 1 the same K samples estimate that mass, `m_K = 1/K sum R Ca / pdf`; N - K more
+//! probes (N = 8 K by default), continuing the point's Sobol sequence (`K..N`, geometry only,
+//! nothing kept), give `m_N` over all N far more precisely. The frame multiplies its K-sample sum by `m_N / m_K` per channel: the classic
 //! ratio estimator with the rest-pose weights as the auxiliary variable. At rest it is a weighted
 //! mean of the samples' E times `m_N`, so it cannot exceed `max E m_N`, and under uniform light it
 //! has the noise of N samples rather than K. Its bias is O(1/K) (the ratio of two correlated
-//! means). Back scatter gets the same with `exp(-s d)` over the cone's M rays and N more rays:
-//! misses are no longer a source of noise once the hit fraction is normalised.
+//! means). Back scatter can get the same with `exp(-s d)` over the cone's rays (`norm_back`), but
+//! it is off by default: back transmittance is heavy-tailed, and the gain is small for its rays
+//! (see [`crate::DEFAULT_NORM_BACK`]).
 
 use crate::points::{shading_points, ShadingPoint};
 use crate::sampler::{
