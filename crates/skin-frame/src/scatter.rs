@@ -282,6 +282,7 @@ pub fn scatter_points_plain(
                 return PointScatter::unresolved(uv);
             }
             let (p, n) = surf.point(pr);
+            let scale = params.normalisation(i, k, m);
             let mut front = Vec3::ZERO;
             if params.front && k > 0 {
                 let f = &front_set;
@@ -310,7 +311,7 @@ pub fn scatter_points_plain(
                         w,
                     );
                 }
-                front *= params.normalisation(i, k, m).0;
+                front *= scale.0;
             }
             let mut back = Vec3::ZERO;
             if params.back && m > 0 {
@@ -348,7 +349,7 @@ pub fn scatter_points_plain(
                     back += back_scatter_sample(p, x, surf.irradiance(r, x, nx, near), s) * w;
                 }
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);
-                back *= params.normalisation(i, k, m).1 * kb;
+                back *= scale.1 * kb;
             }
             PointScatter {
                 uv,
@@ -425,6 +426,7 @@ pub fn scatter_points(
                 return PointScatter::unresolved(uv);
             }
             let (p, n) = surf.point(pr);
+            let scale = params.normalisation(i, k, m);
             let mut front = Vec3::ZERO;
             if params.front && k > 0 {
                 let [a, b] = packed.front_range[i];
@@ -433,7 +435,7 @@ pub fn scatter_points(
                     &packed.front[a as usize..b as usize],
                     &front_frame,
                 );
-                front = f * params.normalisation(i, k, m).0;
+                front = f * scale.0;
             }
             let mut back = Vec3::ZERO;
             if params.back && m > 0 {
@@ -444,7 +446,7 @@ pub fn scatter_points(
                     &back_frame,
                 );
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);
-                back = sum * (params.normalisation(i, k, m).1 * kb);
+                back = sum * (scale.1 * kb);
             }
             PointScatter {
                 uv,

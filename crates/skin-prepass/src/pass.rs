@@ -17,8 +17,7 @@
 
 use crate::points::{shading_points, ShadingPoint};
 use crate::sampler::{
-    self, back_cone, front_mis, front_paper, BackHit, Counters, FrontHit, FrontSampler,
-    ShadingBasis, Surface,
+    self, back_cone, front_samples, BackHit, Counters, FrontHit, ShadingBasis, Surface,
 };
 use crate::trace::{HitList, Tracer};
 use crate::PrepassParams;
@@ -136,28 +135,17 @@ pub fn run_points(
                 let seed = sampler::point_seed(params.seed, idx);
                 let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
                 let f0 = c.front.len() as u32;
-                match params.sampler {
-                    FrontSampler::Mis => front_mis(
-                        &surf,
-                        &fr,
-                        &kernel,
-                        0..k,
-                        seed,
-                        &mut hits,
-                        &mut c.front,
-                        &mut c.cnt,
-                    ),
-                    FrontSampler::Paper { reprobe } => front_paper(
-                        &surf,
-                        &fr,
-                        &kernel,
-                        0..k,
-                        seed,
-                        reprobe,
-                        &mut c.front,
-                        &mut c.cnt,
-                    ),
-                }
+                front_samples(
+                    &surf,
+                    &fr,
+                    &kernel,
+                    params.sampler,
+                    0..k,
+                    seed,
+                    &mut hits,
+                    &mut c.front,
+                    &mut c.cnt,
+                );
                 c.fr.push((f0, c.front.len() as u32 - f0));
                 let b0 = c.back.len() as u32;
                 back_cone(&surf, &fr, &cone, 0..m, seed, &mut c.back, &mut c.cnt);
@@ -168,28 +156,17 @@ pub fn run_points(
                 let mut rec = NormRecord::IDENTITY;
                 if nk > 0 {
                     extra_front.clear();
-                    match params.sampler {
-                        FrontSampler::Mis => front_mis(
-                            &surf,
-                            &fr,
-                            &kernel,
-                            k..nk,
-                            seed,
-                            &mut hits,
-                            &mut extra_front,
-                            &mut norm_cnt,
-                        ),
-                        FrontSampler::Paper { reprobe } => front_paper(
-                            &surf,
-                            &fr,
-                            &kernel,
-                            k..nk,
-                            seed,
-                            reprobe,
-                            &mut extra_front,
-                            &mut norm_cnt,
-                        ),
-                    }
+                    front_samples(
+                        &surf,
+                        &fr,
+                        &kernel,
+                        params.sampler,
+                        k..nk,
+                        seed,
+                        &mut hits,
+                        &mut extra_front,
+                        &mut norm_cnt,
+                    );
                     let kept = front_mass(mesh, sp, &c.front[f0 as usize..], &kernel);
                     let extra = front_mass(mesh, sp, &extra_front, &kernel);
                     rec.front = mass_ratio(kept + extra, nk, kept, k).into();

@@ -257,6 +257,27 @@ pub fn mis_probe(fr: &ShadingBasis, kernel: &KernelProfile, i: u32, seed: u32) -
     }
 }
 
+/// Front samples of one point with `sampler`: [`front_mis`] or [`front_paper`] over `probes`.
+#[allow(clippy::too_many_arguments)]
+pub fn front_samples(
+    surf: &Surface,
+    fr: &ShadingBasis,
+    kernel: &KernelProfile,
+    sampler: FrontSampler,
+    probes: Range<u32>,
+    seed: u32,
+    hits: &mut HitList,
+    out: &mut Vec<FrontHit>,
+    cnt: &mut Counters,
+) {
+    match sampler {
+        FrontSampler::Mis => front_mis(surf, fr, kernel, probes, seed, hits, out, cnt),
+        FrontSampler::Paper { reprobe } => {
+            front_paper(surf, fr, kernel, probes, seed, reprobe, out, cnt)
+        }
+    }
+}
+
 /// Front samples of one point, MIS sampler: the probes numbered `probes` of the point's Sobol
 /// sequence (`0..K` for the cache's samples; `K..N` continue the same sequence for the ratio
 /// estimator's mass, see [`crate::pass`]). Appends kept hits to `out`.
