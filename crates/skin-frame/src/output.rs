@@ -73,16 +73,35 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>, OutputError> {
             Ok(buf.into_inner())
         }
         Format::Png => {
-            let mut rgb = image::RgbImage::new(img.width, img.height);
-            for (p, c) in rgb.pixels_mut().zip(&img.pixels) {
-                *p = image::Rgb([c.x, c.y, c.z].map(|v| (linear_to_srgb(v) * 255.0 + 0.5) as u8));
-            }
-            let mut buf = std::io::Cursor::new(Vec::new());
-            rgb.write_to(&mut buf, image::ImageFormat::Png)
-                .map_err(|e| err(path, e.to_string()))?;
-            Ok(buf.into_inner())
+            let rgb: Vec<u8> = img
+                .pixels
+                .iter()
+                .flat_map(|c| [c.x, c.y, c.z].map(|v| (linear_to_srgb(v) * 255.0 + 0.5) as u8))
+                .collect();
+            encode_png_rgb8(img.width, img.height, &rgb).map_err(|e| err(path, e))
         }
     }
+}
+
+/// An 8-bit sRGB PNG of `width x height` pixels from packed RGB bytes (also the workbench's
+/// plots). The `png` crate alone: the `image` crate's colour management cost about a minute of
+/// every cold build for nothing a frame uses.
+pub fn encode_png_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, String> {
+    if rgb.len() as u64 != width as u64 * height as u64 * 3 {
+        return Err(format!(
+            "{} bytes for {width} x {height} RGB pixels",
+            rgb.len()
+        ));
+    }
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+    let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
+    writer.write_image_data(rgb).map_err(|e| e.to_string())?;
+    writer.finish().map_err(|e| e.to_string())?;
+    Ok(out)
 }
 
 /// Encode and write; a failed write is the core's `SkinError::Write` (exit status 3), an image

@@ -140,14 +140,14 @@ fn texel_points_give_a_scatter_map() {
         "-o",
         img.to_str().unwrap(),
     ]);
-    let m = image::open(&map).unwrap().to_rgb32f();
-    assert_eq!(m.dimensions(), (64, 64));
-    let lit = m.pixels().filter(|p| p[0] > 0.0).count();
+    let (w, h, m) = read_exr(&map);
+    assert_eq!((w, h), (64, 64));
+    let lit = m.iter().filter(|p| p.x > 0.0).count();
     // The sphere's layout covers the whole unit square.
     assert!(lit > 64 * 64 * 9 / 10, "{lit}");
-    assert!(m.pixels().all(|p| p.0.iter().all(|v| v.is_finite())));
-    let i = image::open(&img).unwrap().to_rgb32f();
-    assert!(i.pixels().all(|p| p.0.iter().all(|v| v.is_finite())));
+    assert!(m.iter().all(|p| p.is_finite()));
+    let (_, _, i) = read_exr(&img);
+    assert!(i.iter().all(|p| p.is_finite()));
 }
 
 #[test]
@@ -316,10 +316,31 @@ fn lee_perry_smith_renders_clean_from_its_own_cache() {
     .unwrap();
     assert_eq!(st["unresolved_samples"].as_u64(), Some(0));
     assert_eq!(st["unresolved_points"].as_u64(), Some(0));
-    let i = image::open(&img).unwrap().to_rgb32f();
-    assert_eq!(i.dimensions(), (512, 512));
-    assert!(i.pixels().all(|p| p.0.iter().all(|v| v.is_finite())));
+    let (w, h, i) = read_exr(&img);
+    assert_eq!((w, h), (512, 512));
+    assert!(i.iter().all(|p| p.is_finite()));
     // The head is in the picture.
-    let covered = i.pixels().filter(|p| p[0] > 0.0).count();
+    let covered = i.iter().filter(|p| p.x > 0.0).count();
     assert!(covered > 512 * 512 / 10, "{covered}");
+}
+
+/// An EXR the frame wrote, read back with the `exr` crate: (width, height, linear RGB).
+fn read_exr(path: &Path) -> (usize, usize, Vec<glam::Vec3>) {
+    use exr::prelude::*;
+    let image = read_first_rgba_layer_from_file(
+        path,
+        |res, _| {
+            (
+                res.width(),
+                vec![glam::Vec3::ZERO; res.width() * res.height()],
+            )
+        },
+        |(w, px), pos, (r, g, b, _a): (f32, f32, f32, f32)| {
+            px[pos.y() * *w + pos.x()] = glam::Vec3::new(r, g, b)
+        },
+    )
+    .unwrap();
+    let size = image.layer_data.size;
+    let (_, pixels) = image.layer_data.channel_data.pixels;
+    (size.width(), size.height(), pixels)
 }

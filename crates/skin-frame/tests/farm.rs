@@ -323,6 +323,7 @@ fn sigterm_keeps_finished_frames_and_exits_143() {
         "{images} images: the signal did not land mid-sequence"
     );
     for (name, bytes) in files(&out).iter().filter(|f| f.0.ends_with(".png")) {
-        image::load_from_memory(bytes).unwrap_or_else(|e| panic!("{name} is not whole: {e}"));
+        skin_frame::texture::Texture::decode(bytes, false, Path::new(name), u64::MAX)
+            .unwrap_or_else(|e| panic!("{name} is not whole: {e}"));
     }
 }

@@ -26,10 +26,7 @@ fn plane_glb(
 
 /// A PNG of `w x h` pixels, all `rgb`, appended to a .glb's binary chunk as an embedded image.
 fn png(rgb: [u8; 3]) -> Vec<u8> {
-    let img = image::RgbImage::from_pixel(4, 4, image::Rgb(rgb));
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png).unwrap();
-    out.into_inner()
+    skin_frame::output::encode_png_rgb8(4, 4, &rgb.repeat(16)).unwrap()
 }
 
 /// A scene that shows the albedo alone: ambient light 1, no lights, no scatter, no specular, so

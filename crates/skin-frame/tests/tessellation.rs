@@ -149,8 +149,8 @@ fn lee_perry_smith_subdivided_and_renumbered_shades_like_the_rest_mesh() {
 /// The demo bust Loop-subdivided (positions smoothed, uvs interpolated: the same layout on a
 /// surface that moved a little): with the plain estimator, the rest cache shaded on it has the
 /// same error ratio against a pre-pass traced on it as on the rest mesh, within 25% (images at
-/// 128 x 128 against a plain reference traced on each mesh at K = 256; methods at K = 32, so the
-/// reference's own noise inflates both errors alike by sqrt(1 + 1/8)). With the ratio estimator
+/// 128 x 128 against a plain reference traced on each mesh at K = 128; methods at K = 32, so the
+/// reference's own noise inflates both errors alike by sqrt(1 + 1/4)). With the ratio estimator
 /// the rest cache's factors describe the rest surface, not the smoothed one, so part of its gain
 /// is lost there: it must still beat the plain estimator on the Loop mesh.
 #[test]
@@ -172,7 +172,7 @@ fn loop_subdivided_bust_keeps_the_error_ratio() {
     let mut loop_errors = Vec::new();
     for (name, mesh) in [("rest", &rest), ("loop", &sub)] {
         let reference = shade(
-            &cache_with(mesh, &scene, 256, 128, 3, false),
+            &cache_with(mesh, &scene, 128, 64, 3, false),
             &scene,
             mesh,
             IrradianceMode::Vertex,

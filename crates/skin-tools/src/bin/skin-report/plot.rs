@@ -174,10 +174,7 @@ pub(crate) fn plot(path: &Path, rows: &[Row]) -> Result<()> {
     if !have_font {
         println!("skin-report: no DejaVuSans.ttf found; report.png has curves but no text");
     }
-    let img =
-        image::RgbImage::from_raw(w, h, buf).ok_or_else(|| anyhow::anyhow!("plot buffer size"))?;
-    let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png)?;
-    skin_core::atomic::write_atomic(path, &out.into_inner())?;
+    let png = skin_frame::output::encode_png_rgb8(w, h, &buf).map_err(anyhow::Error::msg)?;
+    skin_core::atomic::write_atomic(path, &png)?;
     Ok(())
 }

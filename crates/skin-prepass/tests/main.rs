@@ -1,0 +1,5 @@
+//! skin-prepass's integration tests, one module per file, one binary.
+
+mod cli;
+mod estimator;
+mod farm;
