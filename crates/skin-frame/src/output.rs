@@ -73,11 +73,17 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>, OutputError> {
             Ok(buf.into_inner())
         }
         Format::Png => {
-            let rgb: Vec<u8> = img
-                .pixels
-                .iter()
-                .flat_map(|c| [c.x, c.y, c.z].map(|v| (linear_to_srgb(v) * 255.0 + 0.5) as u8))
-                .collect();
+            use rayon::prelude::*;
+            let mut rgb = vec![0u8; img.pixels.len() * 3];
+            rgb.par_chunks_mut(3 * 4096)
+                .zip(img.pixels.par_chunks(4096))
+                .for_each(|(out, px)| {
+                    for (o, c) in out.chunks_exact_mut(3).zip(px) {
+                        o.copy_from_slice(
+                            &[c.x, c.y, c.z].map(|v| (linear_to_srgb(v) * 255.0 + 0.5) as u8),
+                        );
+                    }
+                });
             encode_png_rgb8(img.width, img.height, &rgb).map_err(|e| err(path, e))
         }
     }
@@ -98,6 +104,9 @@ pub fn encode_png_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, S
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
     encoder.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+    // fdeflate's PNG-tuned compressor: a 512 x 512 frame in about a tenth of the time of the
+    // default zlib level, for files a few per cent larger (a frame is written every frame).
+    encoder.set_compression(png::Compression::Fast);
     let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
     writer.write_image_data(rgb).map_err(|e| e.to_string())?;
     writer.finish().map_err(|e| e.to_string())?;

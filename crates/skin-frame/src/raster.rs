@@ -198,8 +198,8 @@ pub fn rasterize_depth(
 ) -> Vec<f32> {
     let setups = setups(clip, depth, width, height);
     let mut out = buffer;
-    out.clear();
     if setups.is_empty() {
+        out.clear();
         return out;
     }
     let bands = (height as usize).div_ceil(DEPTH_BAND);
@@ -214,11 +214,25 @@ pub fn rasterize_depth(
         }
     }
     let wpx = width as usize;
-    out.resize(wpx * height as usize, f32::INFINITY);
+    let n = wpx * height as usize;
+    // A recycled map of the right size is used as it is (its stale depths are overwritten
+    // below). A new one comes zeroed from the OS, untouched: its pages fault in inside the
+    // parallel band tasks, not in a serial memset here.
+    if out.len() != n {
+        if out.capacity() >= n {
+            out.clear();
+            out.resize(n, 0.0);
+        } else {
+            out = vec![0.0; n];
+        }
+    }
+    // Each band clears its own rows and rasterises into them while they are in cache: one pass
+    // over the map's memory instead of two, on every core.
     out.par_chunks_mut(DEPTH_BAND * wpx)
         .zip(bins.par_iter())
         .enumerate()
         .for_each(|(band, (dep, bin))| {
+            dep.fill(f32::INFINITY);
             let by0 = (band * DEPTH_BAND) as i32;
             let by1 = by0 + (dep.len() / wpx) as i32 - 1;
             scan_band(&setups, bin, by0, by1, width, dep);
@@ -257,7 +271,14 @@ unsafe fn scan_band_avx2(
 fn scan_band_any(setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep: &mut [f32]) {
     for &i in bin {
         let st = &setups[i as usize];
-        scan_depth(st, by0.max(st.y0), by1.min(st.y1), width, dep, by0);
+        let (y0, y1) = (by0.max(st.y0), by1.min(st.y1));
+        // An orthographic face (directional lights) has w = 1 at every corner: its depth is
+        // linear in screen space and needs no per-pixel division.
+        if st.inv_w[0] == st.inv_w[1] && st.inv_w[1] == st.inv_w[2] {
+            scan_depth::<false>(st, y0, y1, width, dep, by0);
+        } else {
+            scan_depth::<true>(st, y0, y1, width, dep, by0);
+        }
     }
 }
 
@@ -269,7 +290,14 @@ pub const DEPTH_BAND: usize = 32;
 /// quantities of the perspective-correct depth (`sum l_i d_i / w_i` and `sum l_i / w_i`)
 /// evaluated from the row start.
 #[inline(always)]
-fn scan_depth(st: &Setup, y0: i32, y1: i32, width: u32, out: &mut [f32], y_base: i32) {
+fn scan_depth<const PERSPECTIVE: bool>(
+    st: &Setup,
+    y0: i32,
+    y1: i32,
+    width: u32,
+    out: &mut [f32],
+    y_base: i32,
+) {
     let wpx = width as usize;
     let [a, b, c] = st.s;
     let area = edge(a, b, c);
@@ -296,6 +324,7 @@ fn scan_depth(st: &Setup, y0: i32, y1: i32, width: u32, out: &mut [f32], y_base:
         st.d[1] * st.inv_w[1],
         st.d[2] * st.inv_w[2],
     ];
+    let w_ortho = 1.0 / st.inv_w[0];
     for y in y0..=y1 {
         let p = Vec2::new(x0 as f32 + 0.5, y as f32 + 0.5);
         let l0 = [
@@ -333,10 +362,21 @@ fn scan_depth(st: &Setup, y0: i32, y1: i32, width: u32, out: &mut [f32], y_base:
                 let e1 = l0[1] + step[1] * t;
                 let e2 = l0[2] + step[2] * t;
                 let num = e0 * dw[0] + e1 * dw[1] + e2 * dw[2];
-                let den = e0 * st.inv_w[0] + e1 * st.inv_w[1] + e2 * st.inv_w[2];
-                let inside =
-                    e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 && den > 0.0 && k + (j as i32) <= kb;
-                *dj = if inside { num / den } else { f32::INFINITY };
+                let inside = e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 && k + (j as i32) <= kb;
+                *dj = if PERSPECTIVE {
+                    let den = e0 * st.inv_w[0] + e1 * st.inv_w[1] + e2 * st.inv_w[2];
+                    if inside && den > 0.0 {
+                        num / den
+                    } else {
+                        f32::INFINITY
+                    }
+                } else if inside {
+                    // sum e_i = 1: den is inv_w, the same at each corner (1 for an
+                    // orthographic face), and num * w the depth.
+                    num * w_ortho
+                } else {
+                    f32::INFINITY
+                };
             }
             let x = (x0 + k) as usize;
             let n = (wpx - x).min(8);
@@ -573,6 +613,11 @@ mod tests {
             let (clip, depth) = view.project(&positions, &triangles);
             let g = rasterize(&clip, &depth, view.width, view.height);
             let d = rasterize_depth(&clip, &depth, view.width, view.height, Vec::new());
+            // A recycled buffer (a previous frame's map; here all -1, nearer than anything
+            // drawn) gives the same map bit for bit: no stale depth survives.
+            let again =
+                rasterize_depth(&clip, &depth, view.width, view.height, vec![-1.0; d.len()]);
+            assert!(again == d, "a recycled buffer changed the map");
             let mut covered = 0;
             for (k, (&gd, &dd)) in g.depth.iter().zip(&d).enumerate() {
                 // Stepping may round a pixel exactly on an edge to the other side: allow a
