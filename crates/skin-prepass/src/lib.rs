@@ -30,6 +30,19 @@ use skin_core::cache::SamplerKind;
 use skin_core::kernel::KernelProfile;
 use skin_core::scene::Scene;
 
+/// The default K (front probes per shading point) and M (back rays), chosen from the measured
+/// curve on LeePerrySmith (the frame bench: squash 15%, three lights, 512 x 512; image relative
+/// RMSE against K = 1024 / M = 2048, with the ratio estimator at F = `norm_front`):
+/// K/M/F = 64/32/8: 0.079; 128/64/4: 0.060; 128/64/8: 0.050; 256/128/2: 0.053; 256/128/8: 0.043.
+/// Frames are shaded hundreds of times and the pre-pass once, so the default is the case with
+/// the least error for a frame's time (error squared times the sequence frame's time, all five
+/// measured side by side in one run: 128/64/8 is the lowest, 0.61e-3 against 0.97e-3 at
+/// 64/32/8). Against 64/32 it costs about 1.6 times the frame and 2.5 times the pre-pass.
+pub const DEFAULT_FRONT_PROBES: u32 = 128;
+/// See [`DEFAULT_FRONT_PROBES`]: M = K/2, as in every measured case (back error 0.31 at M = 32,
+/// 0.18 at 64, 0.16 at 128).
+pub const DEFAULT_BACK_RAYS: u32 = 64;
+
 /// The default `norm_front`: N = 8 K leaves the mass's noise a third of the K-sample weight noise
 /// it removes (Monte Carlo error goes as 1/sqrt(N)). Measured on the demo bust (frame 4 of its
 /// sequence, K = 64, against K = 2048): front relative RMSE 0.087 plain, 0.050 with F = 4,
@@ -68,8 +81,8 @@ impl PrepassParams {
     pub fn from_scene(scene: &Scene) -> PrepassParams {
         PrepassParams {
             points: PointsKind::Vertices,
-            front_probes: 64,
-            back_rays: 32,
+            front_probes: DEFAULT_FRONT_PROBES,
+            back_rays: DEFAULT_BACK_RAYS,
             sampler: FrontSampler::Mis,
             seed: 0,
             quantised: true,

@@ -47,10 +47,10 @@ struct Args {
     #[arg(long, default_value = "vertices")]
     points: PointsKind,
     /// Front-scatter probes per shading point (K).
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = skin_prepass::DEFAULT_FRONT_PROBES)]
     front: u32,
     /// Back-scatter rays per shading point (M).
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = skin_prepass::DEFAULT_BACK_RAYS)]
     back: u32,
     /// The ratio estimator's normalisation: each point's front kernel mass is estimated with F
     /// times its K probes (geometry only; 24 bytes per point are stored), and frames multiply

@@ -1,8 +1,8 @@
 //! Frame throughput on the scanned head: `cargo bench -p skin-tools --bench frame`.
 //!
 //! LeePerrySmith under a 15% squash, lit by three lights (a shadowed directional key, a shadowed
-//! point rim from behind, an unshadowed spot fill), a 512 x 512 image, at K/M = 64/32 and
-//! 256/128, side by side in one run:
+//! point rim from behind, an unshadowed spot fill), a 512 x 512 image, at K/M = 64/32, 128/64
+//! (the defaults) and 256/128, side by side in one run:
 //! - a frame job from the rest cache (fresh renderer: uv resolution included), per phase;
 //! - a frame within a sequence: the next pose on the same renderer (resolution reused, shadow
 //!   maps re-rendered because the mesh moved), and the same pose again (shadow maps reused);
@@ -67,23 +67,41 @@ height = 512
 
 /// The pre-pass's cache: quantised and with the ratio estimator's normalisation (the defaults),
 /// or full precision and plain (the reference).
-fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, quantised: bool) -> AlignedBuf {
+fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, f: u32, quantised: bool) -> AlignedBuf {
     let layout = UvLayout::analyse(mesh, 1024);
-    let mut p = PrepassParams {
+    let p = PrepassParams {
         front_probes: k,
         back_rays: m,
         quantised,
+        norm_front: if quantised { f } else { 0 },
         ..PrepassParams::from_scene(scene)
     };
-    if !quantised {
-        p.norm_front = 0;
-    }
     let r = skin_prepass::run(mesh, &layout, &p, &|_| {});
     AlignedBuf::new(
         &skin_prepass::cache_contents(mesh, &layout, &r, &p)
             .encode()
             .expect("encode"),
     )
+}
+
+/// The cases, K/M/F (F the ratio estimator's mass-probe multiple, `--norm-front`):
+/// `SKIN_BENCH_CASES=64/32/8,256/128/2` measures others (the default is the two below, at the
+/// pre-pass's default F: the defaults' K/M between half and twice them).
+fn cases() -> Vec<(u32, u32, u32)> {
+    let f = skin_prepass::DEFAULT_NORM_FRONT;
+    let Ok(list) = std::env::var("SKIN_BENCH_CASES") else {
+        return vec![(64, 32, f), (128, 64, f), (256, 128, f)];
+    };
+    list.split(',')
+        .map(|c| {
+            let v: Vec<u32> = c
+                .split('/')
+                .map(|x| x.trim().parse().expect("SKIN_BENCH_CASES: K/M/F,..."))
+                .collect();
+            assert!(v.len() == 3, "SKIN_BENCH_CASES: K/M/F,...");
+            (v[0], v[1], v[2])
+        })
+        .collect()
 }
 
 fn view(buf: &AlignedBuf) -> CacheView<'_> {
@@ -159,7 +177,7 @@ fn main() {
     let (rest, _) = skin_core::mesh::load_gltf(&head, &scene.skin).expect("head");
     let frame = Deformer::new(Deformation::Squash, 0.15, &rest).deform(&rest);
     let next = Deformer::new(Deformation::Squash, 0.16, &rest).deform(&rest);
-    let reference = cache(&frame, &scene, 1024, 2048, false);
+    let reference = cache(&frame, &scene, 1024, 2048, 0, false);
     let truth = {
         let mut r = renderer(&reference, &scene, IrradianceMode::Exact);
         let f = eval(&mut r, &frame);
@@ -173,9 +191,9 @@ fn main() {
         "LeePerrySmith, squash 15%, three lights (two shadowed), 512x512, {} threads, medians of 5; errors against K=1024 M=2048 exact:",
         rayon::current_num_threads()
     );
-    for (k, m) in [(64u32, 32u32), (256, 128)] {
+    for (k, m, f) in cases() {
         let t = Instant::now();
-        let rest_cache = cache(&rest, &scene, k, m, true);
+        let rest_cache = cache(&rest, &scene, k, m, f, true);
         let prepass_s = t.elapsed().as_secs_f64();
         let (mut job, mut seq, mut same, mut phases) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -197,7 +215,7 @@ fn main() {
             same.push(t.elapsed().as_secs_f64());
         }
         let ph = |f: fn(&Timings) -> f64| median(phases.iter().map(f).collect());
-        println!("K={k} M={m}: {samples} samples per frame, pre-pass {prepass_s:.2} s");
+        println!("K={k} M={m} F={f}: {samples} samples per frame, pre-pass {prepass_s:.2} s");
         println!("  cached frame job   {:.3} s  {err}", median(job.clone()));
         // The same cache through the plain estimator: what the ratio estimator's normalisation
         // (section NORM, 8 K mass probes in the pre-pass) buys.
@@ -265,11 +283,15 @@ fn main() {
             );
         }
 
+        // SKIN_BENCH_RETRACE=0 leaves the re-traced frame out (three more pre-passes per case).
+        if std::env::var("SKIN_BENCH_RETRACE").is_ok_and(|v| v == "0") {
+            continue;
+        }
         let mut traced = Vec::new();
         let mut traced_err = String::new();
         for _ in 0..3 {
             let t = Instant::now();
-            let c = cache(&frame, &scene, k, m, true);
+            let c = cache(&frame, &scene, k, m, f, true);
             let mut r = renderer(&c, &scene, IrradianceMode::Vertex);
             let f = eval(&mut r, &frame);
             traced.push(t.elapsed().as_secs_f64());

@@ -49,10 +49,9 @@ fn run() -> Result<()> {
     // Pre-pass, once.
     let (mesh, _) = skin_core::mesh::load_gltf(&rest_path, &scene.skin)?;
     let layout = UvLayout::analyse(&mesh, 1024);
-    // The defaults, K = 64 with the ratio estimator's 8 K mass probes: on this bust its front
-    // error (0.043 relative RMSE, measured) is what the plain estimator would need K = 256 for
-    // (0.087 at K = 64, halving with every 4x). The pre-pass fires 576 front probes a point
-    // instead of 256, and every frame sums a quarter of the samples.
+    // The defaults (skin_prepass::DEFAULT_FRONT_PROBES: K = 128, M = 64, with the ratio
+    // estimator's 8 K mass probes, chosen from the measured curve on the scanned head). On this
+    // bust at K = 64 the ratio estimator alone took the front error from 0.087 to 0.043.
     let params = PrepassParams::from_scene(&scene);
     let result = skin_prepass::run(&mesh, &layout, &params, &|_| {});
     let cache_path = dir.join("bust.skc");
