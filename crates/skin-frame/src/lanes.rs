@@ -160,7 +160,7 @@ fn exact_irradiance(
         l.w[i] = 0.0; // outside the domain: no lighting needed
         return Vec3A::ZERO;
     }
-    Vec3A::from(fr.surf.lighting.irradiance(x.into(), nx.into()))
+    Vec3A::from(fr.surf.irradiance_at(s.tri as usize, x.into(), nx.into()))
 }
 
 /// The contribution of lane `i` computed on its own, with the triangle's geometric normal: for a
@@ -303,12 +303,7 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
                 let nx = m
                     .try_normalize()
                     .unwrap_or_else(|| Vec3A::from(fr.surf.face_normal[t]));
-                let light = fr.surf.lighting;
-                Vec3A::from(if tw.is_sign_negative() {
-                    light.irradiance(x.into(), nx.into())
-                } else {
-                    light.irradiance_known(x.into(), nx.into(), fr.surf.tri_sig[t])
-                })
+                Vec3A::from(fr.surf.irradiance_at(t, x.into(), nx.into()))
             } else {
                 a.e * b0 + b.e * s.b1 + c.e * s.b2
             };

@@ -392,16 +392,35 @@ impl Lighting {
         )
     }
 
+    /// A triangle's signature from its three vertices': per shadowed light the class they all
+    /// have where they agree on unlit (0) or fully lit (2), else partly lit (1: look it up). With
+    /// it [`Self::irradiance_known`] looks up only the lights whose shadow edge crosses the
+    /// triangle, however many others light it.
+    pub fn triangle_signature(s: [u32; 3]) -> u32 {
+        let mut sig = 0;
+        for k in 0..16 {
+            let c = s.map(|x| (x >> (2 * k)) & 3);
+            let class = if c[0] == c[1] && c[1] == c[2] && c[0] != 1 {
+                c[0]
+            } else {
+                1
+            };
+            sig |= class << (2 * k);
+        }
+        sig
+    }
+
     /// Whether a signature from [`Self::irradiance_and_signature`] has a partly lit light.
     pub fn signature_has_edge(sig: u32) -> bool {
         (0..16).any(|k| (sig >> (2 * k)) & 3 == 1)
     }
 
-    /// E(x) with each shadowed light's visibility taken from a triangle's vertex signature
-    /// ([`Self::irradiance_and_signature`]) where the signature says fully lit or unlit (only a
-    /// partly lit light is looked up): for a sample on a triangle with no shadow edge, whose
-    /// irradiance varies over the triangle through `N.L` and the spot factor, not through
-    /// visibility. The back hits near P (a thin ear) use it: exact geometry, no shadow lookups.
+    /// E(x) with each shadowed light's visibility taken from a triangle's signature
+    /// ([`Self::triangle_signature`]) where it says fully lit or unlit, and looked up in the
+    /// shadow map only where it says partly lit: the lights whose shadow edge crosses the
+    /// triangle. On a triangle with no shadow edge the irradiance varies over it through `N.L`
+    /// and the spot factor, not through visibility; the back hits near P (a thin ear) use it so,
+    /// with no shadow lookups at all.
     pub fn irradiance_known(&self, x: Vec3, n: Vec3, sig: u32) -> Vec3 {
         let mut direct = Vec3::ZERO;
         let mut k = 0;

@@ -29,6 +29,9 @@
 //! sample itself: on triangles that straddle a shadow edge (their vertices see a shadowed light
 //! differently, or partly), for front and back; and for back hits closer to P' than three of
 //! their triangle's edge lengths (a thin ear, where the far side's E is what back scatter shows).
+//! Evaluated at a sample, each shadowed light whose visibility the triangle's three vertices
+//! agree on (all unlit or all fully lit) keeps it, and only the others are looked up in their
+//! shadow maps: a key light's shadow edge costs the key's lookups, not the rim's too.
 
 use crate::lighting::Lighting;
 use crate::packed::PackedSamples;
@@ -74,8 +77,8 @@ pub struct FrameSurface<'a> {
     pub edge: Vec<f32>,
     /// Triangles across which vertex-interpolated E is poor (a shadow edge).
     pub shadow_edge: Vec<bool>,
-    /// Per triangle, its vertices' common light signature where it has no shadow edge
-    /// ([`Lighting::irradiance_known`]).
+    /// Per triangle, the light signature its vertices agree on ([`Lighting::triangle_signature`]):
+    /// which shadowed lights an exact evaluation on it must look up.
     pub tri_sig: Vec<u32>,
     pub lighting: &'a Lighting,
     pub mode: IrradianceMode,
@@ -128,7 +131,7 @@ impl<'a> FrameSurface<'a> {
                     .triangles
                     .par_iter()
                     .with_min_len(4096)
-                    .map(|t| es[t[0] as usize].1)
+                    .map(|t| Lighting::triangle_signature(t.map(|v| es[v as usize].1)))
                     .collect();
                 (Some(es.into_iter().map(|x| x.0).collect()), edge, sig)
             }
@@ -146,6 +149,19 @@ impl<'a> FrameSurface<'a> {
         }
     }
 
+    /// E evaluated at a point `x` (normal `n`) of triangle `t`: in the vertex modes with shadow
+    /// lookups only for the lights whose visibility the triangle's vertices do not agree on
+    /// (usually one light of a shadow edge, not every shadowed light); in exact mode with every
+    /// lookup.
+    #[inline]
+    pub fn irradiance_at(&self, t: usize, x: Vec3, n: Vec3) -> Vec3 {
+        if self.vertex_e.is_some() {
+            self.lighting.irradiance_known(x, n, self.tri_sig[t])
+        } else {
+            self.lighting.irradiance(x, n)
+        }
+    }
+
     /// Position and shading normal at a resolved sample.
     #[inline]
     pub fn point(&self, r: Resolved) -> (Vec3, Vec3) {
@@ -154,15 +170,12 @@ impl<'a> FrameSurface<'a> {
     }
 
     /// E at a sample; `exact` asks for evaluation at the sample in the vertex modes. Across a
-    /// shadow edge (and in exact mode) E is evaluated with shadow lookups; a sample asked for
-    /// exactly on a triangle with no shadow edge takes the visibility its vertices agree on
-    /// ([`Lighting::irradiance_known`]).
+    /// shadow edge, or when asked, E is evaluated at the sample ([`Self::irradiance_at`]).
     #[inline]
     pub fn irradiance(&self, r: Resolved, x: Vec3, n: Vec3, exact: bool) -> Vec3 {
         let t = r.tri as usize;
         match &self.vertex_e {
-            Some(_) if self.shadow_edge[t] => self.lighting.irradiance(x, n),
-            Some(_) if exact => self.lighting.irradiance_known(x, n, self.tri_sig[t]),
+            Some(_) if exact || self.shadow_edge[t] => self.irradiance_at(t, x, n),
             Some(e) => {
                 let [i, j, k] = self.mesh.triangles[t];
                 let b = r.bary();
