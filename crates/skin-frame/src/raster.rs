@@ -78,6 +78,19 @@ fn setups(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32) -> Ve
         .zip(depth.par_iter())
         .enumerate()
         .flat_map_iter(|(t, (c, d))| {
+            let mut out = [None, None];
+            // Outside one clip plane at all three corners (clip coordinates are linear in the
+            // position, so the whole triangle is): no pixel centre, and no clipping or setup.
+            // Most of a point light's cube faces see little of the mesh.
+            let all = |f: fn(&Vec4) -> bool| c.iter().all(f);
+            if all(|v| v.x > v.w)
+                || all(|v| v.x < -v.w)
+                || all(|v| v.y > v.w)
+                || all(|v| v.y < -v.w)
+                || all(|v| v.z < 0.0)
+            {
+                return out.into_iter().flatten();
+            }
             let verts = [
                 ClipVert {
                     c: c[0],
@@ -97,7 +110,6 @@ fn setups(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32) -> Ve
             ];
             let mut poly = [verts[0]; 4];
             let n = clip_near(verts, &mut poly);
-            let mut out = [None, None];
             if n >= 3 {
                 for (k, slot) in out.iter_mut().enumerate().take(n - 2) {
                     let tri = [poly[0], poly[k + 1], poly[k + 2]];
@@ -337,7 +349,9 @@ fn scan_depth<const PERSPECTIVE: bool>(
         // the span only saves the tests of the bounding box's empty corners.
         let span = (x1 - x0) as f32;
         let (mut ka, mut kb) = (0i32, x1 - x0);
-        for i in 0..3 {
+        // A bounding box at most eight pixels wide is one chunk whatever the span: the exact
+        // test decides every pixel, and the span's three divisions would save nothing.
+        for i in 0..if x1 - x0 < 8 { 0 } else { 3 } {
             if step[i] > 0.0 {
                 ka = ka.max(floor_clamped(-l0[i] / step[i], -1.0, span + 1.0) - 1);
             } else if step[i] < 0.0 {
@@ -658,5 +672,35 @@ mod tests {
         let g = rasterize(&c, &d, 32, 32);
         assert!(g.tri.iter().filter(|&&t| t == 0).count() > 100);
         assert!(g.depth.iter().all(|d| d.is_finite() || *d == f32::INFINITY));
+    }
+
+    /// Only a triangle outside one clip plane at all three corners is culled: one whose corners
+    /// lie outside different planes (here beyond the left, right and top edges) still covers the
+    /// view, and one wholly beyond the right edge draws nothing.
+    #[test]
+    fn culling_drops_only_triangles_outside_one_plane() {
+        let view = View {
+            view: Mat4::IDENTITY,
+            proj: orthographic(-1.0, 1.0, -1.0, 1.0, 0.0, 10.0),
+            width: 16,
+            height: 16,
+        };
+        let pos = [
+            Vec3::new(-3.0, -3.0, -1.0),
+            Vec3::new(3.0, -3.0, -1.0),
+            Vec3::new(0.0, 3.0, -1.0),
+            Vec3::new(1.5, -0.5, -1.0),
+            Vec3::new(2.5, -0.5, -1.0),
+            Vec3::new(2.0, 0.5, -1.0),
+        ];
+        let (c, d) = view.project(&pos, &[[0, 1, 2], [3, 4, 5]]);
+        let g = rasterize(&c, &d, 16, 16);
+        assert_eq!(g.tri[8 * 16 + 8], 0, "the big triangle covers the centre");
+        assert!(
+            g.tri.iter().all(|&t| t != 1),
+            "the triangle beyond the edge drew"
+        );
+        let depth = rasterize_depth(&c, &d, 16, 16, Vec::new());
+        assert!(depth[8 * 16 + 8].is_finite());
     }
 }
