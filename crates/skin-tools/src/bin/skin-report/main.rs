@@ -4,7 +4,8 @@
 //! and measures:
 //! - `cached`: the rest-pose cache (mis, quantised) shaded on the deformed mesh (vertex irradiance);
 //! - `traced`: the paper's uncached path, the pre-pass run on the deformed mesh, then the frame;
-//! - `cached-paper` / `traced-paper`: the same with the paper's sampler (3.1.0), plus K = 200;
+//! - `cached-paper` / `traced-paper`: the same with the paper's method, its sampler (3.1.0) and
+//!   the plain sum (no ratio estimator), plus K = 200;
 //! - `cached-exact`: E at every sample instead of interpolated from vertices;
 //! - `cached-full`: full-precision cache records instead of quantised ones;
 //! - `cached-retess` / `traced-retess` (demo bust only): the frame mesh subdivided once
@@ -180,6 +181,13 @@ fn prepass(
     quantised: bool,
 ) -> Result<(CacheBuf, f64)> {
     prepass_with(mesh, scene, k, (k / 2).max(1), sampler, quantised, 11, true)
+}
+
+/// The paper's method (3.1.0): its sampler, K/2 back rays, and the plain sum of its samples (no
+/// ratio-estimator masses: the paper has none).
+fn prepass_paper(mesh: &Mesh, scene: &Scene, k: u32) -> Result<(CacheBuf, f64)> {
+    let paper = FrontSampler::Paper { reprobe: true };
+    prepass_with(mesh, scene, k, (k / 2).max(1), paper, true, 11, false)
 }
 
 /// The converged reference's pre-pass: mis, `m` back rays, full precision, its own seed, the
@@ -423,17 +431,7 @@ fn run() -> Result<()> {
             ));
         }
         for &k in &paper_ks {
-            rest_paper.push((
-                k,
-                prepass(
-                    &case.rest,
-                    scene,
-                    k,
-                    FrontSampler::Paper { reprobe: true },
-                    true,
-                )?
-                .0,
-            ));
+            rest_paper.push((k, prepass_paper(&case.rest, scene, k)?.0));
         }
         for &(kind, mag) in &deforms {
             let dname = format!("{}:{mag}", kind.name());
@@ -510,13 +508,7 @@ fn run() -> Result<()> {
                 push("traced", k, &s, tp + s.secs, Some(temporal));
             }
             for &k in &paper_ks {
-                let (cb, tp) = prepass(
-                    &frame_b,
-                    scene,
-                    k,
-                    FrontSampler::Paper { reprobe: true },
-                    true,
-                )?;
+                let (cb, tp) = prepass_paper(&frame_b, scene, k)?;
                 let s = shade(&cb, scene, &frame_b, IrradianceMode::Vertex)?;
                 push("traced-paper", k, &s, tp + s.secs, None);
             }

@@ -129,7 +129,7 @@ pub(crate) fn markdown(rows: &[Row], args: &Args, ref_m: u32) -> String {
         }
         let _ = writeln!(
             s,
-            "\nSamplers, irradiance, record precision (front relative RMSE):\n"
+            "\nSamplers, irradiance, record precision (front relative RMSE; the paper columns are the paper's method, its sampler and the plain sum):\n"
         );
         let _ = writeln!(
             s,
