@@ -37,7 +37,8 @@ use skin_core::scene::Scene;
 /// Frames are shaded hundreds of times and the pre-pass once, so the default is the case with
 /// the least error for a frame's time (error squared times the sequence frame's time, all five
 /// measured side by side in one run: 128/64/8 is the lowest, 0.61e-3 against 0.97e-3 at
-/// 64/32/8). Against 64/32 it costs about 1.6 times the frame and 2.5 times the pre-pass.
+/// 64/32/8; in a quieter run of the three F = 8 cases, 2.6e-4 against 3.6e-4). Against 64/32 it
+/// costs 1.6 to 1.8 times the frame and 2.5 times the pre-pass.
 pub const DEFAULT_FRONT_PROBES: u32 = 128;
 /// See [`DEFAULT_FRONT_PROBES`]: M = K/2, as in every measured case (back error 0.31 at M = 32,
 /// 0.18 at 64, 0.16 at 128).
