@@ -534,6 +534,18 @@ mod tests {
     use skin_fixtures::shapes;
 
     #[test]
+    fn triangle_signatures_keep_only_what_the_vertices_agree_on() {
+        // Per light, two bits: light 0 fully lit at all three (2), light 1 unlit at one vertex
+        // (0, 2, 2), light 2 partly lit at one (1), light 3 unlit at all three (0).
+        let v = |l1: u32, l2: u32| 2 | (l1 << 2) | (l2 << 4);
+        let sig = Lighting::triangle_signature([v(0, 2), v(2, 1), v(2, 2)]);
+        assert_eq!(sig & 3, 2, "agreed fully lit is kept");
+        assert_eq!((sig >> 2) & 3, 1, "a disagreement is looked up");
+        assert_eq!((sig >> 4) & 3, 1, "partly lit is looked up");
+        assert_eq!((sig >> 6) & 3, 0, "agreed unlit is kept");
+    }
+
+    #[test]
     fn a_sphere_shadows_the_plane_behind_it_and_not_itself() {
         // A sphere above a plane, light from above: the plane under the sphere is dark, the
         // plane far away and the sphere's lit cap are lit (no acne).

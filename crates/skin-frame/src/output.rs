@@ -104,8 +104,8 @@ pub fn encode_png_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, S
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
     encoder.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
-    // fdeflate's PNG-tuned compressor: a 512 x 512 frame in about a tenth of the time of the
-    // default zlib level, for files a few per cent larger (a frame is written every frame).
+    // fdeflate's PNG-tuned compressor rather than the default zlib level: a frame is written
+    // every frame (LeePerrySmith at 512 x 512: the write phase, fsync included, about 40 -> 11 ms).
     encoder.set_compression(png::Compression::Fast);
     let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
     writer.write_image_data(rgb).map_err(|e| e.to_string())?;

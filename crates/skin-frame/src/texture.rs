@@ -1,7 +1,8 @@
 //! Texture maps (colour, specular, blocking): PNG (any colour type and depth, through the `png`
-//! crate) or baseline and progressive JPEG (`zune-jpeg`), sampled bilinearly with repeat addressing. glTF's uv origin is the image's top-left corner, so
-//! v = 0 is the first row. Colour maps are sRGB-encoded and decoded to linear on load; specular and
-//! blocking maps are data and read as they are.
+//! crate) or baseline and progressive JPEG (`zune-jpeg`), sampled bilinearly with repeat
+//! addressing. glTF's uv origin is the image's top-left corner, so v = 0 is the first row. Colour
+//! maps are sRGB-encoded and decoded to linear on load; specular and blocking maps are data and
+//! read as they are.
 
 use glam::{Vec2, Vec3};
 use std::path::{Path, PathBuf};
