@@ -227,16 +227,13 @@ pub fn rasterize_depth(
     }
     let wpx = width as usize;
     let n = wpx * height as usize;
-    // A recycled map of the right size is used as it is (its stale depths are overwritten
-    // below). A new one comes zeroed from the OS, untouched: its pages fault in inside the
-    // parallel band tasks, not in a serial memset here.
-    if out.len() != n {
-        if out.capacity() >= n {
-            out.clear();
-            out.resize(n, 0.0);
-        } else {
-            out = vec![0.0; n];
-        }
+    // A recycled map is used as it is, resized within its capacity (its stale depths are
+    // overwritten below). A new one comes zeroed from the OS, untouched: its pages fault in
+    // inside the parallel band tasks, not in a serial memset here.
+    if out.capacity() >= n {
+        out.resize(n, 0.0);
+    } else {
+        out = vec![0.0; n];
     }
     // Each band clears its own rows and rasterises into them while they are in cache: one pass
     // over the map's memory instead of two, on every core.
