@@ -132,6 +132,9 @@ pub struct KernelProfile {
     mass_c: [f64; 3],
     /// `1 / s` per channel.
     inv_s: Vec3,
+    /// The share of the MIS sampler's probes drawn from each channel's kernel,
+    /// [`KernelProfile::channel_share`].
+    pub channel_prob: [f32; 3],
 }
 
 impl KernelProfile {
@@ -148,7 +151,31 @@ impl KernelProfile {
             disk_norm,
             mass_c,
             inv_s: Vec3::ONE / s,
+            channel_prob: Self::channel_share(s),
         }
+    }
+
+    /// How the front probes are split between the channels' kernels: in proportion to
+    /// `1 / sqrt(s_c)` (equal shares where the channels' attenuations are equal).
+    ///
+    /// Why not a third each: with the ratio estimator the weights' noise is gone and what remains
+    /// is the variation of E over each channel's footprint. Measured on LeePerrySmith at rest
+    /// (the frame bench's three lights, K = 128, against K = 8192), that variation (the
+    /// coefficient of variation of E under the kernel) is 0.52 / 0.37 / 0.26 for red / green /
+    /// blue, about `s^-0.45`: a wider footprint sees more of the shadows and terminators. Neyman
+    /// allocation spends samples in proportion to that spread, so `s^-1/2`: on skin about 0.49 /
+    /// 0.30 / 0.21. On the frame bench's squashed head (K = 128, M = 64, against K = 8192 traced
+    /// on the squash) the image's relative RMSE falls from 0.052 to 0.047, front's from 0.057 to
+    /// 0.055, at no cost to the frame. Pushing further to red (0.6 / 0.25 / 0.15) gave the image
+    /// 0.046 and front 0.056: blue pays for it.
+    pub fn channel_share(s: Vec3) -> [f32; 3] {
+        let w = Vec3::ONE / s.max(Vec3::splat(f32::MIN_POSITIVE)).powf(0.5);
+        let w = if w.is_finite() && w.element_sum() > 0.0 {
+            w / w.element_sum()
+        } else {
+            Vec3::splat(1.0 / 3.0)
+        };
+        w.to_array()
     }
 
     /// `R(r)` per channel (paper 2.2.0, normalised over the plane).
@@ -200,6 +227,21 @@ impl KernelProfile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The split is 1/sqrt(s) normalised, a third each for equal channels, never NaN.
+    #[test]
+    fn channel_shares_follow_one_over_root_s_and_sum_to_one() {
+        let eq = KernelProfile::channel_share(Vec3::splat(7.0));
+        assert!(eq.iter().all(|q| (q - 1.0 / 3.0).abs() < 1e-6), "{eq:?}");
+        // Skin-like: red's mean free path four times blue's, so red gets twice blue's share.
+        let q = KernelProfile::channel_share(Vec3::new(5.0, 13.0, 20.0));
+        assert!((q.iter().sum::<f32>() - 1.0).abs() < 1e-6, "{q:?}");
+        assert!((q[0] / q[2] - 2.0).abs() < 1e-5, "{q:?}");
+        assert!(q[0] > q[1] && q[1] > q[2], "{q:?}");
+        // A channel with no attenuation (s = 0, refused upstream) must not give NaN shares.
+        let z = KernelProfile::channel_share(Vec3::new(0.0, 1.0, 1.0));
+        assert!(z.iter().all(|q| q.is_finite() && *q >= 0.0), "{z:?}");
+    }
 
     /// Integrate R over the plane numerically (2 pi r R(r) dr, Simpson on a fine grid out to where
     /// exp(-s r) underflows f64 use): must be one per channel within 1e-4.

@@ -187,7 +187,8 @@ impl Surface<'_> {
 }
 
 /// Density in area measure of the MIS sampler producing surface point `x` with geometric normal
-/// `ng`: the one-sample mixture over axes a (probability AXIS_PROB) and channels c (1/3) of
+/// `ng`: the one-sample mixture over axes a (probability AXIS_PROB) and channels c (probability
+/// [`KernelProfile::channel_prob`]) of
 /// `p_disk,c(r_a(x)) |ng . a|`, with `r_a` the distance from P to x in the plane normal to a.
 /// This is the balance heuristic over all six strategies.
 pub fn mis_pdf(fr: &ShadingBasis, kernel: &KernelProfile, x: Vec3, ng: Vec3) -> f32 {
@@ -206,9 +207,9 @@ pub fn mis_pdf(fr: &ShadingBasis, kernel: &KernelProfile, x: Vec3, ng: Vec3) -> 
         let r = (d - *a * along).length();
         let mut pc = 0.0;
         for c in 0..3 {
-            pc += reach[c] * kernel.pdf_r(c, r);
+            pc += kernel.channel_prob[c] * reach[c] * kernel.pdf_r(c, r);
         }
-        pdf += pa * (pc / 3.0) * ng.dot(*a).abs();
+        pdf += pa * pc * ng.dot(*a).abs();
     }
     pdf
 }
@@ -223,9 +224,9 @@ pub struct MisProbe {
     pub len: f32,
 }
 
-/// Probe `i` of a point: an axis by [`AXIS_PROB`], a channel uniformly, a radius from that
-/// channel's kernel ([`KernelProfile::sample_r`]) and a uniform angle on the disk normal to the
-/// axis; the segment is the chord of the channel's ball through the disk point, so every point on
+/// Probe `i` of a point: an axis by [`AXIS_PROB`], a channel by [`KernelProfile::channel_prob`],
+/// a radius from that channel's kernel ([`KernelProfile::sample_r`]) and a uniform angle on the
+/// disk normal to the axis; the segment is the chord of the channel's ball through the disk point, so every point on
 /// it is within `r_max_c` of P and every surface point within `r_max_c` projects onto the disk.
 #[inline]
 pub fn mis_probe(fr: &ShadingBasis, kernel: &KernelProfile, i: u32, seed: u32) -> MisProbe {
@@ -241,7 +242,14 @@ pub fn mis_probe(fr: &ShadingBasis, kernel: &KernelProfile, i: u32, seed: u32) -
     } else {
         2
     };
-    let ch = ((u_ch * 3.0) as usize).min(2);
+    let q = kernel.channel_prob;
+    let ch = if u_ch < q[0] {
+        0
+    } else if u_ch < q[0] + q[1] {
+        1
+    } else {
+        2
+    };
     let rc = kernel.r_max_c[ch];
     let r = kernel.sample_r(ch, u_r);
     let (sin, cos) = (2.0 * PI * u_phi).sin_cos();
