@@ -115,6 +115,12 @@ fn sample_y(u: f32) -> f32 {
     table[i] + (table[i + 1] - table[i]) * f
 }
 
+/// The least share of the front probes a channel gets ([`KernelProfile::channel_share`]): half
+/// of a third, so that no channel's relative noise exceeds sqrt(2) times what equal shares give
+/// it, however far apart the channels' attenuations are (at s = 1, 1e3, 1e6 the rule alone
+/// would leave blue 0.1% of the probes, and one lucky probe a weight of a thousand).
+pub const CHANNEL_SHARE_MIN: f32 = 1.0 / 6.0;
+
 /// The kernel of one scene's attenuation, per channel, with its truncation and sampling.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct KernelProfile {
@@ -156,7 +162,8 @@ impl KernelProfile {
     }
 
     /// How the front probes are split between the channels' kernels: in proportion to
-    /// `1 / sqrt(s_c)` (equal shares where the channels' attenuations are equal).
+    /// `1 / sqrt(s_c)` (equal shares where the channels' attenuations are equal), none below
+    /// [`CHANNEL_SHARE_MIN`].
     ///
     /// Why not a third each: with the ratio estimator the weights' noise is gone and what remains
     /// is the variation of E over each channel's footprint. Measured on LeePerrySmith at rest
@@ -170,12 +177,23 @@ impl KernelProfile {
     /// 0.046 and front 0.056: blue pays for it.
     pub fn channel_share(s: Vec3) -> [f32; 3] {
         let w = Vec3::ONE / s.max(Vec3::splat(f32::MIN_POSITIVE)).powf(0.5);
-        let w = if w.is_finite() && w.element_sum() > 0.0 {
-            w / w.element_sum()
-        } else {
-            Vec3::splat(1.0 / 3.0)
-        };
-        w.to_array()
+        if !(w.is_finite() && w.element_sum() > 0.0) {
+            return [1.0 / 3.0; 3];
+        }
+        // Water-filling to the floor: a channel below it is raised to it and the others share
+        // what is left in their proportions (two passes settle three channels).
+        let mut q = w / w.element_sum();
+        let mut low = glam::BVec3::FALSE;
+        for _ in 0..2 {
+            low |= q.cmplt(Vec3::splat(CHANNEL_SHARE_MIN * (1.0 - 1e-6)));
+            let fixed = Vec3::select(low, Vec3::splat(CHANNEL_SHARE_MIN), Vec3::ZERO);
+            let free = Vec3::select(low, Vec3::ZERO, w);
+            if free.element_sum() <= 0.0 {
+                break;
+            }
+            q = fixed + free * ((1.0 - fixed.element_sum()) / free.element_sum());
+        }
+        q.to_array()
     }
 
     /// `R(r)` per channel (paper 2.2.0, normalised over the plane).
@@ -228,7 +246,7 @@ impl KernelProfile {
 mod tests {
     use super::*;
 
-    /// The split is 1/sqrt(s) normalised, a third each for equal channels, never NaN.
+    /// The split is 1/sqrt(s) normalised, a third each for equal channels, never below the floor.
     #[test]
     fn channel_shares_follow_one_over_root_s_and_sum_to_one() {
         let eq = KernelProfile::channel_share(Vec3::splat(7.0));
@@ -238,9 +256,19 @@ mod tests {
         assert!((q.iter().sum::<f32>() - 1.0).abs() < 1e-6, "{q:?}");
         assert!((q[0] / q[2] - 2.0).abs() < 1e-5, "{q:?}");
         assert!(q[0] > q[1] && q[1] > q[2], "{q:?}");
-        // A channel with no attenuation (s = 0, refused upstream) must not give NaN shares.
-        let z = KernelProfile::channel_share(Vec3::new(0.0, 1.0, 1.0));
-        assert!(z.iter().all(|q| q.is_finite() && *q >= 0.0), "{z:?}");
+        // Channels far apart: the floor holds and the shares still sum to one.
+        for s in [
+            Vec3::new(1.0, 1e3, 1e6),
+            Vec3::new(0.0, 1.0, 1.0),
+            Vec3::new(1e6, 1e6, 1.0),
+        ] {
+            let q = KernelProfile::channel_share(s);
+            assert!((q.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{s}: {q:?}");
+            assert!(
+                q.iter().all(|q| *q >= CHANNEL_SHARE_MIN - 1e-6),
+                "{s}: {q:?}"
+            );
+        }
     }
 
     /// Integrate R over the plane numerically (2 pi r R(r) dr, Simpson on a fine grid out to where
