@@ -356,9 +356,11 @@ impl Lighting {
     }
 
     /// E(x) and a signature of how each shadowed light sees x: two bits per light (the first 16
-    /// shadowed lights), 0 unlit, 1 partly lit (inside a shadow map's filter: a shadow edge), 2
-    /// fully lit. Three vertices with the same signature and no partly lit light have visibility
-    /// that vertex interpolation reproduces; any other triangle straddles a shadow edge.
+    /// shadowed lights), 0 unlit (shadowed), 1 partly lit (inside a shadow map's filter: a shadow
+    /// edge), 2 fully lit, 3 turned away (`N.L <= 0` or outside a spot's cone: no light whatever
+    /// the visibility). Three vertices that agree on each light's visibility (turned-away ones
+    /// saying nothing about it) have visibility that vertex interpolation reproduces; any other
+    /// triangle straddles a shadow edge ([`Self::triangle_signature`]).
     pub fn irradiance_and_signature(&self, x: Vec3, n: Vec3) -> (Vec3, u32) {
         let mut direct = Vec3::ZERO;
         let mut sig = 0u32;
@@ -367,7 +369,7 @@ impl Lighting {
             let (l, spot) = s.toward(x);
             let shadowed = !s.shadow.is_empty();
             let class = if spot <= 0.0 || n.dot(l) <= 0.0 {
-                0
+                3
             } else {
                 let v = self.visibility(i, x, n, l);
                 if v > 0.0 {
@@ -392,19 +394,29 @@ impl Lighting {
         )
     }
 
-    /// A triangle's signature from its three vertices': per shadowed light the class they all
-    /// have where they agree on unlit (0) or fully lit (2), else partly lit (1: look it up). With
-    /// it [`Self::irradiance_known`] looks up only the lights whose shadow edge crosses the
-    /// triangle, however many others light it.
+    /// A triangle's signature from its three vertices': per shadowed light the visibility they
+    /// agree on, unlit (0) or fully lit (2), else partly lit (1: look it up). A vertex turned
+    /// away from the light (3) says nothing of visibility and is left out of the agreement: a
+    /// triangle across a terminator with its lit vertices fully lit is fully lit (the light goes
+    /// to zero there through `N.L`, as it does for an unshadowed light, and vertex interpolation
+    /// follows it), and one turned away at all three vertices is unlit. Only a real shadow edge
+    /// (lit against shadowed, or partly lit) is looked up. With it [`Self::irradiance_known`]
+    /// looks up only the lights whose shadow edge crosses the triangle, however many others
+    /// light it; a triangle signature holds no 3.
     pub fn triangle_signature(s: [u32; 3]) -> u32 {
         let mut sig = 0;
         for k in 0..16 {
-            let c = s.map(|x| (x >> (2 * k)) & 3);
-            let class = if c[0] == c[1] && c[1] == c[2] && c[0] != 1 {
-                c[0]
-            } else {
-                1
-            };
+            let (mut seen, mut class) = (false, 0);
+            for c in s.map(|x| (x >> (2 * k)) & 3) {
+                if c == 3 {
+                    continue;
+                }
+                if c == 1 || (seen && c != class) {
+                    class = 1;
+                    break;
+                }
+                (seen, class) = (true, c);
+            }
             sig |= class << (2 * k);
         }
         sig
@@ -543,6 +555,21 @@ mod tests {
         assert_eq!((sig >> 2) & 3, 1, "a disagreement is looked up");
         assert_eq!((sig >> 4) & 3, 1, "partly lit is looked up");
         assert_eq!((sig >> 6) & 3, 0, "agreed unlit is kept");
+        // A single light seen by three vertices: classes (a, b, c) -> the triangle's class.
+        let one = |c: [u32; 3]| Lighting::triangle_signature(c) & 3;
+        assert_eq!(
+            one([2, 2, 3]),
+            2,
+            "a terminator with lit vertices is lit, not an edge"
+        );
+        assert_eq!(one([0, 3, 3]), 0, "shadowed and turned away is unlit");
+        assert_eq!(one([3, 3, 3]), 0, "turned away at every vertex is unlit");
+        assert_eq!(
+            one([0, 2, 3]),
+            1,
+            "a shadow edge stays an edge across a terminator"
+        );
+        assert_eq!(one([3, 1, 3]), 1, "partly lit is looked up");
     }
 
     #[test]

@@ -120,8 +120,9 @@ impl<'a> FrameSurface<'a> {
                         .par_iter()
                         .with_min_len(1024)
                         .map(|t| {
-                            let s = t.map(|v| es[v as usize].1);
-                            s[0] != s[1] || s[1] != s[2] || Lighting::signature_has_edge(s[0])
+                            Lighting::signature_has_edge(Lighting::triangle_signature(
+                                t.map(|v| es[v as usize].1),
+                            ))
                         })
                         .collect()
                 } else {
