@@ -13,8 +13,8 @@
 //! Medians of 5, each speed with its error beside it: relative RMSE of front, back (over the
 //! shading points) and of the image against a reference traced on the squashed mesh at K = 1024
 //! (M = 2048: 16 times the most the methods use), full precision, exact irradiance, the plain
-//! estimator. The cached job's errors are given with the ratio estimator (the default) and with
-//! the plain one on the same cache.
+//! estimator, another pre-pass seed than the caches measured. The cached job's errors are given
+//! with the ratio estimator (the default) and with the plain one on the same cache.
 
 use glam::Vec3;
 use skin_core::cache::{AlignedBuf, CacheView};
@@ -68,12 +68,29 @@ height = 512
 /// The pre-pass's cache: quantised and with the ratio estimator's normalisation (the defaults),
 /// or full precision and plain (the reference).
 fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, f: u32, quantised: bool) -> AlignedBuf {
+    cache_seeded(mesh, scene, k, m, f, quantised, 0)
+}
+
+/// [`cache`] with the pre-pass's `--seed`. The reference is traced with another seed than the
+/// caches it measures: with the same seed its first K probes per point are the measured cache's
+/// own Sobol points (mapped to the squash), and the two share part of their noise, which makes
+/// the error look smaller than it is.
+fn cache_seeded(
+    mesh: &Mesh,
+    scene: &Scene,
+    k: u32,
+    m: u32,
+    f: u32,
+    quantised: bool,
+    seed: u64,
+) -> AlignedBuf {
     let layout = UvLayout::analyse(mesh, 1024);
     let p = PrepassParams {
         front_probes: k,
         back_rays: m,
         quantised,
         norm_front: if quantised { f } else { 0 },
+        seed,
         ..PrepassParams::from_scene(scene)
     };
     let r = skin_prepass::run(mesh, &layout, &p, &|_| {});
@@ -103,6 +120,12 @@ fn cases() -> Vec<(u32, u32, u32)> {
         })
         .collect()
 }
+
+/// The reference's pre-pass seed (the measured caches use the default, 0). Its own error, the
+/// K = 1024 plain estimator's, is about 0.024 relative RMSE in the image against a K = 8192
+/// reference (measured once, 2026-12-15, with a shared seed: if anything low); it adds to every
+/// error the bench prints, in quadrature.
+const REFERENCE_SEED: u64 = 1;
 
 fn view(buf: &AlignedBuf) -> CacheView<'_> {
     buf.view(Path::new("bench.skc")).expect("parse")
@@ -177,7 +200,7 @@ fn main() {
     let (rest, _) = skin_core::mesh::load_gltf(&head, &scene.skin).expect("head");
     let frame = Deformer::new(Deformation::Squash, 0.15, &rest).deform(&rest);
     let next = Deformer::new(Deformation::Squash, 0.16, &rest).deform(&rest);
-    let reference = cache(&frame, &scene, 1024, 2048, 0, false);
+    let reference = cache_seeded(&frame, &scene, 1024, 2048, 0, false, REFERENCE_SEED);
     let truth = {
         let mut r = renderer(&reference, &scene, IrradianceMode::Exact);
         let f = eval(&mut r, &frame);
