@@ -1,6 +1,6 @@
 //! The cache keyed by (u,v): frame meshes with other triangles than the rest pose's (subdivided,
-//! renumbered), charts that moved, back scatter that follows a bend, mirrored halves that never
-//! mix.
+//! renumbered), charts that moved, back scatter that follows a bend, front scatter whose domain a
+//! pose grows, mirrored halves that never mix.
 
 use glam::{Quat, Vec2, Vec3};
 use skin_core::cache::{AlignedBuf, CacheView};
@@ -248,6 +248,78 @@ fn a_moved_chart_is_refused_by_name() {
             && e.contains("first triangle"),
         "{e}"
     );
+}
+
+/// A plane folded into a valley along x = 0: the right half turned up by `theta` about the y
+/// axis, so its normal makes `theta` with the left half's.
+fn valley(theta_deg: f32) -> Mesh {
+    let mut m = shapes::plane(2.0, 32);
+    let t = theta_deg.to_radians();
+    let right = Vec3::new(-t.sin(), 0.0, t.cos());
+    for (p, n) in m.positions.iter_mut().zip(m.normals.iter_mut()) {
+        if p.x > 1e-6 {
+            *p = Vec3::new(p.x * t.cos(), p.y, p.x * t.sin());
+            *n = right;
+        } else if p.x.abs() <= 1e-6 {
+            *n = (Vec3::Z + right).normalize();
+        }
+    }
+    m.compute_tangents();
+    m
+}
+
+/// A pose that turns surface to face P: a valley folded past vertical at rest (the two halves'
+/// normals 100 degrees apart, N.Nx = -0.17: the far wall faces away from the near half's points)
+/// opened to 70 degrees (N.Nx = 0.34: the wall now scatters light into them). Under uniform light
+/// (E = 1, front is the kernel's mass over the domain) the rest cache's front on the opened
+/// valley matches a pre-pass traced on it within 3% (means over the near half's points by the
+/// crease, K = 256: each mean's Monte Carlo error is under 0.5%), which needs the wall's hits
+/// that faced away at rest to be in the cache (`FACING_MARGIN`): with the margin set to 0 the
+/// cached front falls 20% short of the traced one. The test also checks that the wall adds more
+/// than 10% to front, so that it measures something.
+#[test]
+fn front_scatter_follows_a_fold_that_opens() {
+    let (rest, open) = (valley(100.0), valley(70.0));
+    let mut scene = Scene {
+        mm_per_unit: Some(1.0),
+        ambient: [1.0; 3],
+        ..Scene::default()
+    };
+    scene.material.attenuation = Some([2.0, 2.5, 3.0]);
+    scene.material.kd = 0.0;
+    scene.material.back = false;
+    scene.lights = vec![Light {
+        intensity: 0.0,
+        shadows: false,
+        ..Light::default()
+    }];
+    let near_crease = |pts: &[PointScatter]| -> Vec3 {
+        let chosen: Vec<Vec3> = pts
+            .iter()
+            .filter(|p| p.p.x < -0.05 && p.p.x > -0.4 && p.p.y.abs() < 1.0)
+            .map(|p| p.front)
+            .collect();
+        assert!(chosen.len() >= 45, "{}", chosen.len());
+        chosen.iter().sum::<Vec3>() / chosen.len() as f32
+    };
+    let rest_cache = cache(&rest, &scene, 256, 1, 1);
+    let traced_cache = cache(&open, &scene, 256, 1, 2);
+    let at_rest = near_crease(&shade(&rest_cache, &scene, &rest, IrradianceMode::Exact).points);
+    let cached = near_crease(&shade(&rest_cache, &scene, &open, IrradianceMode::Exact).points);
+    let traced = near_crease(&shade(&traced_cache, &scene, &open, IrradianceMode::Exact).points);
+    println!("front by the crease: at rest {at_rest}, opened: cached {cached}, traced {traced}");
+    for c in 0..3 {
+        assert!(
+            traced[c] > 1.1 * at_rest[c],
+            "channel {c}: the opened wall adds too little to test anything"
+        );
+        assert!(
+            (cached[c] - traced[c]).abs() <= 0.03 * traced[c],
+            "channel {c}: cached {} traced {}",
+            cached[c],
+            traced[c]
+        );
+    }
 }
 
 /// A slab 0.3 units thick, bent by 30 degrees and lit from behind: back scatter on the lit side's

@@ -286,7 +286,7 @@ fn run() -> Result<()> {
         (false, false) => "no scatter",
     };
     println!(
-        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced ({} more for the ratio estimator's masses), {:.2} M rays/s; front kept {} (rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
+        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced ({} more for the ratio estimator's masses), {:.2} M rays/s; front kept {} ({} of them facing away at rest, kept for poses that turn them; rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
         result.points.len(),
         params.sampler_kind().name(),
         params.effective_front(),
@@ -295,6 +295,7 @@ fn run() -> Result<()> {
         c.norm_rays,
         rays_per_s / 1e6,
         c.front_kept,
+        c.kept_facing_away,
         c.miss,
         c.other_surface,
         c.facing_away,

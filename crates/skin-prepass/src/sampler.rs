@@ -26,6 +26,22 @@ pub enum FrontSampler {
     Mis,
 }
 
+/// The MIS sampler keeps front hits that face away from P at rest (`N . Nx <= 0`, outside the
+/// rest pose's domain) while `N . Nx > -FACING_MARGIN`, up to 14.5 degrees past perpendicular.
+///
+/// Why: the domain is decided again on every frame (`N' . Nx' > 0` on the deformed mesh), and a
+/// pose turns some hits near the boundary to face P. Dropped at rest, they leave the frame no
+/// sample where the deformed domain has grown: a bias no K removes. Measured on LeePerrySmith
+/// squashed 15%, K = 1024, exact irradiance, against K = 8192 traced on the squash: front error
+/// 0.0254 with those hits dropped, 0.0186 with this margin, 0.0186 keeping every facing-away
+/// hit; two seeds of the cached front differ by 0.0252, so the remaining error is the noise of
+/// the two estimates (the 0.018 bias is gone). Margins of 0.05 and 0.1 gave 0.0212 and 0.0194.
+/// The cost: 8% more front samples (1.5% at 0.05, 52% keeping all). At rest the frame gives
+/// such a sample no weight (it faces away there), so still frames are unchanged, and the ratio
+/// estimator's masses (rest pose) do not count it either. A deformation that turns normals by
+/// more than about 15 degrees relative to P's still loses some of the grown domain.
+pub const FACING_MARGIN: f32 = 0.25;
+
 /// Projection axis probabilities of the MIS sampler: N, B1, B2.
 pub const AXIS_PROB: [f32; 3] = [0.5, 0.25, 0.25];
 
@@ -90,7 +106,12 @@ pub struct Counters {
     pub other_surface: u64,
     /// Front hits with N.Nx <= 0, facing away from P: outside the front-scatter domain (3.1.0's
     /// "other side"). Not only concavities: the far side of a thin convex ear counts here too.
+    /// The MIS sampler keeps those within [`FACING_MARGIN`] (counted in `front_kept` and
+    /// `kept_facing_away` instead).
     pub facing_away: u64,
+    /// MIS front samples kept although they face away from P at rest, within [`FACING_MARGIN`]
+    /// (a subset of `front_kept`): a pose can turn them to face P.
+    pub kept_facing_away: u64,
     /// Hits on zero-UV-area triangles, which a uv cannot address.
     pub degenerate_uv: u64,
     /// Paper-sampler hits farther than r_max from P (outside the integration domain).
@@ -118,6 +139,7 @@ impl Counters {
         self.miss += o.miss;
         self.other_surface += o.other_surface;
         self.facing_away += o.facing_away;
+        self.kept_facing_away += o.kept_facing_away;
         self.degenerate_uv += o.degenerate_uv;
         self.out_of_range += o.out_of_range;
         self.overflow += o.overflow;
@@ -161,8 +183,9 @@ enum Verdict {
     Keep,
     OtherSurface,
     Degenerate,
-    /// `N . Nx <= 0`: the hit faces away from P (a fold, or the far side of a thin ear).
-    FacingAway,
+    /// `N . Nx <= 0`: the hit faces away from P (a fold, or the far side of a thin ear). It
+    /// carries `N . Nx`.
+    FacingAway(f32),
 }
 
 impl Surface<'_> {
@@ -175,8 +198,9 @@ impl Surface<'_> {
             return Verdict::Degenerate;
         }
         let nx = self.mesh.shading_normal(t, bary);
-        if fr.n.dot(nx) <= 0.0 {
-            return Verdict::FacingAway;
+        let c = fr.n.dot(nx);
+        if c <= 0.0 {
+            return Verdict::FacingAway(c);
         }
         Verdict::Keep
     }
@@ -319,27 +343,46 @@ pub fn front_mis(
         }
         for hit in hits.as_slice() {
             match surf.classify(fr, hit.tri, hit.bary) {
-                Verdict::Keep => {
-                    let x = surf.point_on(hit.tri, hit.bary);
-                    let pdf = mis_pdf(fr, kernel, x, surf.face_normals[hit.tri as usize]);
-                    if pdf > 0.0 && pdf.is_finite() {
-                        out.push(FrontHit {
-                            tri: hit.tri,
-                            bary: hit.bary,
-                            pdf_area: pdf,
-                        });
-                        cnt.front_kept += 1;
-                        cnt.kept_by_axis[axis] += 1;
-                    } else {
-                        // Grazing hit with |ng . a| = 0 for every axis: has no density, cannot be weighted.
-                        cnt.out_of_range += 1;
-                    }
+                Verdict::Keep => keep_mis_hit(surf, fr, kernel, hit, axis, false, out, cnt),
+                Verdict::FacingAway(c) if c > -FACING_MARGIN => {
+                    keep_mis_hit(surf, fr, kernel, hit, axis, true, out, cnt)
                 }
                 Verdict::OtherSurface => cnt.other_surface += 1,
                 Verdict::Degenerate => cnt.degenerate_uv += 1,
-                Verdict::FacingAway => cnt.facing_away += 1,
+                Verdict::FacingAway(_) => cnt.facing_away += 1,
             }
         }
+    }
+}
+
+/// Keep one MIS hit as a front sample with its density (`turnable`: it faces away from P at rest,
+/// within [`FACING_MARGIN`]).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn keep_mis_hit(
+    surf: &Surface,
+    fr: &ShadingBasis,
+    kernel: &KernelProfile,
+    hit: &crate::trace::Hit,
+    axis: usize,
+    turnable: bool,
+    out: &mut Vec<FrontHit>,
+    cnt: &mut Counters,
+) {
+    let x = surf.point_on(hit.tri, hit.bary);
+    let pdf = mis_pdf(fr, kernel, x, surf.face_normals[hit.tri as usize]);
+    if pdf > 0.0 && pdf.is_finite() {
+        out.push(FrontHit {
+            tri: hit.tri,
+            bary: hit.bary,
+            pdf_area: pdf,
+        });
+        cnt.front_kept += 1;
+        cnt.kept_by_axis[axis] += 1;
+        cnt.kept_facing_away += turnable as u64;
+    } else {
+        // Grazing hit with |ng . a| = 0 for every axis: has no density, cannot be weighted.
+        cnt.out_of_range += 1;
     }
 }
 
@@ -373,7 +416,7 @@ pub fn front_paper(
             .tracer
             .closest(disk + fr.n * lift, -fr.n, 0.0, kernel.r_max + lift);
         let mut verdict = hit.map(|h| surf.classify(fr, h.tri, h.bary));
-        if reprobe && matches!(verdict, Some(Verdict::FacingAway) | None) {
+        if reprobe && matches!(verdict, Some(Verdict::FacingAway(_)) | None) {
             // 3.1.0: the plane cut into a concave surface; the point it represents lies above.
             cnt.reprobes += 1;
             cnt.rays += 1;
@@ -403,7 +446,7 @@ pub fn front_paper(
             }
             (_, Some(Verdict::OtherSurface)) => cnt.other_surface += 1,
             (_, Some(Verdict::Degenerate)) => cnt.degenerate_uv += 1,
-            (_, Some(Verdict::FacingAway)) => cnt.facing_away += 1,
+            (_, Some(Verdict::FacingAway(_))) => cnt.facing_away += 1,
             _ => cnt.miss += 1,
         }
     }
