@@ -11,8 +11,8 @@
 //! - the frame re-traced: the pre-pass on the squashed mesh, then the frame.
 //!
 //! Medians of 5, each speed with its error beside it: relative RMSE of front, back (over the
-//! shading points) and of the image against a reference traced on the squashed mesh at K = 1024
-//! (M = 2048: 16 times the most the methods use), full precision, exact irradiance, the plain
+//! shading points) and of the image against a reference traced on the squashed mesh at K = 8192
+//! (32 times the most the methods use; M = 2048, 16 times), full precision, exact irradiance, the plain
 //! estimator, another pre-pass seed than the caches measured. The cached job's errors are given
 //! with the ratio estimator (the default) and with the plain one on the same cache.
 
@@ -121,11 +121,14 @@ fn cases() -> Vec<(u32, u32, u32)> {
         .collect()
 }
 
-/// The reference's pre-pass seed (the measured caches use the default, 0). Its own error, the
-/// K = 1024 plain estimator's, is about 0.024 relative RMSE in the image against a K = 8192
-/// reference (measured once, 2026-12-15, with a shared seed: if anything low); it adds to every
-/// error the bench prints, in quadrature.
+/// The reference's pre-pass seed (the measured caches use the default, 0), and its K. Its own
+/// error is the plain estimator's at K = 8192, about 0.012 relative RMSE in the image (from the
+/// plain estimator's 0.096 at K = 128, scaled by sqrt(128 / 8192)); at K = 1024, the reference
+/// this bench used until 2026-12-15, it was 0.025 (measured against K = 8192, another seed), as
+/// much as half the error of the default cache it measured. It adds to every error the bench
+/// prints, in quadrature. The reference's pre-pass takes about a minute and 7 GB.
 const REFERENCE_SEED: u64 = 1;
+const REFERENCE_K: u32 = 8192;
 
 fn view(buf: &AlignedBuf) -> CacheView<'_> {
     buf.view(Path::new("bench.skc")).expect("parse")
@@ -200,7 +203,7 @@ fn main() {
     let (rest, _) = skin_core::mesh::load_gltf(&head, &scene.skin).expect("head");
     let frame = Deformer::new(Deformation::Squash, 0.15, &rest).deform(&rest);
     let next = Deformer::new(Deformation::Squash, 0.16, &rest).deform(&rest);
-    let reference = cache_seeded(&frame, &scene, 1024, 2048, 0, false, REFERENCE_SEED);
+    let reference = cache_seeded(&frame, &scene, REFERENCE_K, 2048, 0, false, REFERENCE_SEED);
     let truth = {
         let mut r = renderer(&reference, &scene, IrradianceMode::Exact);
         let f = eval(&mut r, &frame);
@@ -211,7 +214,7 @@ fn main() {
         }
     };
     println!(
-        "LeePerrySmith, squash 15%, three lights (two shadowed), 512x512, {} threads, medians of 5; errors against K=1024 M=2048 exact:",
+        "LeePerrySmith, squash 15%, three lights (two shadowed), 512x512, {} threads, medians of 5; errors against K={REFERENCE_K} M=2048 exact:",
         rayon::current_num_threads()
     );
     for (k, m, f) in cases() {
