@@ -166,10 +166,11 @@ impl KernelProfile {
     /// [`CHANNEL_SHARE_MIN`].
     ///
     /// Why not a third each: with the ratio estimator the weights' noise is gone and what remains
-    /// is the variation of E over each channel's footprint. Measured on LeePerrySmith at rest
-    /// (the frame bench's three lights, K = 128, against K = 8192), that variation (the
-    /// coefficient of variation of E under the kernel) is 0.52 / 0.37 / 0.26 for red / green /
-    /// blue, about `s^-0.45`: a wider footprint sees more of the shadows and terminators. Neyman
+    /// is the variation of E over each channel's footprint. On LeePerrySmith at rest (the frame
+    /// bench's three lights, K = 128, against K = 8192) that variation, the coefficient of
+    /// variation of E under the kernel (each channel's relative error times the square root of its
+    /// effective sample size, both measured), is 0.52 / 0.37 / 0.26 for red / green / blue, about
+    /// `s^-0.45`: a wider footprint sees more of the shadows and terminators. Neyman
     /// allocation spends samples in proportion to that spread, so `s^-1/2`: on skin about 0.49 /
     /// 0.30 / 0.21. On the frame bench's squashed head (K = 128, M = 64, against K = 8192 traced
     /// on the squash) the image's relative RMSE falls from 0.052 to 0.047, front's from 0.057 to

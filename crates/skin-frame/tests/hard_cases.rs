@@ -497,9 +497,11 @@ fn far_and_tiny_meshes() {
 
 /// s so large that exp(-s r) underflows for all but the nearest samples, and so small that the
 /// kernel is far wider than the mesh: finite, non-negative, and within the physical bound E = 1
-/// plus 4 sigma at K = 64 (MIS relative sigma <= 1: 1.5). A kernel of 1/s = 1e-6 units is narrower
-/// than a 16-bit uv step on this 2-unit plane (1.5e-5 units), so the pre-pass's precision check
-/// must refuse quantised records for it; with them front reaches 19 here.
+/// plus 4 sigma at K = 64 (MIS relative sigma <= 1 with a third of the probes per channel; a
+/// channel's share is at least 1/6, `CHANNEL_SHARE_MIN`, so sqrt(2): 1 + 4 sqrt(2) / 8 = 1.71).
+/// A kernel of 1/s = 1e-6 units is narrower than a 16-bit uv step on this 2-unit plane (1.5e-5
+/// units), so the pre-pass's precision check must refuse quantised records for it; with them
+/// front reaches 19 here.
 #[test]
 fn extreme_attenuation() {
     let mesh = shapes::plane(1.0, 16);
@@ -515,7 +517,7 @@ fn extreme_attenuation() {
             .map(|p| p.front.max_element())
             .fold(0.0f32, f32::max);
         println!("s = {s:?}: max front {max}");
-        assert!(max <= 1.5, "{s:?}: {max}");
+        assert!(max <= 1.0 + 4.0 * 2f32.sqrt() / 8.0, "{s:?}: {max}");
     }
 }
 
