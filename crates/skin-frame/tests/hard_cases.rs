@@ -26,7 +26,7 @@ impl Cache {
 }
 
 /// A scene lit only by ambient light of 1: E = 1 everywhere, so front is the kernel's integral.
-fn uniform_scene(s: [f32; 3]) -> Scene {
+pub(crate) fn uniform_scene(s: [f32; 3]) -> Scene {
     let mut sc = Scene {
         mm_per_unit: Some(1.0),
         ambient: [1.0, 1.0, 1.0],

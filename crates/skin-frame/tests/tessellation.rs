@@ -280,19 +280,7 @@ fn valley(theta_deg: f32) -> Mesh {
 #[test]
 fn front_scatter_follows_a_fold_that_opens() {
     let (rest, open) = (valley(100.0), valley(70.0));
-    let mut scene = Scene {
-        mm_per_unit: Some(1.0),
-        ambient: [1.0; 3],
-        ..Scene::default()
-    };
-    scene.material.attenuation = Some([2.0, 2.5, 3.0]);
-    scene.material.kd = 0.0;
-    scene.material.back = false;
-    scene.lights = vec![Light {
-        intensity: 0.0,
-        shadows: false,
-        ..Light::default()
-    }];
+    let scene = crate::hard_cases::uniform_scene([2.0, 2.5, 3.0]);
     let near_crease = |pts: &[PointScatter]| -> Vec3 {
         let chosen: Vec<Vec3> = pts
             .iter()
