@@ -217,19 +217,21 @@ fn run() -> Result<()> {
     }
     let cache = Cache::open(&args.cache)?;
     let view = cache.view()?;
+    let list: Vec<Option<u32>> = match &frames {
+        Some(l) => l.iter().map(|&f| Some(f)).collect(),
+        None => vec![None],
+    };
     let settings = FrameSettings {
         irradiance,
         spp: args.spp,
         shadow_res: args.shadow_res,
         ratio_estimator: !args.no_ratio,
         limits,
+        // A single frame (a farm task's one frame) decodes its samples as it goes.
+        pack_samples: list.len() > 1,
         ..FrameSettings::default()
     };
     let mut renderer = Renderer::new(view, &args.cache, scene, settings)?;
-    let list: Vec<Option<u32>> = match &frames {
-        Some(l) => l.iter().map(|&f| Some(f)).collect(),
-        None => vec![None],
-    };
     let json_per_frame = args
         .stats_json
         .as_ref()

@@ -1,10 +1,13 @@
 //! The scatter's data laid out for its hot loop, which reads every cached sample of every frame.
 //!
-//! Per sequence ([`PackedSamples`], built once with the resolution): each resolved sample as one
-//! 32-byte record holding the three corners of its frame triangle (already looked up), its
-//! barycentrics, its triangle and `1 / pdf_uv`, in the cache's point order, with unresolved
+//! Per sequence ([`PackedSamples::new`], built once with the resolution): each resolved sample
+//! as one 32-byte record holding the three corners of its frame triangle (already looked up),
+//! its barycentrics, its triangle and `1 / pdf_uv`, in the cache's point order, with unresolved
 //! samples dropped; and a renumbering of the frame mesh's vertices in order of first use by those
-//! samples, so the corners of a point's samples sit near each other in memory.
+//! samples, so the corners of a point's samples sit near each other in memory. A single frame
+//! ([`PackedSamples::lazy`]) keeps only the renumbering and decodes each point's records into a
+//! small buffer as the scatter reaches it: LeePerrySmith's frame job at K = 128, M = 64 takes
+//! 83 ms instead of 106 (in-process, medians of 9, alternating), the same sums bit for bit.
 //!
 //! Per frame ([`PackedVertex`]): position, shading normal and vertex irradiance of every vertex
 //! side by side in that order (48 bytes, three SIMD registers), so one sample's corner costs one
@@ -74,8 +77,14 @@ pub struct PackedVertex {
 
 /// Every resolved sample of a cache on one frame layout, packed (see the module comment).
 pub struct PackedSamples {
+    /// The records ([`PackedSamples::new`]); empty for [`PackedSamples::lazy`], which decodes a
+    /// point's samples when the scatter reaches it ([`PackedSamples::point_samples`]).
     pub front: Vec<HotSample>,
     pub back: Vec<HotSample>,
+    /// Whether `front` and `back` hold the records.
+    pub packed: bool,
+    /// Frame mesh vertex -> packed vertex (the inverse of `order`).
+    rank: Vec<u32>,
     /// Per cached point, its samples: `front[front_range[i][0]..front_range[i][1]]`.
     pub front_range: Vec<[u32; 2]>,
     pub back_range: Vec<[u32; 2]>,
@@ -88,6 +97,64 @@ impl PackedSamples {
     /// the corners; the 32-byte records are then written in parallel, point by point, in the
     /// same order.
     pub fn new(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
+        Self::build(cache, res, mesh, true)
+    }
+
+    /// The renumbering only, no records: for a single frame. Writing every sample's record
+    /// costs a fresh 32 bytes a sample (62 MB on LeePerrySmith at K = 128, M = 64), most of it in
+    /// page faults, to be read once; decoding each point's samples into a small reused buffer
+    /// as the scatter reaches them reads the cache directly. A sequence packs once and reads the
+    /// records every frame ([`crate::FrameSettings::pack_samples`]).
+    pub fn lazy(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
+        Self::build(cache, res, mesh, false)
+    }
+
+    /// Point `i`'s resolved front (or back) samples: a slice of the records, or, lazy, decoded
+    /// into `buf` (cleared first).
+    #[inline]
+    pub fn point_samples<'s>(
+        &'s self,
+        cache: &'s CacheView,
+        res: &'s Resolution,
+        mesh: &Mesh,
+        i: usize,
+        back: bool,
+        buf: &'s mut Vec<HotSample>,
+    ) -> &'s [HotSample] {
+        let [a, b] = if back {
+            self.back_range[i]
+        } else {
+            self.front_range[i]
+        };
+        if self.packed {
+            let set = if back { &self.back } else { &self.front };
+            return &set[a as usize..b as usize];
+        }
+        let rec = &cache.points[i];
+        let (src, first, count) = match (res.addressing, back) {
+            (Addressing::SameTopology, false) => (
+                Source::Cache(&cache.front),
+                rec.front_first,
+                rec.front_count,
+            ),
+            (Addressing::SameTopology, true) => {
+                (Source::Cache(&cache.back), rec.back_first, rec.back_count)
+            }
+            (Addressing::ByUv, false) => (
+                Source::Resolved(&res.front),
+                rec.front_first,
+                rec.front_count,
+            ),
+            (Addressing::ByUv, true) => {
+                (Source::Resolved(&res.back), rec.back_first, rec.back_count)
+            }
+        };
+        buf.clear();
+        buf.extend(pack(src, mesh, &self.rank, first, count));
+        buf
+    }
+
+    fn build(cache: &CacheView, res: &Resolution, mesh: &Mesh, records: bool) -> PackedSamples {
         let (front_src, back_src) = match res.addressing {
             Addressing::SameTopology => (Source::Cache(&cache.front), Source::Cache(&cache.back)),
             Addressing::ByUv => (Source::Resolved(&res.front), Source::Resolved(&res.back)),
@@ -141,30 +208,18 @@ impl PackedSamples {
             number(v);
         }
         // Pass 2: the records, in parallel, in point order.
-        fn pack<'a>(
-            src: Source<'a>,
-            mesh: &'a Mesh,
-            rank: &'a [u32],
-            first: u32,
-            count: u32,
-        ) -> impl Iterator<Item = HotSample> + 'a {
-            let tris = src.tri();
-            (first as usize..(first + count) as usize).filter_map(move |j| {
-                let tri = tris[j];
-                (tri != u32::MAX).then(|| {
-                    let (b1, b2, inv_pdf, floor_scale) = src.record(j);
-                    HotSample {
-                        v: mesh.triangles[tri as usize].map(|v| rank[v as usize]),
-                        tri,
-                        b1,
-                        b2,
-                        inv_pdf,
-                        floor_scale,
-                    }
-                })
-            })
+        if !records {
+            return PackedSamples {
+                front: Vec::new(),
+                back: Vec::new(),
+                packed: false,
+                rank,
+                front_range,
+                back_range,
+                order,
+            };
         }
-        let rank = &rank;
+        let rank_ref = &rank;
         // The output cut into blocks of points (each block's records are contiguous), filled in
         // parallel.
         // Zeroed memory comes from the allocator untouched (calloc): the parallel fill below is
@@ -185,7 +240,7 @@ impl PackedSamples {
                     let mut at = 0;
                     for rec in &cache.points[p0..(p0 + BLOCK).min(cache.points.len())] {
                         let (first, count) = of(rec);
-                        for h in pack(src, mesh, rank, first, count) {
+                        for h in pack(src, mesh, rank_ref, first, count) {
                             slice[at] = h;
                             at += 1;
                         }
@@ -205,6 +260,8 @@ impl PackedSamples {
         PackedSamples {
             front,
             back,
+            packed: true,
+            rank,
             front_range,
             back_range,
             order,
@@ -226,4 +283,29 @@ impl PackedSamples {
             })
             .collect()
     }
+}
+
+/// Point records `first..first + count` of a set, resolved ones only, as the hot loop reads them.
+fn pack<'a>(
+    src: Source<'a>,
+    mesh: &'a Mesh,
+    rank: &'a [u32],
+    first: u32,
+    count: u32,
+) -> impl Iterator<Item = HotSample> + 'a {
+    let tris = src.tri();
+    (first as usize..(first + count) as usize).filter_map(move |j| {
+        let tri = tris[j];
+        (tri != u32::MAX).then(|| {
+            let (b1, b2, inv_pdf, floor_scale) = src.record(j);
+            HotSample {
+                v: mesh.triangles[tri as usize].map(|v| rank[v as usize]),
+                tri,
+                b1,
+                b2,
+                inv_pdf,
+                floor_scale,
+            }
+        })
+    })
 }

@@ -37,6 +37,11 @@ pub struct FrameSettings {
     pub ratio_estimator: bool,
     /// What a glTF, a texture or the cache may make the frame allocate.
     pub limits: skin_core::limits::Limits,
+    /// Pack the cache's samples into the scatter's 32-byte records once per resolution (a
+    /// sequence reads them every frame: the default), or decode each point's samples as the
+    /// scatter reaches it (one frame: no 32 bytes a sample written to be read once, see
+    /// [`PackedSamples::lazy`]). The results are the same bit for bit.
+    pub pack_samples: bool,
 }
 
 impl Default for FrameSettings {
@@ -48,6 +53,7 @@ impl Default for FrameSettings {
             shadow_res: lighting::DEFAULT_SHADOW_RES,
             ratio_estimator: true,
             limits: skin_core::limits::Limits::default(),
+            pack_samples: true,
         }
     }
 }
@@ -191,7 +197,11 @@ impl<'a> Renderer<'a> {
             return Ok(false);
         }
         let r = Resolution::new(&self.cache, mesh, &self.cache_path, path)?;
-        let packed = PackedSamples::new(&self.cache, &r, mesh);
+        let packed = if self.settings.pack_samples {
+            PackedSamples::new(&self.cache, &r, mesh)
+        } else {
+            PackedSamples::lazy(&self.cache, &r, mesh)
+        };
         self.resolution = Some((hash, r, packed));
         self.fresh_resolution = true;
         Ok(true)

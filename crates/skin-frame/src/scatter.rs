@@ -433,7 +433,7 @@ pub fn scatter_points(
         .par_iter()
         .with_min_len(64)
         .enumerate()
-        .map(|(i, rec)| {
+        .map_init(Vec::new, |buf, (i, rec)| {
             let uv = Vec2::new(rec.u, rec.v);
             let pr = res.points[i];
             if !pr.is_resolved() {
@@ -443,20 +443,18 @@ pub fn scatter_points(
             let scale = params.normalisation(i, k, m);
             let mut front = Vec3::ZERO;
             if params.front && k > 0 {
-                let [a, b] = packed.front_range[i];
                 let f = crate::lanes::front_sum(
                     &crate::lanes::FrontPoint { p, n },
-                    &packed.front[a as usize..b as usize],
+                    packed.point_samples(cache, res, surf.mesh, i, false, buf),
                     &front_frame,
                 );
                 front = f * scale.0;
             }
             let mut back = Vec3::ZERO;
             if params.back && m > 0 {
-                let [a, b] = packed.back_range[i];
                 let sum = crate::lanes::back_sum(
                     &crate::lanes::FrontPoint { p, n },
-                    &packed.back[a as usize..b as usize],
+                    packed.point_samples(cache, res, surf.mesh, i, true, buf),
                     &back_frame,
                 );
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);

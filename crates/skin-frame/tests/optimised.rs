@@ -1,7 +1,8 @@
 //! The frame pass's optimised scatter (packed samples, eight-lane SIMD sums, see
 //! `skin_frame::lanes`) against the plain scalar implementation of the same formulas
 //! (`scatter_points_plain`), on a randomly deformed mesh with shadowed lights, in every
-//! irradiance mode and both back weightings.
+//! irradiance mode and both back weightings; and the lazily decoded samples of a single frame
+//! against the packed records, on the rest topology and on another tessellation.
 //!
 //! Both sum non-negative terms, so relative agreement is meaningful point by point. They differ
 //! only in rounding: the lanes sum in eight partial sums (a few ulps over ~60 terms), renormalise
@@ -87,6 +88,7 @@ fn optimised_scatter_matches_the_plain_implementation() {
     }
     let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("frame")).unwrap();
     let packed = PackedSamples::new(&cache, &res, &frame);
+    let lazy = PackedSamples::lazy(&cache, &res, &frame);
     let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 512);
 
     let mut compared = 0;
@@ -112,6 +114,11 @@ fn optimised_scatter_matches_the_plain_implementation() {
                 norm: cache.norm,
             };
             let fast = scatter_points(&cache, &res, &packed, &surf, &params);
+            // A single frame's samples decoded point by point: the same sums, bit for bit.
+            assert!(
+                scatter_points(&cache, &res, &lazy, &surf, &params) == fast,
+                "{mode:?} {back_weighting:?}: lazily decoded samples differ from packed ones"
+            );
             let plain = scatter_points_plain(&cache, &res, &surf, &params);
             assert_eq!(fast.len(), plain.len());
             let scale = plain
@@ -133,4 +140,72 @@ fn optimised_scatter_matches_the_plain_implementation() {
         }
     }
     assert!(compared > 5000, "compared only {compared} points");
+}
+
+/// A single frame decodes each point's samples as the scatter reaches them
+/// (`PackedSamples::lazy`, no records written): bit for bit the packed records' sums, here on
+/// another tessellation (samples resolved by uv, unresolved ones dropped) with shadows.
+#[test]
+fn lazily_decoded_samples_match_the_packed_records() {
+    let rest = shapes::bust();
+    let scene = Scene {
+        mm_per_unit: Some(90.0),
+        lights: vec![Light {
+            kind: LightKind::Directional,
+            direction: [0.6, -0.5, -0.6],
+            shadows: true,
+            ..Light::default()
+        }],
+        ..Scene::default()
+    };
+    let layout = UvLayout::analyse(&rest, 512);
+    let p = PrepassParams {
+        front_probes: 24,
+        back_rays: 12,
+        ..PrepassParams::from_scene(&scene)
+    };
+    let r = skin_prepass::run(&rest, &layout, &p, &|_| {});
+    let buf = AlignedBuf::new(
+        &skin_prepass::cache_contents(&rest, &layout, &r, &p)
+            .encode()
+            .unwrap(),
+    );
+    let cache = buf.view(Path::new("test.skc")).unwrap();
+    let frame = skin_fixtures::subdivide::linear(&rest);
+    let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("fine")).unwrap();
+    assert_eq!(res.addressing, skin_frame::resolve::Addressing::ByUv);
+    let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 512);
+    let surf = FrameSurface::new(&frame, &lighting, IrradianceMode::Vertex);
+    let params = ScatterParams {
+        s: scene.attenuation_per_unit(),
+        front: true,
+        back: true,
+        blocking: 1.0,
+        blocking_map: None,
+        back_cone: skin_core::model::BackCone::new(cache.header.back_cone_deg),
+        back_weighting: BackWeighting::Reweighted,
+        norm: cache.norm,
+    };
+    let packed = scatter_points(
+        &cache,
+        &res,
+        &PackedSamples::new(&cache, &res, &frame),
+        &surf,
+        &params,
+    );
+    let lazy = scatter_points(
+        &cache,
+        &res,
+        &PackedSamples::lazy(&cache, &res, &frame),
+        &surf,
+        &params,
+    );
+    assert!(packed.iter().filter(|p| p.resolved).count() > 1000);
+    assert!(packed
+        .iter()
+        .any(|p| p.front.max_element() > 0.0 && p.back.max_element() > 0.0));
+    assert!(
+        lazy == packed,
+        "lazily decoded samples differ from packed ones"
+    );
 }

@@ -3,7 +3,8 @@
 //! LeePerrySmith under a 15% squash, lit by three lights (a shadowed directional key, a shadowed
 //! point rim from behind, an unshadowed spot fill), a 512 x 512 image, at K/M = 64/32, 128/64
 //! (the defaults) and 256/128, side by side in one run:
-//! - a frame job from the rest cache (fresh renderer: uv resolution included), per phase;
+//! - a frame job from the rest cache (fresh renderer: uv resolution included; samples decoded as
+//!   the scatter reaches them, as `skin-frame` does for one frame), per phase;
 //! - a frame within a sequence: the next pose on the same renderer (resolution reused, shadow
 //!   maps re-rendered because the mesh moved), and the same pose again (shadow maps reused);
 //! - the scatter alone, optimised (packed records, eight lanes) against the plain scalar
@@ -162,6 +163,21 @@ fn renderer_with<'a>(
     .expect("renderer")
 }
 
+/// A renderer for one frame, as `skin-frame` makes it for a single frame (a farm task): samples
+/// decoded as the scatter reaches them, no packed records.
+fn job_renderer<'a>(buf: &'a AlignedBuf, scene: &Scene) -> Renderer<'a> {
+    Renderer::new(
+        view(buf),
+        Path::new("bench"),
+        scene.clone(),
+        FrameSettings {
+            pack_samples: false,
+            ..FrameSettings::default()
+        },
+    )
+    .expect("renderer")
+}
+
 fn eval(r: &mut Renderer, mesh: &Mesh) -> Frame {
     r.evaluate(
         mesh,
@@ -227,11 +243,13 @@ fn main() {
         let mut err = String::new();
         for _ in 0..5 {
             let t = Instant::now();
-            let mut r = renderer(&rest_cache, &scene, IrradianceMode::Vertex);
-            let f = eval(&mut r, &frame);
+            let f = eval(&mut job_renderer(&rest_cache, &scene), &frame);
             job.push(t.elapsed().as_secs_f64());
             samples = f.report.samples;
             err = errors(&f, &truth);
+            // A sequence: packed once, on the first frame (not timed).
+            let mut r = renderer(&rest_cache, &scene, IrradianceMode::Vertex);
+            let _ = eval(&mut r, &frame);
             let t = Instant::now();
             let g = eval(&mut r, &next);
             seq.push(t.elapsed().as_secs_f64());
@@ -318,8 +336,7 @@ fn main() {
         for _ in 0..3 {
             let t = Instant::now();
             let c = cache(&frame, &scene, k, m, f, true);
-            let mut r = renderer(&c, &scene, IrradianceMode::Vertex);
-            let f = eval(&mut r, &frame);
+            let f = eval(&mut job_renderer(&c, &scene), &frame);
             traced.push(t.elapsed().as_secs_f64());
             traced_err = errors(&f, &truth);
         }
