@@ -432,26 +432,32 @@ impl Lighting {
     /// shadow map only where it says partly lit: the lights whose shadow edge crosses the
     /// triangle. On a triangle with no shadow edge the irradiance varies over it through `N.L`
     /// and the spot factor, not through visibility; the back hits near P (a thin ear) use it so,
-    /// with no shadow lookups at all.
+    /// with no shadow lookups at all. A light the vertices agree is unlit costs nothing, not even
+    /// its direction: the rim light behind a face is unlit over most of it (LeePerrySmith,
+    /// 12-frame sequence, scatter medians of 6 alternating runs: 32 -> 26.5 ms, images the same
+    /// bit for bit).
     pub fn irradiance_known(&self, x: Vec3, n: Vec3, sig: u32) -> Vec3 {
         let mut direct = Vec3::ZERO;
         let mut k = 0;
         for (i, s) in self.lights.iter().enumerate() {
-            let (l, spot) = s.toward(x);
             let shadowed = !s.shadow.is_empty();
+            let class = if !shadowed {
+                2
+            } else {
+                let c = if k < 16 { (sig >> (2 * k)) & 3 } else { 1 };
+                k += 1;
+                c
+            };
+            if class == 0 {
+                continue; // unlit where the triangle's vertices agree: no direction needed
+            }
+            let (l, spot) = s.toward(x);
             let cos = n.dot(l);
             let lit = spot > 0.0 && cos > 0.0;
-            let v = if !shadowed {
-                1.0
-            } else {
-                let class = if k < 16 { (sig >> (2 * k)) & 3 } else { 1 };
-                k += 1;
-                match class {
-                    0 => 0.0,
-                    2 => 1.0,
-                    _ if lit => self.visibility(i, x, n, l),
-                    _ => 0.0,
-                }
+            let v = match class {
+                2 => 1.0,
+                _ if lit => self.visibility(i, x, n, l),
+                _ => 0.0,
             };
             if lit && v > 0.0 {
                 direct += s.radiance * (v * spot) * cos;
