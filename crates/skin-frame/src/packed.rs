@@ -121,33 +121,20 @@ impl PackedSamples {
         back: bool,
         buf: &'s mut Vec<HotSample>,
     ) -> &'s [HotSample] {
-        let [a, b] = if back {
-            self.back_range[i]
-        } else {
-            self.front_range[i]
-        };
         if self.packed {
-            let set = if back { &self.back } else { &self.front };
+            let ([a, b], set) = if back {
+                (self.back_range[i], &self.back)
+            } else {
+                (self.front_range[i], &self.front)
+            };
             return &set[a as usize..b as usize];
         }
         let rec = &cache.points[i];
-        let (src, first, count) = match (res.addressing, back) {
-            (Addressing::SameTopology, false) => (
-                Source::Cache(&cache.front),
-                rec.front_first,
-                rec.front_count,
-            ),
-            (Addressing::SameTopology, true) => {
-                (Source::Cache(&cache.back), rec.back_first, rec.back_count)
-            }
-            (Addressing::ByUv, false) => (
-                Source::Resolved(&res.front),
-                rec.front_first,
-                rec.front_count,
-            ),
-            (Addressing::ByUv, true) => {
-                (Source::Resolved(&res.back), rec.back_first, rec.back_count)
-            }
+        let (front_src, back_src) = sources(cache, res);
+        let (src, first, count) = if back {
+            (back_src, rec.back_first, rec.back_count)
+        } else {
+            (front_src, rec.front_first, rec.front_count)
         };
         buf.clear();
         buf.extend(pack(src, mesh, &self.rank, first, count));
@@ -155,10 +142,7 @@ impl PackedSamples {
     }
 
     fn build(cache: &CacheView, res: &Resolution, mesh: &Mesh, records: bool) -> PackedSamples {
-        let (front_src, back_src) = match res.addressing {
-            Addressing::SameTopology => (Source::Cache(&cache.front), Source::Cache(&cache.back)),
-            Addressing::ByUv => (Source::Resolved(&res.front), Source::Resolved(&res.back)),
-        };
+        let (front_src, back_src) = sources(cache, res);
         let nv = mesh.positions.len();
         let mut rank = vec![u32::MAX; nv];
         let mut order = Vec::with_capacity(nv);
@@ -282,6 +266,14 @@ impl PackedSamples {
                 }
             })
             .collect()
+    }
+}
+
+/// Where the front and back records come from on this layout (see [`Source`]).
+fn sources<'a>(cache: &'a CacheView, res: &'a Resolution) -> (Source<'a>, Source<'a>) {
+    match res.addressing {
+        Addressing::SameTopology => (Source::Cache(&cache.front), Source::Cache(&cache.back)),
+        Addressing::ByUv => (Source::Resolved(&res.front), Source::Resolved(&res.back)),
     }
 }
 

@@ -12,7 +12,7 @@
 //! path) would be 1e-2 or more.
 
 use glam::Vec3;
-use skin_core::cache::AlignedBuf;
+use skin_core::cache::{AlignedBuf, CacheView};
 use skin_core::scene::{Light, LightKind, Scene};
 use skin_core::uv::UvLayout;
 use skin_fixtures::deform::{Deformation, Deformer};
@@ -38,6 +38,36 @@ fn unit(i: u32) -> f32 {
     (x >> 8) as f32 / (1u32 << 24) as f32
 }
 
+/// The pre-pass's cache of `rest` with `p`.
+fn bust_cache(rest: &skin_core::mesh::Mesh, p: &PrepassParams) -> AlignedBuf {
+    let layout = UvLayout::analyse(rest, 512);
+    let r = skin_prepass::run(rest, &layout, p, &|_| {});
+    AlignedBuf::new(
+        &skin_prepass::cache_contents(rest, &layout, &r, p)
+            .encode()
+            .unwrap(),
+    )
+}
+
+/// Front and back on, the scene's attenuation, the cache's cone and normalisation.
+fn scatter_params<'a>(
+    scene: &Scene,
+    cache: &'a CacheView,
+    blocking: f32,
+    back_weighting: BackWeighting,
+) -> ScatterParams<'a> {
+    ScatterParams {
+        s: scene.attenuation_per_unit(),
+        front: true,
+        back: true,
+        blocking,
+        blocking_map: None,
+        back_cone: skin_core::model::BackCone::new(cache.header.back_cone_deg),
+        back_weighting,
+        norm: cache.norm,
+    }
+}
+
 #[test]
 fn optimised_scatter_matches_the_plain_implementation() {
     let rest = shapes::bust();
@@ -61,19 +91,15 @@ fn optimised_scatter_matches_the_plain_implementation() {
         ..Scene::default()
     };
     scene.material.blocking = 0.8;
-    let layout = UvLayout::analyse(&rest, 512);
-    let p = PrepassParams {
-        front_probes: 48,
-        back_rays: 24,
-        quantised: false,
-        seed: 11,
-        ..PrepassParams::from_scene(&scene)
-    };
-    let r = skin_prepass::run(&rest, &layout, &p, &|_| {});
-    let buf = AlignedBuf::new(
-        &skin_prepass::cache_contents(&rest, &layout, &r, &p)
-            .encode()
-            .unwrap(),
+    let buf = bust_cache(
+        &rest,
+        &PrepassParams {
+            front_probes: 48,
+            back_rays: 24,
+            quantised: false,
+            seed: 11,
+            ..PrepassParams::from_scene(&scene)
+        },
     );
     let cache = buf.view(Path::new("test.skc")).unwrap();
 
@@ -103,16 +129,7 @@ fn optimised_scatter_matches_the_plain_implementation() {
             assert!(exact_tris > 50, "the lights must make shadow edges for the exact path to be tested ({exact_tris} triangles)");
         }
         for back_weighting in [BackWeighting::Reweighted, BackWeighting::Plain] {
-            let params = ScatterParams {
-                s: scene.attenuation_per_unit(),
-                front: true,
-                back: true,
-                blocking: 0.8,
-                blocking_map: None,
-                back_cone: skin_core::model::BackCone::new(cache.header.back_cone_deg),
-                back_weighting,
-                norm: cache.norm,
-            };
+            let params = scatter_params(&scene, &cache, 0.8, back_weighting);
             let fast = scatter_points(&cache, &res, &packed, &surf, &params);
             // A single frame's samples decoded point by point: the same sums, bit for bit.
             assert!(
@@ -158,17 +175,13 @@ fn lazily_decoded_samples_match_the_packed_records() {
         }],
         ..Scene::default()
     };
-    let layout = UvLayout::analyse(&rest, 512);
-    let p = PrepassParams {
-        front_probes: 24,
-        back_rays: 12,
-        ..PrepassParams::from_scene(&scene)
-    };
-    let r = skin_prepass::run(&rest, &layout, &p, &|_| {});
-    let buf = AlignedBuf::new(
-        &skin_prepass::cache_contents(&rest, &layout, &r, &p)
-            .encode()
-            .unwrap(),
+    let buf = bust_cache(
+        &rest,
+        &PrepassParams {
+            front_probes: 24,
+            back_rays: 12,
+            ..PrepassParams::from_scene(&scene)
+        },
     );
     let cache = buf.view(Path::new("test.skc")).unwrap();
     let frame = skin_fixtures::subdivide::linear(&rest);
@@ -176,16 +189,7 @@ fn lazily_decoded_samples_match_the_packed_records() {
     assert_eq!(res.addressing, skin_frame::resolve::Addressing::ByUv);
     let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 512);
     let surf = FrameSurface::new(&frame, &lighting, IrradianceMode::Vertex);
-    let params = ScatterParams {
-        s: scene.attenuation_per_unit(),
-        front: true,
-        back: true,
-        blocking: 1.0,
-        blocking_map: None,
-        back_cone: skin_core::model::BackCone::new(cache.header.back_cone_deg),
-        back_weighting: BackWeighting::Reweighted,
-        norm: cache.norm,
-    };
+    let params = scatter_params(&scene, &cache, 1.0, BackWeighting::Reweighted);
     let packed = scatter_points(
         &cache,
         &res,

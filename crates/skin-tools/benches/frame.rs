@@ -13,8 +13,8 @@
 //!
 //! Medians of 5, each speed with its error beside it: relative RMSE of front, back (over the
 //! shading points) and of the image against a reference traced on the squashed mesh at K = 8192
-//! (32 times the most the methods use; M = 2048, 16 times), full precision, exact irradiance, the plain
-//! estimator, another pre-pass seed than the caches measured. The cached job's errors are given
+//! (32 times the most the methods use; M = 2048, 16 times), full precision, exact irradiance,
+//! the plain estimator, another pre-pass seed than the caches measured. The cached job's errors are given
 //! with the ratio estimator (the default) and with the plain one on the same cache.
 
 use glam::Vec3;
@@ -141,41 +141,31 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn renderer<'a>(buf: &'a AlignedBuf, scene: &Scene, mode: IrradianceMode) -> Renderer<'a> {
-    renderer_with(buf, scene, mode, true)
-}
-
-fn renderer_with<'a>(
-    buf: &'a AlignedBuf,
-    scene: &Scene,
-    mode: IrradianceMode,
-    ratio_estimator: bool,
-) -> Renderer<'a> {
-    Renderer::new(
-        view(buf),
-        Path::new("bench"),
-        scene.clone(),
+    renderer_with(
+        buf,
+        scene,
         FrameSettings {
             irradiance: mode,
-            ratio_estimator,
             ..FrameSettings::default()
         },
     )
-    .expect("renderer")
 }
 
 /// A renderer for one frame, as `skin-frame` makes it for a single frame (a farm task): samples
 /// decoded as the scatter reaches them, no packed records.
 fn job_renderer<'a>(buf: &'a AlignedBuf, scene: &Scene) -> Renderer<'a> {
-    Renderer::new(
-        view(buf),
-        Path::new("bench"),
-        scene.clone(),
+    renderer_with(
+        buf,
+        scene,
         FrameSettings {
             pack_samples: false,
             ..FrameSettings::default()
         },
     )
-    .expect("renderer")
+}
+
+fn renderer_with<'a>(buf: &'a AlignedBuf, scene: &Scene, settings: FrameSettings) -> Renderer<'a> {
+    Renderer::new(view(buf), Path::new("bench"), scene.clone(), settings).expect("renderer")
 }
 
 fn eval(r: &mut Renderer, mesh: &Mesh) -> Frame {
@@ -264,7 +254,14 @@ fn main() {
         // The same cache through the plain estimator: what the ratio estimator's normalisation
         // (section NORM, 8 K mass probes in the pre-pass) buys.
         let plain = eval(
-            &mut renderer_with(&rest_cache, &scene, IrradianceMode::Vertex, false),
+            &mut renderer_with(
+                &rest_cache,
+                &scene,
+                FrameSettings {
+                    ratio_estimator: false,
+                    ..FrameSettings::default()
+                },
+            ),
             &frame,
         );
         println!("    plain estimator         {}", errors(&plain, &truth));
