@@ -342,9 +342,12 @@ fn independent_reader_agrees_with_the_crate() {
         assert_eq!(ours.attenuation, h.attenuation);
         assert_eq!((ours.r_max, ours.back_cone_deg), (h.r_max, h.back_cone_deg));
         assert_eq!(ours.topology_hash, h.topology_hash);
-        // The ratio estimator's normalisation (front only by default: 8 K probes).
+        // The ratio estimator's normalisation (front only by default, its masses integrated).
         assert_eq!(ours.norm_counts, (h.norm_front_probes, h.norm_back_rays));
-        assert_eq!(ours.norm_counts, (16 * 8, 0));
+        assert_eq!(
+            ours.norm_counts,
+            (skin_core::cache::NORM_FRONT_QUADRATURE, 0)
+        );
         let norm = ours.norm.as_ref().expect("NORM is written by default");
         let theirs_norm = theirs.norm.expect("the crate reads NORM");
         for (a, b) in norm.iter().zip(theirs_norm) {

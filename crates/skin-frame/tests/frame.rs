@@ -37,7 +37,7 @@ fn params(scene: &Scene, k: u32, m: u32, quantised: bool) -> PrepassParams {
         back_rays: m,
         quantised,
         seed: 3,
-        norm_front: 0,
+        norm_front: skin_prepass::FrontNorm::Off,
         norm_back: 0,
         ..PrepassParams::from_scene(scene)
     }

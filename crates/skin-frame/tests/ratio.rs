@@ -75,7 +75,7 @@ fn params(scene: &Scene, k: u32, m: u32, norm: u32) -> PrepassParams {
         back_rays: m,
         quantised: false,
         seed: 5,
-        norm_front: norm,
+        norm_front: skin_prepass::FrontNorm::Probes(norm),
         norm_back: norm,
         ..PrepassParams::from_scene(scene)
     }

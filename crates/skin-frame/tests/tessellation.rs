@@ -38,7 +38,7 @@ fn cache_with(
         ..PrepassParams::from_scene(scene)
     };
     if !normalised {
-        p.norm_front = 0;
+        p.norm_front = skin_prepass::FrontNorm::Off;
     }
     let r = skin_prepass::run(mesh, &layout, &p, &|_| {});
     AlignedBuf::new(

@@ -5,8 +5,8 @@
 //! - the probe profile: BVH nodes visited and triangles tested per MIS probe, by axis;
 //! - front scatter alone (MIS): front samples kept per second at K = 64 and K = 1024;
 //! - the whole pass at --front 64 --back 32 (BVH build excluded from rays/s, included in wall
-//!   time), MIS without and with the ratio estimator's 8 K mass probes (the default), and the
-//!   paper's sampler.
+//!   time), MIS without the ratio estimator, with its 8 K mass probes, and with its masses by
+//!   quadrature (the default), and the paper's sampler.
 //!
 //! Beside each speed, the accuracy the same sampler reaches on an analytic sphere at the same K
 //! (relative error of the mean over 96 points against the 1-D quadrature), so a speed-up that
@@ -19,7 +19,8 @@ use skin_fixtures::shapes;
 use skin_prepass::sampler::{mis_probe, point_seed, FrontSampler, ShadingBasis};
 use skin_prepass::trace::Tracer;
 use skin_prepass::{
-    cache_contents, rest_front, run, run_points, shading_points, PointsKind, PrepassParams,
+    cache_contents, rest_front, run, run_points, shading_points, FrontNorm, PointsKind,
+    PrepassParams,
 };
 use std::path::Path;
 use std::time::Instant;
@@ -126,7 +127,7 @@ fn main() {
         p.front_probes = k;
         p.back_enabled = false;
         // The tracing itself: without the ratio estimator's mass probes (see the whole pass).
-        p.norm_front = 0;
+        p.norm_front = skin_prepass::FrontNorm::Off;
         let (mut rate, mut secs) = (Vec::new(), Vec::new());
         for _ in 0..if k > 256 { 3 } else { 7 } {
             let r = run(&mesh, &layout, &p, &|_| {});
@@ -142,9 +143,10 @@ fn main() {
     }
     let runs = 7;
     for (sampler, norm) in [
-        (FrontSampler::Mis, 0),
-        (FrontSampler::Mis, skin_prepass::DEFAULT_NORM_FRONT),
-        (FrontSampler::Paper { reprobe: true }, 0),
+        (FrontSampler::Mis, FrontNorm::Off),
+        (FrontSampler::Mis, FrontNorm::Probes(8)),
+        (FrontSampler::Mis, FrontNorm::Quadrature),
+        (FrontSampler::Paper { reprobe: true }, FrontNorm::Off),
     ] {
         let mut p = PrepassParams::from_scene(&scene);
         p.sampler = sampler;
@@ -164,7 +166,7 @@ fn main() {
         let (r, c, nbytes) = last.expect("at least one run");
         let samples = c.front.len() + c.back.len();
         println!(
-            "  whole pass {:?} K=64 M=32, ratio-estimator mass probes {}x K, {} threads: {:.2} M rays/s ({} rays + {} for the masses, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
+            "  whole pass {:?} K=64 M=32, ratio-estimator front mass {}, {} threads: {:.2} M rays/s ({} rays + {} for the masses, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
             sampler,
             norm,
             rayon::current_num_threads(),

@@ -299,6 +299,47 @@ impl Bvh4 {
         self.traverse(org, dir, tmin, tmax, || {}, leaf);
     }
 
+    /// Call `leaf(index, count)` for every leaf whose box overlaps the ball of radius `r` around
+    /// `center`, in no particular order: the triangles near a shading point, for the front
+    /// mass's quadrature ([`crate::mass`]). The box test is four children at once, as the ray's.
+    pub fn for_each_leaf_in_ball(&self, center: Vec3A, r: f32, mut leaf: impl FnMut(usize, usize)) {
+        if self.nodes.is_empty() {
+            return;
+        }
+        let c = [
+            Vec4::splat(center.x),
+            Vec4::splat(center.y),
+            Vec4::splat(center.z),
+        ];
+        let r2 = Vec4::splat(r * r);
+        let mut stack = [0u32; STACK];
+        let mut sp = 1;
+        while sp > 0 {
+            sp -= 1;
+            let n = &self.nodes[stack[sp] as usize];
+            // Squared distance from the centre to each child's box (0 inside); an empty lane's
+            // inverted box gives +inf, never entered.
+            let mut d2 = Vec4::ZERO;
+            for (a, ca) in c.iter().enumerate() {
+                let below = (n.lo[a] - *ca).max(Vec4::ZERO);
+                let above = (*ca - n.hi[a]).max(Vec4::ZERO);
+                let g = below + above;
+                d2 += g * g;
+            }
+            let mut mask = d2.cmple(r2).bitmask();
+            while mask != 0 {
+                let i = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                if n.count[i] == 0 {
+                    stack[sp] = n.child[i];
+                    sp += 1;
+                } else {
+                    leaf(n.child[i] as usize, n.count[i] as usize);
+                }
+            }
+        }
+    }
+
     /// Nodes visited and triangles tested by an all-hits query of the segment: the profile the
     /// benchmarks report (the traversal of [`Bvh4::for_each_leaf`], counted).
     pub fn visit_counts(&self, org: Vec3A, dir: Vec3A, tmin: f32, tmax: f32) -> (u32, u32) {

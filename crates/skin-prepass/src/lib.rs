@@ -4,6 +4,7 @@
 //! - [`trace`]: the BVH and the watertight ray test.
 //! - [`sampler`]: the front samplers (paper 3.1.0 and MIS) and the back-scatter cone (3.2.0).
 //! - [`points`]: where the shading points are (vertices or texel centres).
+//! - [`mass`]: the ratio estimator's front mass, by quadrature over the rest surface.
 //! - [`pass`]: the parallel, deterministic pass over the points, and the rest-pose estimates.
 //! - [`records`]: rest-pose hits to cache records (uv, chart, pdf in UV-area measure).
 //! - this module: the parameters that decide the output.
@@ -13,6 +14,7 @@
 //! same inputs and seed give the same bytes whatever the thread count.
 
 pub mod bvh;
+pub mod mass;
 pub mod pass;
 pub mod points;
 pub mod records;
@@ -44,11 +46,60 @@ pub const DEFAULT_FRONT_PROBES: u32 = 128;
 /// 0.18 at 64, 0.16 at 128).
 pub const DEFAULT_BACK_RAYS: u32 = 64;
 
-/// The default `norm_front`: N = 8 K leaves the mass's noise a third of the K-sample weight noise
-/// it removes (Monte Carlo error goes as 1/sqrt(N)). Measured on the demo bust (frame 4 of its
-/// sequence, K = 64, against K = 2048): front relative RMSE 0.087 plain, 0.050 with F = 4,
-/// 0.043 with 8, 0.039 with 16; 8 costs about 4 times the plain pre-pass.
-pub const DEFAULT_NORM_FRONT: u32 = 8;
+/// How the ratio estimator gets each point's front mass `m` ([`pass`]): not at all, from F times
+/// K probes continuing the point's sequence, or by quadrature over the triangles in its ball
+/// ([`mass`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrontNorm {
+    Off,
+    /// N = F K probes (F >= 2), the K kept ones included.
+    Probes(u32),
+    Quadrature,
+}
+
+impl FrontNorm {
+    /// The default: quadrature. It is within about 1e-4 of the exact mass where N = 8 K probes
+    /// leave it a relative noise of 1.8% (LeePerrySmith at K = 128), and it fires no ray.
+    /// Measured on the frame bench (LeePerrySmith squashed 15%, against K = 8192), one run with
+    /// both: image relative RMSE 0.0458 -> 0.0420 at 128/64 and 0.0369 -> 0.0350 at 256/128,
+    /// for nothing per frame; the pre-pass of the head at 128/64 took 4.2 s against 5.2 s (CLI,
+    /// three alternating runs each), and at 256/128 the probes' cost doubles while the
+    /// quadrature's does not move. Before it, 8 K probes were the default (on the demo bust,
+    /// frame 4 of its sequence, K = 64, against K = 2048: front relative RMSE 0.087 plain, 0.050
+    /// with F = 4, 0.043 with 8, 0.039 with 16).
+    pub const DEFAULT: FrontNorm = FrontNorm::Quadrature;
+}
+
+/// Where the quadrature cannot resolve a point's mass (a kernel far narrower than the triangles
+/// around it, [`mass::front_mass_quadrature`]), the pass estimates it with this many times K
+/// probes, as `--norm-front 8` would.
+pub const QUADRATURE_FALLBACK_F: u32 = 8;
+
+impl std::str::FromStr for FrontNorm {
+    type Err = String;
+    fn from_str(s: &str) -> Result<FrontNorm, String> {
+        match s {
+            "quadrature" => Ok(FrontNorm::Quadrature),
+            "off" | "0" | "1" => Ok(FrontNorm::Off),
+            _ => match s.parse::<u32>() {
+                Ok(f) => Ok(FrontNorm::Probes(f)),
+                Err(_) => Err(format!(
+                    "`{s}` is not a front normalisation: give `quadrature`, `off`, or a probe multiple F >= 2"
+                )),
+            },
+        }
+    }
+}
+
+impl std::fmt::Display for FrontNorm {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            FrontNorm::Off => write!(f, "off"),
+            FrontNorm::Probes(n) => write!(f, "{n}"),
+            FrontNorm::Quadrature => write!(f, "quadrature"),
+        }
+    }
+}
 /// The default `norm_back`: off. Back transmittance is heavy-tailed (a ray grazing the surface
 /// near P outweighs every ray through the head), so its ratio gains little: on the same frame,
 /// M = 32, back error 0.117 plain against 0.100 with F = 8, for 8 times the back rays (which cost
@@ -71,9 +122,9 @@ pub struct PrepassParams {
     pub back_cone_deg: f32,
     pub front_enabled: bool,
     pub back_enabled: bool,
-    /// The ratio estimator's normalisation: the front mass is estimated with this many times the
-    /// point's K probes (0 or 1: front is not normalised). See [`pass`].
-    pub norm_front: u32,
+    /// The ratio estimator's normalisation of front scatter: where the mass comes from. See
+    /// [`pass`].
+    pub norm_front: FrontNorm,
     /// The same for the back cone's transmittance, in multiples of M.
     pub norm_back: u32,
 }
@@ -92,7 +143,7 @@ impl PrepassParams {
             back_cone_deg: scene.material.back_cone_deg,
             front_enabled: scene.material.front,
             back_enabled: scene.material.back,
-            norm_front: DEFAULT_NORM_FRONT,
+            norm_front: FrontNorm::DEFAULT,
             norm_back: DEFAULT_NORM_BACK,
         }
     }
@@ -118,13 +169,23 @@ impl PrepassParams {
         }
     }
 
-    /// N, the front probes of the ratio estimator's mass (the K kept ones included); 0 for none.
+    /// N, the front probes of the ratio estimator's mass (the K kept ones included); 0 for none;
+    /// [`skin_core::cache::NORM_FRONT_QUADRATURE`] for the quadrature. What the header records.
     pub fn norm_front_probes(&self) -> u32 {
         let k = self.effective_front();
-        if self.norm_front > 1 {
-            k.saturating_mul(self.norm_front)
-        } else {
-            0
+        match self.norm_front {
+            _ if k == 0 => 0,
+            FrontNorm::Probes(f) if f > 1 => k.saturating_mul(f),
+            FrontNorm::Quadrature => skin_core::cache::NORM_FRONT_QUADRATURE,
+            _ => 0,
+        }
+    }
+
+    /// The mass probes beyond K that the pass fires: `N` for probes, 0 otherwise.
+    pub fn norm_front_rays(&self) -> u32 {
+        match self.norm_front {
+            FrontNorm::Probes(_) => self.norm_front_probes(),
+            _ => 0,
         }
     }
 

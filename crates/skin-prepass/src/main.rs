@@ -52,12 +52,13 @@ struct Args {
     /// Back-scatter rays per shading point (M).
     #[arg(long, default_value_t = skin_prepass::DEFAULT_BACK_RAYS)]
     back: u32,
-    /// The ratio estimator's normalisation: each point's front kernel mass is estimated with F
-    /// times its K probes (geometry only; 24 bytes per point are stored), and frames multiply
-    /// their front sums by the precise mass over the K-sample one. Halves the front noise at
-    /// K = 64 for about F times the front tracing; 0 or 1: off.
-    #[arg(long, default_value_t = skin_prepass::DEFAULT_NORM_FRONT)]
-    norm_front: u32,
+    /// The ratio estimator's normalisation: frames multiply their front sums by each point's
+    /// exact front kernel mass over the K-sample one (24 bytes per point are stored). Halves the
+    /// front noise at K = 64. `quadrature` (the default) integrates the mass over the rest
+    /// surface, with no rays; an integer F >= 2 estimates it with F times the K probes instead
+    /// (the earlier method, about F times the front tracing); `off` (or 0): no normalisation.
+    #[arg(long, default_value_t = skin_prepass::FrontNorm::DEFAULT)]
+    norm_front: skin_prepass::FrontNorm,
     /// The same for back scatter: the cone's transmittance from F times M rays; 0 or 1: off (the
     /// default: it gains about 15% of back error at M = 32 for F times the back tracing).
     #[arg(long, default_value_t = skin_prepass::DEFAULT_NORM_BACK)]
@@ -286,7 +287,7 @@ fn run() -> Result<()> {
         (false, false) => "no scatter",
     };
     println!(
-        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced ({} more for the ratio estimator's masses), {:.2} M rays/s; front kept {} ({} of them facing away at rest, kept for poses that turn them; rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
+        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced ({} more for the ratio estimator's masses), {:.2} M rays/s;{} front kept {} ({} of them facing away at rest, kept for poses that turn them; rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
         result.points.len(),
         params.sampler_kind().name(),
         params.effective_front(),
@@ -294,6 +295,24 @@ fn run() -> Result<()> {
         c.rays,
         c.norm_rays,
         rays_per_s / 1e6,
+        if c.mass_triangles > 0 {
+            format!(
+                " front masses by quadrature over {:.0} triangles a point ({:.0} evaluations{});",
+                c.mass_triangles as f64 / result.points.len().max(1) as f64,
+                c.mass_evaluations as f64 / result.points.len().max(1) as f64,
+                if c.mass_unresolved > 0 {
+                    format!(
+                        "; {} points' kernels too narrow for it, estimated with {}x K probes",
+                        c.mass_unresolved,
+                        skin_prepass::QUADRATURE_FALLBACK_F
+                    )
+                } else {
+                    String::new()
+                }
+            )
+        } else {
+            String::new()
+        },
         c.front_kept,
         c.kept_facing_away,
         c.miss,

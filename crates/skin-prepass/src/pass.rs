@@ -5,22 +5,28 @@
 //! The ratio estimator's normalisation (cache section NORM). Much of front scatter's noise at a
 //! few tens of samples is not the light varying between samples but the weights
 //! `R(d) Ca / pdf` varying: on a curved, bounded surface they do not sum to the kernel's mass.
-//! With E = 1 the same K samples estimate that mass, `m_K = 1/K sum R Ca / pdf`; N - K more
-//! probes (N = 8 K by default), continuing the point's Sobol sequence (`K..N`, geometry only,
-//! nothing kept), give `m_N` over all N far more precisely. The frame multiplies its K-sample sum by `m_N / m_K` per channel: the classic
+//! With E = 1 the same K samples estimate that mass, `m_K = 1/K sum R Ca / pdf`. The frame
+//! multiplies its K-sample sum by `m / m_K` per channel, with `m` the mass itself: the classic
 //! ratio estimator with the rest-pose weights as the auxiliary variable. At rest it is a weighted
-//! mean of the samples' E times `m_N`, so it cannot exceed `max E m_N`, and under uniform light it
-//! has the noise of N samples rather than K. Its bias is O(1/K) (the ratio of two correlated
-//! means). Back scatter can get the same with `exp(-s d)` over the cone's rays (`norm_back`), but
-//! it is off by default: back transmittance is heavy-tailed, and the gain is small for its rays
-//! (see [`crate::DEFAULT_NORM_BACK`]).
+//! mean of the samples' E times `m`, so it cannot exceed `max E m`, and under uniform light it is
+//! E m exactly. Its bias is O(1/K) (the ratio of two correlated means).
+//!
+//! Where `m` comes from ([`FrontNorm`]): by default it is integrated ([`crate::mass`]: adaptive
+//! quadrature over the rest mesh, to ~1e-4, no rays, a cost independent of K). With
+//! `--norm-front F` it is estimated instead, as `m_N` from N = F K probes continuing the point's
+//! Sobol sequence (`K..N`, geometry only, nothing kept; the K stored samples included).
+//!
+//! Back scatter can get the same with `exp(-s d)` over the cone's rays (`norm_back`), but it is
+//! off by default: back transmittance is heavy-tailed, and the gain is small for its rays (see
+//! [`crate::DEFAULT_NORM_BACK`]).
 
+use crate::mass::{front_mass_quadrature, MassMesh, MassRule, MassScratch, MassStats};
 use crate::points::{shading_points, ShadingPoint};
 use crate::sampler::{
     self, back_cone, front_samples, BackHit, Counters, FrontHit, ShadingBasis, Surface,
 };
 use crate::trace::{HitList, Tracer};
-use crate::PrepassParams;
+use crate::{FrontNorm, PrepassParams};
 use glam::Vec3;
 use rayon::prelude::*;
 use skin_core::cache::NormRecord;
@@ -101,8 +107,10 @@ pub fn run_points(
     let kernel = params.kernel();
     let cone = skin_core::model::BackCone::new(params.back_cone_deg);
     let (k, m) = (params.effective_front(), params.effective_back());
-    let (nk, nm) = (params.norm_front_probes(), params.norm_back_rays());
-    let normalised = nk > 0 || nm > 0;
+    let (nk, nm) = (params.norm_front_rays(), params.norm_back_rays());
+    let quadrature = params.norm_front == FrontNorm::Quadrature && k > 0;
+    let normalised = nk > 0 || nm > 0 || quadrature;
+    let mass_mesh = quadrature.then(|| MassMesh::new(mesh, layout, &normals));
 
     struct Chunk {
         front: Vec<FrontHit>,
@@ -129,6 +137,8 @@ pub fn run_points(
             // The mass probes' hits, reused point after point; their counters are kept apart so
             // that the kept-sample statistics describe the cache.
             let (mut extra_front, mut extra_back) = (Vec::new(), Vec::new());
+            let mut scratch = MassScratch::default();
+            let mut mass_stats = MassStats::default();
             let mut norm_cnt = Counters::default();
             for (j, sp) in pts.iter().enumerate() {
                 let idx = (ci * CHUNK + j) as u32;
@@ -154,22 +164,45 @@ pub fn run_points(
                     continue;
                 }
                 let mut rec = NormRecord::IDENTITY;
-                if nk > 0 {
+                let exact = if quadrature {
+                    front_mass_quadrature(
+                        mass_mesh.as_ref().expect("built when the quadrature is on"),
+                        mesh,
+                        &tracer,
+                        &kernel,
+                        sp.p,
+                        sp.n,
+                        MassRule::DEFAULT,
+                        &mut scratch,
+                        &mut mass_stats,
+                    )
+                } else {
+                    None
+                };
+                // A point the quadrature cannot resolve gets the mass probes instead.
+                let probes = if quadrature {
+                    k.saturating_mul(crate::QUADRATURE_FALLBACK_F)
+                } else {
+                    nk
+                };
+                let kept = front_mass(mesh, sp, &c.front[f0 as usize..], &kernel);
+                if let Some(m) = exact {
+                    rec.front = mass_ratio(m, 1, kept, k).into();
+                } else if probes > 0 {
                     extra_front.clear();
                     front_samples(
                         &surf,
                         &fr,
                         &kernel,
                         params.sampler,
-                        k..nk,
+                        k..probes,
                         seed,
                         &mut hits,
                         &mut extra_front,
                         &mut norm_cnt,
                     );
-                    let kept = front_mass(mesh, sp, &c.front[f0 as usize..], &kernel);
                     let extra = front_mass(mesh, sp, &extra_front, &kernel);
-                    rec.front = mass_ratio(kept + extra, nk, kept, k).into();
+                    rec.front = mass_ratio(kept + extra, probes, kept, k).into();
                 }
                 if nm > 0 {
                     extra_back.clear();
@@ -190,6 +223,9 @@ pub fn run_points(
                 c.norm.push(rec);
             }
             c.cnt.norm_rays += norm_cnt.rays;
+            c.cnt.mass_triangles += mass_stats.triangles;
+            c.cnt.mass_evaluations += mass_stats.evaluations;
+            c.cnt.mass_unresolved += mass_stats.unresolved;
             progress(pts.len() as u64);
             c
         })
@@ -222,7 +258,12 @@ pub fn run_points(
 
 /// The front kernel's mass over `hits`: `sum R(|P-x|) Ca / pdf_area` with E = 1, the sum the
 /// frame's estimator makes at rest with uniform light (not divided by the probe count).
-fn front_mass(mesh: &Mesh, sp: &ShadingPoint, hits: &[FrontHit], kernel: &KernelProfile) -> Vec3 {
+pub fn front_mass(
+    mesh: &Mesh,
+    sp: &ShadingPoint,
+    hits: &[FrontHit],
+    kernel: &KernelProfile,
+) -> Vec3 {
     hits.iter()
         .map(|h| {
             let t = h.tri as usize;

@@ -127,6 +127,13 @@ pub struct Counters {
     /// Rays fired for the ratio estimator's masses (front probes and back rays beyond K and M;
     /// nothing they hit is kept, and they are in no other bucket).
     pub norm_rays: u64,
+    /// Triangles the front mass's quadrature integrated over, and its integrand evaluations
+    /// ([`crate::mass`]), summed over points.
+    pub mass_triangles: u64,
+    pub mass_evaluations: u64,
+    /// Points whose mass the quadrature could not resolve, estimated with
+    /// [`crate::QUADRATURE_FALLBACK_F`] times K probes instead.
+    pub mass_unresolved: u64,
 }
 
 impl Counters {
@@ -145,6 +152,9 @@ impl Counters {
         self.overflow += o.overflow;
         self.reprobes += o.reprobes;
         self.norm_rays += o.norm_rays;
+        self.mass_triangles += o.mass_triangles;
+        self.mass_evaluations += o.mass_evaluations;
+        self.mass_unresolved += o.mass_unresolved;
         for a in 0..3 {
             self.probes_by_axis[a] += o.probes_by_axis[a];
             self.kept_by_axis[a] += o.kept_by_axis[a];

@@ -312,6 +312,15 @@ impl Tracer {
         out.sort_and_dedupe((tmax - tmin).abs().max(tmax.abs()));
     }
 
+    /// Every triangle that may come within `r` of `center` (its leaf's box does; a caller tests
+    /// the triangle itself), appended to `out` in no particular order, each once.
+    pub fn triangles_in_ball(&self, center: Vec3, r: f32, out: &mut Vec<u32>) {
+        self.bvh
+            .for_each_leaf_in_ball(Vec3A::from(center), r, |leaf, count| {
+                out.extend_from_slice(&self.ids[leaf * LEAF_SIZE..leaf * LEAF_SIZE + count]);
+            });
+    }
+
     /// BVH nodes visited and triangles tested by [`Tracer::all_hits`] on this segment.
     pub fn visit_counts(&self, org: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> (u32, u32) {
         self.bvh
@@ -424,6 +433,37 @@ mod tests {
             }
         }
         assert!(count > 300);
+    }
+
+    /// The ball query returns every triangle with a corner inside the ball (each once), and
+    /// nothing whose leaf box is out of reach.
+    #[test]
+    fn ball_query_finds_every_triangle_near_the_centre() {
+        let m = grid(16);
+        let tr = Tracer::new(&m);
+        let mut out = Vec::new();
+        for (c, r) in [
+            (Vec3::new(0.1, -0.2, 0.0), 0.3),
+            (Vec3::new(-0.9, 0.9, 0.05), 0.15),
+            (Vec3::new(0.0, 0.0, 0.5), 0.6),
+            (Vec3::new(0.0, 0.0, 2.0), 0.5),
+        ] {
+            out.clear();
+            tr.triangles_in_ball(c, r, &mut out);
+            let mut sorted = out.clone();
+            sorted.sort_unstable();
+            sorted.dedup();
+            assert_eq!(sorted.len(), out.len(), "a triangle reported twice");
+            for t in 0..m.triangles.len() {
+                let near = m.triangle_positions(t).iter().any(|p| p.distance(c) <= r);
+                if near {
+                    assert!(out.contains(&(t as u32)), "triangle {t} missed at {c}, {r}");
+                }
+            }
+            if c.z > 1.0 {
+                assert!(out.is_empty(), "{} triangles out of reach", out.len());
+            }
+        }
     }
 
     #[test]

@@ -28,7 +28,7 @@ fn params(s: Vec3, k: u32, sampler: FrontSampler) -> PrepassParams {
         back_cone_deg: 90.0,
         front_enabled: true,
         back_enabled: false,
-        norm_front: 0,
+        norm_front: skin_prepass::FrontNorm::Off,
         norm_back: 0,
     }
 }

@@ -3,3 +3,4 @@
 mod cli;
 mod estimator;
 mod farm;
+mod mass;

@@ -32,7 +32,7 @@ use skin_frame::scatter::{
 };
 use skin_frame::shade::Image;
 use skin_frame::{Frame, FrameSettings, Renderer, Timings};
-use skin_prepass::PrepassParams;
+use skin_prepass::{FrontNorm, PrepassParams};
 use skin_tools::metrics::rel_rmse;
 use std::path::Path;
 use std::time::Instant;
@@ -68,7 +68,7 @@ height = 512
 
 /// The pre-pass's cache: quantised and with the ratio estimator's normalisation (the defaults),
 /// or full precision and plain (the reference).
-fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, f: u32, quantised: bool) -> AlignedBuf {
+fn cache(mesh: &Mesh, scene: &Scene, k: u32, m: u32, f: FrontNorm, quantised: bool) -> AlignedBuf {
     cache_seeded(mesh, scene, k, m, f, quantised, 0)
 }
 
@@ -81,7 +81,7 @@ fn cache_seeded(
     scene: &Scene,
     k: u32,
     m: u32,
-    f: u32,
+    f: FrontNorm,
     quantised: bool,
     seed: u64,
 ) -> AlignedBuf {
@@ -90,7 +90,7 @@ fn cache_seeded(
         front_probes: k,
         back_rays: m,
         quantised,
-        norm_front: if quantised { f } else { 0 },
+        norm_front: if quantised { f } else { FrontNorm::Off },
         seed,
         ..PrepassParams::from_scene(scene)
     };
@@ -102,22 +102,26 @@ fn cache_seeded(
     )
 }
 
-/// The cases, K/M/F (F the ratio estimator's mass-probe multiple, `--norm-front`):
-/// `SKIN_BENCH_CASES=64/32/8,256/128/2` measures others (the default is the two below, at the
-/// pre-pass's default F: the defaults' K/M between half and twice them).
-fn cases() -> Vec<(u32, u32, u32)> {
-    let f = skin_prepass::DEFAULT_NORM_FRONT;
+/// The cases, K/M/F (F the ratio estimator's front normalisation, `--norm-front`: `quadrature`,
+/// a mass-probe multiple, or `off`): `SKIN_BENCH_CASES=64/32/8,256/128/quadrature` measures
+/// others (the default is the three below, at the pre-pass's default F: the defaults' K/M
+/// between half and twice them).
+fn cases() -> Vec<(u32, u32, FrontNorm)> {
+    let f = FrontNorm::DEFAULT;
     let Ok(list) = std::env::var("SKIN_BENCH_CASES") else {
         return vec![(64, 32, f), (128, 64, f), (256, 128, f)];
     };
+    let bad = || panic!("SKIN_BENCH_CASES: K/M/F,... with F quadrature, off or a multiple");
     list.split(',')
         .map(|c| {
-            let v: Vec<u32> = c
-                .split('/')
-                .map(|x| x.trim().parse().expect("SKIN_BENCH_CASES: K/M/F,..."))
-                .collect();
-            assert!(v.len() == 3, "SKIN_BENCH_CASES: K/M/F,...");
-            (v[0], v[1], v[2])
+            let v: Vec<&str> = c.split('/').map(str::trim).collect();
+            if v.len() != 3 {
+                bad();
+            }
+            let (Ok(k), Ok(m), Ok(f)) = (v[0].parse(), v[1].parse(), v[2].parse()) else {
+                bad()
+            };
+            (k, m, f)
         })
         .collect()
 }
@@ -209,7 +213,15 @@ fn main() {
     let (rest, _) = skin_core::mesh::load_gltf(&head, &scene.skin).expect("head");
     let frame = Deformer::new(Deformation::Squash, 0.15, &rest).deform(&rest);
     let next = Deformer::new(Deformation::Squash, 0.16, &rest).deform(&rest);
-    let reference = cache_seeded(&frame, &scene, REFERENCE_K, 2048, 0, false, REFERENCE_SEED);
+    let reference = cache_seeded(
+        &frame,
+        &scene,
+        REFERENCE_K,
+        2048,
+        FrontNorm::Off,
+        false,
+        REFERENCE_SEED,
+    );
     let truth = {
         let mut r = renderer(&reference, &scene, IrradianceMode::Exact);
         let f = eval(&mut r, &frame);
@@ -252,7 +264,7 @@ fn main() {
         println!("K={k} M={m} F={f}: {samples} samples per frame, pre-pass {prepass_s:.2} s");
         println!("  cached frame job   {:.3} s  {err}", median(job.clone()));
         // The same cache through the plain estimator: what the ratio estimator's normalisation
-        // (section NORM, 8 K mass probes in the pre-pass) buys.
+        // (section NORM, its masses integrated in the pre-pass) buys.
         let plain = eval(
             &mut renderer_with(
                 &rest_cache,

@@ -56,6 +56,11 @@ pub const TAG_BACK_PDF: [u8; 4] = *b"BPDF";
 /// The ratio estimator's per-point normalisation: optional (header `norm_front_probes` and
 /// `norm_back_rays` both 0 when absent), after the eleven.
 pub const TAG_NORM: [u8; 4] = *b"NORM";
+/// Header `norm_front_probes` when NORM's front masses were integrated by quadrature over the
+/// rest surface rather than estimated with N probes (the pre-pass's default): as many probes as
+/// a u32 counts, which is what an exact mass stands for. Any reader that checks `N >= K` accepts
+/// it.
+pub const NORM_FRONT_QUADRATURE: u32 = u32::MAX;
 
 /// Every section of a version-2 file, in the order writers emit them.
 pub const SECTIONS: [[u8; 4]; 11] = [
@@ -187,7 +192,8 @@ pub struct Header {
     pub back_pdf_log2_step: f32,
     /// CRC-32 (IEEE) of the header's 160 bytes with this field set to zero.
     pub header_crc: u32,
-    /// N, the front probes (K included) the NORM masses were estimated with; 0: no NORM.
+    /// N, the front probes (K included) the NORM masses were estimated with; 0: no NORM;
+    /// [`NORM_FRONT_QUADRATURE`]: integrated by quadrature.
     pub norm_front_probes: u32,
     /// The back rays (M included) of NORM's cone transmittance; 0 with no NORM.
     pub norm_back_rays: u32,

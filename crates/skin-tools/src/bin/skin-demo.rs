@@ -50,8 +50,9 @@ fn run() -> Result<()> {
     let (mesh, _) = skin_core::mesh::load_gltf(&rest_path, &scene.skin)?;
     let layout = UvLayout::analyse(&mesh, 1024);
     // The defaults (skin_prepass::DEFAULT_FRONT_PROBES: K = 128, M = 64, with the ratio
-    // estimator's 8 K mass probes, chosen from the measured curve on the scanned head). On this
-    // bust at K = 64 the ratio estimator alone took the front error from 0.087 to 0.043.
+    // estimator's masses integrated by quadrature, chosen from the measured curve on the scanned
+    // head). On this bust at K = 64 the ratio estimator alone (then with 8 K mass probes) took
+    // the front error from 0.087 to 0.043.
     let params = PrepassParams::from_scene(&scene);
     let result = skin_prepass::run(&mesh, &layout, &params, &|_| {});
     let cache_path = dir.join("bust.skc");

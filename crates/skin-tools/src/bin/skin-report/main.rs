@@ -165,7 +165,7 @@ fn prepass_with(
         ..PrepassParams::from_scene(scene)
     };
     if !normalised {
-        (params.norm_front, params.norm_back) = (0, 0);
+        (params.norm_front, params.norm_back) = (skin_prepass::FrontNorm::Off, 0);
     }
     let res = skin_prepass::run(mesh, &layout, &params, &|_| {});
     let bytes = skin_prepass::cache_contents(mesh, &layout, &res, &params).encode()?;

@@ -1,0 +1,431 @@
+//! The ratio estimator's front mass by quadrature: the integral, over the rest surface around a
+//! shading point, of what a front sample weighs under uniform light,
+//!
+//! `m_c(P) = ∫ R_c(|P - x|) Ca(P, x) [N . Nx > 0] dA(x)`, x on skin triangles with a uv chart
+//! within `r_max` of P,
+//!
+//! which is the expectation of the MIS front estimator with E = 1 ([`crate::pass`]: the frame
+//! multiplies its K-sample sum by `m / m_K`). The mass probes estimated it with N = 8 K more rays
+//! a point, 82% of the pre-pass's rays and still noisy (Monte Carlo error as 1/sqrt(N)); the
+//! integrand is a smooth kernel over flat triangles, so an adaptive rule gets it to 1e-4 with a
+//! few hundred evaluations and no rays at all.
+//!
+//! The rule: each triangle the point's ball reaches (a BVH ball query) is integrated with the
+//! degree-2 rule `A (3/4 f(centroid) + 1/4 mean f(corners))` (exact for quadratics: there the
+//! corner rule's error is -3 times the centroid rule's). The integrand at a mesh vertex is
+//! evaluated once per point and shared by the triangles around it, so a triangle costs about
+//! 1.5 evaluations. Where the estimated error, a quarter of the two rules' difference, exceeds
+//! [`TOLERANCE`] times `R_c(0)` times the area, the triangle is split into four at its edge
+//! midpoints, recursively. Positions and normals are linear in barycentrics, so a sub-triangle
+//! carries its corners' positions and un-normalised interpolated normals, and a midpoint or
+//! centroid is their mean: the same `N x` a probe's hit gets from `Mesh::shading_normal`.
+//! `N . Nx` is linear too before normalisation, so a triangle whose corners all face away is
+//! skipped exactly, and one the domain's edge crosses is split at most [`CROSSING_DEPTH`] deep.
+//! A sliver of a triangle inside the ball whose corners and centroid all lie outside it is
+//! missed: it lies at `r_max`, where the slowest kernel is 1e-4 of its peak.
+
+use crate::trace::Tracer;
+use glam::{Vec3, Vec3A};
+use skin_core::kernel::{KernelProfile, KERNEL_Y_MAX};
+use skin_core::mesh::Mesh;
+use skin_core::uv::{UvLayout, NO_CHART};
+
+/// A sub-triangle is split while its estimated error exceeds this fraction of `R_c(0)` times its
+/// area. Summed over a point's ball (whose `∫ R_c(0) dA` is about `y_max^2 / 2 = 43` times the
+/// mass, flat) the error is then at most a few 1e-4 of the mass, and in practice far less: the
+/// sub-triangles' errors have both signs (test `front_mass_matches_the_sphere_and_the_plane`).
+pub const TOLERANCE: f32 = 1e-3;
+
+/// The rule's two settings: [`MassRule::DEFAULT`] is [`TOLERANCE`] and [`MAX_DEPTH`]; tests and
+/// benchmarks converge a reference with tighter ones.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MassRule {
+    pub tolerance: f32,
+    pub max_depth: u32,
+}
+
+impl MassRule {
+    pub const DEFAULT: MassRule = MassRule {
+        tolerance: TOLERANCE,
+        max_depth: MAX_DEPTH,
+    };
+}
+
+/// The deepest split below a mesh triangle: 4^10 sub-triangles of a triangle ten times the
+/// fastest channel's mean free path still resolve it to 1% of that path.
+pub const MAX_DEPTH: u32 = 5;
+
+/// Evaluations of the integrand, summed over points: the quadrature's cost, for the counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MassStats {
+    pub triangles: u64,
+    pub evaluations: u64,
+    /// Points whose mass the quadrature could not resolve (`None`).
+    pub unresolved: u64,
+}
+
+/// Per-thread scratch of the quadrature, reused point after point: the ball query's triangles
+/// and the integrand at each mesh vertex (shared by the triangles around it), valid where its
+/// stamp is the current point's.
+#[derive(Default)]
+pub struct MassScratch {
+    tris: Vec<u32>,
+    at_vertex: Vec<Vec3A>,
+    stamp: Vec<u32>,
+    current: u32,
+}
+
+/// What the quadrature needs for one shading point, borrowed.
+struct Integrand<'a> {
+    p: Vec3A,
+    n: Vec3A,
+    kernel: &'a KernelProfile,
+    r_max2: f32,
+    /// Per channel `tolerance * R_c(0)`.
+    tol: Vec3A,
+    max_depth: u32,
+    /// Per channel `CROSSING_LEVEL * R_c(0)`.
+    crossing_level: Vec3A,
+    evaluations: u64,
+    /// A sub-triangle at the deepest split was still too coarse for a channel it reaches.
+    unresolved: bool,
+}
+
+/// A corner of a sub-triangle: position, un-normalised interpolated normal, and the integrand
+/// there.
+#[derive(Clone, Copy)]
+struct Corner {
+    x: Vec3A,
+    n: Vec3A,
+    f: Vec3A,
+}
+
+impl Integrand<'_> {
+    /// The integrand at a point: a front sample's weight with E = 1 and unit density, as
+    /// [`skin_core::model::front_scatter_sample`] computes it; 0 outside the domain.
+    #[inline(always)]
+    fn at(&mut self, x: Vec3A, n_raw: Vec3A, ng: Vec3A) -> Vec3A {
+        self.evaluations += 1;
+        let d = x - self.p;
+        let d2 = d.length_squared();
+        // The sign of N . Nx is that of N . n_raw (normalising scales it by a positive number).
+        if d2 > self.r_max2 || self.n.dot(n_raw) <= 0.0 && n_raw != Vec3A::ZERO {
+            return Vec3A::ZERO;
+        }
+        let nx = n_raw.try_normalize().unwrap_or(ng);
+        if self.n.dot(nx) <= 0.0 {
+            return Vec3A::ZERO;
+        }
+        // Ca(P, x) of `skin_core::model::concave_attenuation`, with the distance it normalises
+        // `P - x` by shared with the kernel's (test `integrand_is_a_front_sample_with_unit_light`).
+        let r = d2.sqrt();
+        let n_l = if r > 0.0 { -self.n.dot(d) / r } else { 0.0 };
+        let ca = (1.0 - (1.0 - self.n.dot(nx)) * (1.0 - n_l) * 0.5).clamp(0.0, 1.0);
+        self.kernel.eval_a(r) * ca
+    }
+
+    #[inline(always)]
+    fn corner(&mut self, x: Vec3A, n: Vec3A, ng: Vec3A) -> Corner {
+        Corner {
+            x,
+            n,
+            f: self.at(x, n, ng),
+        }
+    }
+
+    /// Whether a sub-triangle is too coarse for its corners and centroid to be trusted: wider
+    /// than a mean free path `1 / s_c` of a channel whose reach (`r_max_c`) it enters. Four
+    /// values can miss the peak of a kernel much narrower than the triangle (P inside a coarse
+    /// mesh's triangle, a fast blue channel); below that width the kernel is smooth over it.
+    #[inline(always)]
+    fn too_coarse(&self, c: &[Corner; 3], h: f32) -> bool {
+        let s = Vec3A::from(self.kernel.s);
+        if (s * h).cmple(Vec3A::splat(COARSE)).all() {
+            return false;
+        }
+        // Nearest the sub-triangle can come to P: from its first corner, less its width.
+        let near = ((c[0].x - self.p).length() - h).max(0.0);
+        ((s * h).cmpgt(Vec3A::splat(COARSE)) & (s * near).cmplt(Vec3A::splat(KERNEL_Y_MAX))).any()
+    }
+
+    /// The integral over the sub-triangle `c` of area `area` and longest edge `h` (module
+    /// comment).
+    fn integrate(&mut self, c: [Corner; 3], ng: Vec3A, area: f32, h: f32, depth: u32) -> Vec3A {
+        let fc = self.at(
+            (c[0].x + c[1].x + c[2].x) * (1.0 / 3.0),
+            c[0].n + c[1].n + c[2].n,
+            ng,
+        );
+        let fv = (c[0].f + c[1].f + c[2].f) * (1.0 / 3.0);
+        // Degree 2: the centroid rule's error is a quarter of (vertex rule - centroid rule) on a
+        // quadratic, so this combination is exact for quadratics; that quarter estimates the
+        // error left.
+        let q = (fc * 0.75 + fv * 0.25) * area;
+        let err = (fv - fc).abs() * (0.25 * area);
+        let crossing = {
+            let side = |k: &Corner| self.n.dot(k.n) > 0.0;
+            side(&c[0]) != side(&c[1]) || side(&c[1]) != side(&c[2])
+        };
+        let done = if crossing {
+            // The error estimate never settles across the jump; what bounds the error is the
+            // integrand's size there (see CROSSING_LEVEL).
+            let fmax = c[0].f.max(c[1].f).max(c[2].f).max(fc);
+            depth >= CROSSING_DEPTH || fmax.cmple(self.crossing_level).all()
+        } else {
+            let coarse = self.too_coarse(&c, h);
+            if depth >= self.max_depth && coarse {
+                // A kernel narrower than the deepest split resolves: the point's mass is left to
+                // the caller (module comment).
+                self.unresolved = true;
+            }
+            depth >= self.max_depth || (err.cmple(self.tol * area).all() && !coarse)
+        };
+        if done {
+            return q;
+        }
+        let mid = |a: &Corner, b: &Corner| ((a.x + b.x) * 0.5, (a.n + b.n) * 0.5);
+        let (x01, n01) = mid(&c[0], &c[1]);
+        let (x12, n12) = mid(&c[1], &c[2]);
+        let (x20, n20) = mid(&c[2], &c[0]);
+        let m01 = self.corner(x01, n01, ng);
+        let m12 = self.corner(x12, n12, ng);
+        let m20 = self.corner(x20, n20, ng);
+        // Splitting at the midpoints halves every edge.
+        let (quarter, half) = (area * 0.25, h * 0.5);
+        let d = depth + 1;
+        self.integrate([c[0], m01, m20], ng, quarter, half, d)
+            + self.integrate([m01, c[1], m12], ng, quarter, half, d)
+            + self.integrate([m20, m12, c[2]], ng, quarter, half, d)
+            + self.integrate([m01, m12, m20], ng, quarter, half, d)
+    }
+}
+
+/// The deepest split below a mesh triangle that the domain's edge (`N . Nx = 0`) crosses. The
+/// integrand jumps there, so the error estimate never falls below the tolerance; three levels
+/// leave about 1/50 of such a triangle's share, with either sign.
+pub const CROSSING_DEPTH: u32 = 3;
+
+/// A sub-triangle the domain's edge crosses is split only where the integrand reaches this
+/// fraction of `R_c(0)`. Left whole, such a triangle misplaces at most its own share of the mass,
+/// with either sign; the edge mostly runs where the kernel is small (about 90 degrees round from
+/// P; on LeePerrySmith, red at 1 unit is 0.7% of its peak) or through the creases the scan's
+/// normals make. Measured on LeePerrySmith (47 points, against a reference at tolerance 1e-5,
+/// depth 9): at 0.02, 0.1 and 0.3 the mass's relative error is the same (rms 3e-5 red, 8e-5
+/// blue) for 18 300, 13 200 and 10 500 evaluations a point. 0.1 keeps the split where a fold
+/// brings the edge near P.
+pub const CROSSING_LEVEL: f32 = 0.1;
+
+/// A sub-triangle wider than this many mean free paths of a channel it reaches is split whatever
+/// its error estimate says ([`Integrand::too_coarse`]).
+const COARSE: f32 = 4.0;
+
+/// What the quadrature needs of each mesh triangle, computed once per pass (a triangle is
+/// integrated for thousands of points): its vertices, area, longest edge and geometric normal;
+/// area 0 for a triangle outside the domain (not skin, no uv chart, or degenerate).
+pub struct MassMesh {
+    tris: Vec<MassTriangle>,
+}
+
+#[derive(Clone, Copy)]
+struct MassTriangle {
+    v: [u32; 3],
+    area: f32,
+    h: f32,
+    ng: Vec3A,
+}
+
+impl MassMesh {
+    pub fn new(mesh: &Mesh, layout: &UvLayout, face_normals: &[Vec3]) -> MassMesh {
+        let tris = (0..mesh.triangles.len())
+            .map(|t| {
+                let [a, b, c] = mesh.triangle_positions(t);
+                let eligible = mesh.is_skin_triangle(t) && layout.tri_chart[t] != NO_CHART;
+                let area = 0.5 * (b - a).cross(c - a).length();
+                let h = (b - a).length().max((c - b).length()).max((a - c).length());
+                MassTriangle {
+                    v: mesh.triangles[t],
+                    area: if eligible && area > 0.0 { area } else { 0.0 },
+                    h,
+                    ng: face_normals[t].into(),
+                }
+            })
+            .collect();
+        MassMesh { tris }
+    }
+}
+
+/// `m_c(P)` per channel (module comment) for the point `p` with normal `n`; `None` where a
+/// channel's kernel is narrower than [`MAX_DEPTH`] splits of a triangle near P resolve (a mean
+/// free path below 1/128 of a triangle: extreme attenuations, or a far too coarse mesh), which
+/// the pass then estimates with probes.
+#[allow(clippy::too_many_arguments)]
+pub fn front_mass_quadrature(
+    mm: &MassMesh,
+    mesh: &Mesh,
+    tracer: &Tracer,
+    kernel: &KernelProfile,
+    p: Vec3,
+    n: Vec3,
+    rule: MassRule,
+    scratch: &mut MassScratch,
+    stats: &mut MassStats,
+) -> Option<Vec3> {
+    let MassScratch {
+        tris,
+        at_vertex,
+        stamp,
+        current,
+    } = scratch;
+    tris.clear();
+    tracer.triangles_in_ball(p, kernel.r_max, tris);
+    if stamp.len() != mesh.positions.len() {
+        *stamp = vec![0; mesh.positions.len()];
+        *at_vertex = vec![Vec3A::ZERO; mesh.positions.len()];
+        *current = 0;
+    }
+    *current = current.wrapping_add(1);
+    if *current == 0 {
+        stamp.iter_mut().for_each(|s| *s = 0);
+        *current = 1;
+    }
+    let mut f = Integrand {
+        p: p.into(),
+        n: n.into(),
+        kernel,
+        r_max2: kernel.r_max * kernel.r_max * (1.0 + 1e-5),
+        tol: kernel.eval_a(0.0) * rule.tolerance,
+        max_depth: rule.max_depth,
+        crossing_level: kernel.eval_a(0.0) * CROSSING_LEVEL,
+        evaluations: 0,
+        unresolved: false,
+    };
+    let n = Vec3A::from(n);
+    let mut sum = Vec3A::ZERO;
+    for &t in tris.iter() {
+        let tri = &mm.tris[t as usize];
+        if tri.area == 0.0 {
+            continue;
+        }
+        let nv = tri.v.map(|v| Vec3A::from(mesh.normals[v as usize]));
+        // `N . Nx` is linear in barycentrics before Nx is normalised: a triangle whose three
+        // corners face away from P faces away everywhere and adds nothing.
+        if nv.iter().all(|&m| n.dot(m) <= 0.0) {
+            continue;
+        }
+        let mut c = [Corner {
+            x: Vec3A::ZERO,
+            n: Vec3A::ZERO,
+            f: Vec3A::ZERO,
+        }; 3];
+        for k in 0..3 {
+            let v = tri.v[k] as usize;
+            let x = Vec3A::from(mesh.positions[v]);
+            if stamp[v] != *current {
+                stamp[v] = *current;
+                at_vertex[v] = f.at(x, nv[k], tri.ng);
+            }
+            c[k] = Corner {
+                x,
+                n: nv[k],
+                f: at_vertex[v],
+            };
+        }
+        sum += f.integrate(c, tri.ng, tri.area, tri.h, 0);
+        stats.triangles += 1;
+    }
+    stats.evaluations += f.evaluations;
+    if f.unresolved {
+        stats.unresolved += 1;
+        return None;
+    }
+    Some(sum.into())
+}
+
+/// `m_c` of every point in `points`, with the default rule: a tracer and triangle table built
+/// for the call. For tests and tools; the pass shares its own tracer.
+pub fn front_masses(
+    mesh: &Mesh,
+    layout: &UvLayout,
+    points: &[crate::ShadingPoint],
+    kernel: &KernelProfile,
+) -> Vec<Option<Vec3>> {
+    use rayon::prelude::*;
+    let tracer = Tracer::new(mesh);
+    let mm = MassMesh::new(mesh, layout, &crate::face_normals(mesh));
+    points
+        .par_iter()
+        .map_init(
+            || (MassScratch::default(), MassStats::default()),
+            |(scratch, stats), sp| {
+                front_mass_quadrature(
+                    &mm,
+                    mesh,
+                    &tracer,
+                    kernel,
+                    sp.p,
+                    sp.n,
+                    MassRule::DEFAULT,
+                    scratch,
+                    stats,
+                )
+            },
+        )
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use skin_core::model::front_scatter_sample;
+
+    /// The integrand is what a front sample weighs with E = 1 and unit density, at random points
+    /// and normals (facing P or not, at P itself): the frame's formula, to f32 rounding.
+    #[test]
+    fn integrand_is_a_front_sample_with_unit_light() {
+        let kernel = KernelProfile::new(Vec3::new(2.0, 5.0, 11.0));
+        let (p, n) = (
+            Vec3::new(0.1, -0.2, 0.3),
+            Vec3::new(0.2, 0.1, 1.0).normalize(),
+        );
+        let mut f = Integrand {
+            p: p.into(),
+            n: n.into(),
+            kernel: &kernel,
+            r_max2: kernel.r_max * kernel.r_max,
+            tol: Vec3A::ZERO,
+            max_depth: 0,
+            crossing_level: Vec3A::ZERO,
+            evaluations: 0,
+            unresolved: false,
+        };
+        let mut state = 0x2545_f491_u32;
+        let mut u = || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state as f32 / u32::MAX as f32 * 2.0 - 1.0
+        };
+        let mut nonzero = 0;
+        for i in 0..2000 {
+            let x = if i == 0 {
+                p
+            } else {
+                p + Vec3::new(u(), u(), u()) * 1.5
+            };
+            let raw = Vec3::new(u(), u(), u()) + n * 0.7;
+            let want = front_scatter_sample(p, n, x, raw.normalize(), Vec3::ONE, &kernel, 1.0);
+            let want = if p.distance_squared(x) > f.r_max2 {
+                Vec3::ZERO
+            } else {
+                want
+            };
+            let got = Vec3::from(f.at(x.into(), raw.into(), Vec3A::Z));
+            assert!(
+                (got - want).abs().max_element() <= 1e-5 * want.max_element().max(1e-3),
+                "at {x}: {got} against {want}"
+            );
+            nonzero += (want.max_element() > 0.0) as u32;
+        }
+        assert!(nonzero > 500, "{nonzero}");
+    }
+}

@@ -1,0 +1,128 @@
+//! The ratio estimator's front mass by quadrature ([`skin_prepass::mass`]) against analytic
+//! answers, and the MIS sampler's front mass against it on a real bust: each is a check of the
+//! other, since they share nothing but the integrand's definition.
+
+use glam::Vec3;
+use skin_core::kernel::{kernel_mass_within, kernel_radius, KernelProfile};
+use skin_core::uv::UvLayout;
+use skin_fixtures::shapes;
+use skin_prepass::mass::front_masses;
+use skin_prepass::pass::front_mass;
+use skin_prepass::sampler::FrontSampler;
+use skin_prepass::{run_points, shading_points, FrontNorm, PointsKind, PrepassParams};
+
+/// On a plane the mass is the kernel's planar mass inside r_max, per channel. The plane's
+/// triangles are 2.5 units wide, 7.5 mean free paths of the fastest channel: the case where a
+/// rule's few values could miss the kernel's peak (for vertex points P is a corner; for texel
+/// points P lies inside a triangle). Held to 1e-3 relative, ten times the rule's tolerance
+/// budget (`TOLERANCE` 1e-3 of `R(0)` per unit area, measured errors ~1e-4).
+#[test]
+fn front_mass_on_a_plane_is_the_planar_kernel_mass() {
+    let s = Vec3::new(1.0, 2.0, 3.0);
+    let kernel = KernelProfile::new(s);
+    let r_max = kernel_radius(s);
+    let mesh = shapes::plane(30.0, 24);
+    let layout = UvLayout::analyse(&mesh, 256);
+    let want = Vec3::from_array(std::array::from_fn(|c| {
+        kernel_mass_within(r_max, s[c]) as f32
+    }));
+    for kind in [PointsKind::Vertices, PointsKind::Texels(64)] {
+        let points: Vec<_> = shading_points(&mesh, &layout, kind)
+            .into_iter()
+            .filter(|p| p.p.x.abs() <= 8.0 && p.p.y.abs() <= 8.0)
+            .collect();
+        assert!(points.len() >= 25, "{kind:?}: {}", points.len());
+        for (p, m) in points
+            .iter()
+            .zip(front_masses(&mesh, &layout, &points, &kernel))
+        {
+            let m = m.expect("resolved");
+            let rel = ((m - want) / want).abs().max_element();
+            assert!(rel < 1e-3, "{kind:?} at {}: {m} against {want}", p.p);
+        }
+    }
+}
+
+/// On a sphere the mass is the one-dimensional quadrature of the definition over the cap
+/// N.Nx > 0 (`sphere_front_reference`, with Ca). The mesh is a 256 x 128 tessellation whose
+/// facets lie within 8e-5 of the sphere; held to 2e-3 relative per point.
+#[test]
+fn front_mass_on_a_sphere_matches_the_one_dimensional_quadrature() {
+    let s = Vec3::new(3.0, 6.0, 12.0);
+    let kernel = KernelProfile::new(s);
+    let mesh = shapes::uv_sphere(1.0, 256, 128);
+    let layout = UvLayout::analyse(&mesh, 512);
+    let all = shading_points(&mesh, &layout, PointsKind::Vertices);
+    let points: Vec<_> = all
+        .iter()
+        .copied()
+        .filter(|p| p.n.y.abs() < 0.9)
+        .step_by(all.len() / 64)
+        .collect();
+    let want = Vec3::from_array(std::array::from_fn(|c| {
+        shapes::sphere_front_reference(1.0, s[c] as f64, kernel.r_max as f64) as f32
+    }));
+    for (p, m) in points
+        .iter()
+        .zip(front_masses(&mesh, &layout, &points, &kernel))
+    {
+        let m = m.expect("resolved");
+        let rel = ((m - want) / want).abs().max_element();
+        assert!(rel < 2e-3, "at {}: {m} against {want}", p.p);
+    }
+}
+
+/// The MIS sampler's front mass (`1/N sum R Ca / pdf` over its kept hits) is an unbiased
+/// estimate of the quadrature's on the demo bust (folds, a nose, ears, a neck meeting a
+/// chest), so its mean relative difference over the points is zero within its own standard
+/// error: at N = 512 each point's relative noise is about 2% (measured 1.9%), 400 points make the
+/// mean's standard error about 0.06%, and the bound is five of them. A sampler density that is wrong
+/// anywhere on the surface (an axis's MIS weight, a channel's reach) shows as a bias far above
+/// that. The per-point spread must also be the noise of N samples, not of a bias that varies
+/// from point to point: its rms below 5%.
+#[test]
+fn mis_front_mass_is_unbiased_against_the_quadrature_on_the_bust() {
+    let mesh = shapes::bust();
+    let layout = UvLayout::analyse(&mesh, 512);
+    let s = Vec3::new(4.0, 9.0, 17.0);
+    let kernel = KernelProfile::new(s);
+    let all = shading_points(&mesh, &layout, PointsKind::Vertices);
+    let points: Vec<_> = all
+        .iter()
+        .copied()
+        .step_by((all.len() / 400).max(1))
+        .collect();
+    let n = 512u32;
+    let params = PrepassParams {
+        front_probes: n,
+        back_enabled: false,
+        attenuation: s,
+        sampler: FrontSampler::Mis,
+        norm_front: FrontNorm::Off,
+        quantised: false,
+        seed: 3,
+        ..PrepassParams::from_scene(&skin_core::scene::Scene::default())
+    };
+    let traced = run_points(&mesh, &layout, points.clone(), &params, &|_| {});
+    let exact = front_masses(&mesh, &layout, &points, &kernel);
+    let mut diffs = Vec::new();
+    for (i, m) in exact.iter().enumerate() {
+        let m = m.expect("resolved");
+        let probed = front_mass(&mesh, &traced.points[i], traced.front_of(i), &kernel) / n as f32;
+        for c in 0..3 {
+            if m[c] > 0.05 {
+                diffs.push(((probed[c] - m[c]) / m[c]) as f64);
+            }
+        }
+    }
+    assert!(diffs.len() > 900, "{} channel-points", diffs.len());
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    let rms = (diffs.iter().map(|d| d * d).sum::<f64>() / diffs.len() as f64).sqrt();
+    let se = rms / (diffs.len() as f64).sqrt();
+    assert!(
+        mean.abs() < 5.0 * se,
+        "mean {mean:.5}, standard error {se:.5}"
+    );
+    assert!(rms < 0.05, "rms {rms:.4}");
+    eprintln!("MIS against quadrature: mean {mean:.5} (se {se:.5}), rms {rms:.4}");
+}
