@@ -474,13 +474,25 @@ impl Lighting {
     }
 }
 
-/// The faces of a light's shadow map: one orthographic face for a directional light, one
-/// perspective face for a spot of up to 80 degrees, a cube of six for a point light or a wider
-/// spot; each covering the mesh's bounding sphere.
+/// The faces of a light's shadow map, each covering the mesh's bounding sphere: one
+/// orthographic face for a directional light; for a point or spot light outside the sphere, one
+/// perspective face fitted to it ([`fitted_face`]; a spot's only where that is narrower than
+/// its cone); else one face for a spot of up to 80 degrees, a cube of six for a point light or a
+/// wider spot.
 fn shadow_faces(l: &Light, centre: Vec3, radius: f32, res: u32) -> Vec<FaceSpec> {
     let dir = Vec3::from(l.direction).normalize_or(Vec3::NEG_Z);
     let pos = Vec3::from(l.position);
     let up_for = |d: Vec3| if d.y.abs() > 0.99 { Vec3::Z } else { Vec3::Y };
+    if l.kind != LightKind::Directional {
+        // The texels the light had: a spot's one map of `res`, a cube's faces of `res / 2`.
+        let cube = l.kind == LightKind::Point || l.cone_deg > 80.0;
+        let r = if cube { (res / 2).max(16) } else { res };
+        if let Some((face, fov)) = fitted_face(pos, centre, radius, r) {
+            if cube || fov < (2.0 * l.cone_deg).to_radians() {
+                return vec![face];
+            }
+        }
+    }
     match l.kind {
         LightKind::Directional => {
             let eye = centre - dir * (2.0 * radius);
@@ -546,10 +558,88 @@ fn shadow_faces(l: &Light, centre: Vec3, radius: f32, res: u32) -> Vec<FaceSpec>
     }
 }
 
+/// One perspective face from a light at `pos` outside the bounding sphere (`centre`,
+/// `radius`), aimed at its centre, its field of view the cone tangent to the sphere (with four
+/// texels to spare for the 3 x 3 filter): with its field of view, or `None` for a light inside
+/// or nearly inside the sphere.
+///
+/// Why: a cube face spans 92 degrees whatever the mesh, so a light at distance `D` from a
+/// character of bounding radius `r` spent a face's texels over 2 tan(46 deg) / (2 tan(asin(r /
+/// D))), about `D / r` times the character's width: a key light 2 m from a head of 0.15 m
+/// radius put the head in 1/14 of a face, and its nose's shadow in a few texels. Fitted, a face
+/// of the same texels holds the character whole. On the frame bench's head (radius 6.4, the
+/// point light 12.4 away) texels are 1.7 times finer and the lighting phase costs the same
+/// (12-frame sequence, alternating runs). A point light keeps its faces' resolution
+/// (`res / 2`): at a full `res` the bench's lighting phase took half as long again.
+fn fitted_face(pos: Vec3, centre: Vec3, radius: f32, res: u32) -> Option<(FaceSpec, f32)> {
+    let to = centre - pos;
+    let d = to.length();
+    if d.is_nan() || d <= 1.05 * radius {
+        return None;
+    }
+    let fov = 2.0 * (radius / d).asin() * (1.0 + 4.0 / res as f32);
+    let far = d + radius;
+    let near = (d - radius).max(far * 1e-4);
+    let axis = to / d;
+    let up = if axis.y.abs() > 0.99 {
+        Vec3::Z
+    } else {
+        Vec3::Y
+    };
+    let view = View {
+        view: look_at(pos, centre, up),
+        proj: perspective(fov, 1.0, near, far),
+        width: res,
+        height: res,
+    };
+    Some((
+        FaceSpec {
+            view,
+            texel: 2.0 * (fov * 0.5).tan() / res as f32,
+            ortho: false,
+        },
+        fov,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use skin_fixtures::shapes;
+
+    /// A point light outside the mesh gets one map fitted to the mesh's bounding sphere, every
+    /// vertex inside it; one inside the sphere a cube of six; a narrow spot keeps its own cone
+    /// where that is the narrower.
+    #[test]
+    fn point_lights_outside_the_mesh_get_one_fitted_face() {
+        let m = shapes::uv_sphere(1.0, 32, 16);
+        let light = |kind, position: [f32; 3], cone_deg| Light {
+            kind,
+            position,
+            direction: [0.0, 0.0, -1.0],
+            cone_deg,
+            ..Light::default()
+        };
+        let faces = |l: Light| Lighting::new(&[l], &m, Vec3::ZERO, 1.0, 1.0, 512).shadow_maps();
+        assert_eq!(faces(light(LightKind::Point, [0.0, 0.0, 10.0], 0.0)), 1);
+        assert_eq!(faces(light(LightKind::Point, [0.0, 0.0, 0.5], 0.0)), 6);
+        assert_eq!(faces(light(LightKind::Spot, [0.0, 0.0, 0.5], 120.0)), 6);
+        assert_eq!(faces(light(LightKind::Spot, [0.0, 0.0, 10.0], 2.0)), 1);
+        let (lo, hi) = m.bounds();
+        let (centre, radius) = ((lo + hi) * 0.5, (hi - lo).length() * 0.5);
+        let (face, fov) = fitted_face(Vec3::new(0.0, 0.0, 10.0), centre, radius, 512).unwrap();
+        assert!(fov < 25f32.to_radians(), "{}", fov.to_degrees());
+        let vp = face.view.view_proj();
+        for p in &m.positions {
+            let q = vp * p.extend(1.0);
+            let ndc = q.truncate() / q.w;
+            assert!(
+                q.w > 0.0 && ndc.x.abs() < 1.0 && ndc.y.abs() < 1.0,
+                "{p} at {ndc}"
+            );
+            assert!(ndc.z.abs() <= 1.0 + 1e-4, "{p} depth {}", ndc.z);
+        }
+    }
 
     #[test]
     fn triangle_signatures_keep_only_what_the_vertices_agree_on() {
