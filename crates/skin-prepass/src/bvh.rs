@@ -302,42 +302,24 @@ impl Bvh4 {
     /// Call `leaf(index, count)` for every leaf whose box overlaps the ball of radius `r` around
     /// `center`, in no particular order: the triangles near a shading point, for the front
     /// mass's quadrature ([`crate::mass`]). The box test is four children at once, as the ray's.
-    pub fn for_each_leaf_in_ball(&self, center: Vec3A, r: f32, mut leaf: impl FnMut(usize, usize)) {
-        if self.nodes.is_empty() {
-            return;
-        }
+    pub fn for_each_leaf_in_ball(&self, center: Vec3A, r: f32, leaf: impl FnMut(usize, usize)) {
         let c = [
             Vec4::splat(center.x),
             Vec4::splat(center.y),
             Vec4::splat(center.z),
         ];
         let r2 = Vec4::splat(r * r);
-        let mut stack = [0u32; STACK];
-        let mut sp = 1;
-        while sp > 0 {
-            sp -= 1;
-            let n = &self.nodes[stack[sp] as usize];
-            // Squared distance from the centre to each child's box (0 inside); an empty lane's
-            // inverted box gives +inf, never entered.
+        // Squared distance from the centre to each child's box (0 inside); an empty lane's
+        // inverted box gives +inf, never entered.
+        let overlaps = |n: &Node4| {
             let mut d2 = Vec4::ZERO;
             for (a, ca) in c.iter().enumerate() {
-                let below = (n.lo[a] - *ca).max(Vec4::ZERO);
-                let above = (*ca - n.hi[a]).max(Vec4::ZERO);
-                let g = below + above;
+                let g = (n.lo[a] - *ca).max(Vec4::ZERO) + (*ca - n.hi[a]).max(Vec4::ZERO);
                 d2 += g * g;
             }
-            let mut mask = d2.cmple(r2).bitmask();
-            while mask != 0 {
-                let i = mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                if n.count[i] == 0 {
-                    stack[sp] = n.child[i];
-                    sp += 1;
-                } else {
-                    leaf(n.child[i] as usize, n.count[i] as usize);
-                }
-            }
-        }
+            d2.cmple(r2).bitmask()
+        };
+        self.walk(overlaps, || {}, leaf);
     }
 
     /// Nodes visited and triangles tested by an all-hits query of the segment: the profile the
@@ -364,21 +346,32 @@ impl Bvh4 {
         dir: Vec3A,
         tmin: f32,
         tmax: f32,
+        node: impl FnMut(),
+        leaf: impl FnMut(usize, usize),
+    ) {
+        let r = BoxRay::new(org, dir);
+        self.walk(|n| self.overlap(n, &r, tmin, tmax).0.bitmask(), node, leaf);
+    }
+
+    /// Depth-first walk in no particular order: at every node visited, `node()`, then the
+    /// children whose lanes `overlaps` sets (a 4-bit mask) are entered, or reported to `leaf`.
+    #[inline(always)]
+    fn walk(
+        &self,
+        mut overlaps: impl FnMut(&Node4) -> u32,
         mut node: impl FnMut(),
         mut leaf: impl FnMut(usize, usize),
     ) {
         if self.nodes.is_empty() {
             return;
         }
-        let r = BoxRay::new(org, dir);
         let mut stack = [0u32; STACK];
         let mut sp = 1;
         while sp > 0 {
             sp -= 1;
             let n = &self.nodes[stack[sp] as usize];
             node();
-            let (hit, _) = self.overlap(n, &r, tmin, tmax);
-            let mut mask = hit.bitmask();
+            let mut mask = overlaps(n);
             while mask != 0 {
                 let i = mask.trailing_zeros() as usize;
                 mask &= mask - 1;

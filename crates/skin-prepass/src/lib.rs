@@ -40,7 +40,11 @@ use skin_core::scene::Scene;
 /// the least error for a frame's time (error squared times the sequence frame's time, all five
 /// measured side by side in one run: 128/64/8 is the lowest, 0.61e-3 against 0.97e-3 at
 /// 64/32/8; in a quieter run of the three F = 8 cases, 2.6e-4 against 3.6e-4). Against 64/32 it
-/// costs 1.6 to 1.8 times the frame and 2.5 times the pre-pass.
+/// costs 1.6 to 1.8 times the frame and 2.5 times the pre-pass. Re-measured on 2026-12-17 with
+/// the mass by quadrature, against K = 8192 / M = 2048 traced with another seed: image 0.064 /
+/// 0.042 / 0.035 at 64/32, 128/64, 256/128; error squared times the sequence frame's time 2.2e-4
+/// / 0.94e-4 / 0.97e-4 (quiet-day frame times): 128/64 still ties 256/128, at half the cache
+/// and 0.6 times the single-frame job.
 pub const DEFAULT_FRONT_PROBES: u32 = 128;
 /// See [`DEFAULT_FRONT_PROBES`]: M = K/2, as in every measured case (back error 0.31 at M = 32,
 /// 0.18 at 64, 0.16 at 128).

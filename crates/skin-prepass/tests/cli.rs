@@ -443,3 +443,33 @@ fn units_default_to_metres_and_a_kernel_as_big_as_the_mesh_warns() {
         "{err}"
     );
 }
+
+/// `--norm-front` takes `quadrature` (the default), a probe multiple or `off`, and the header
+/// records which (N = F K, the quadrature's mark, or no NORM); anything else is a usage error
+/// naming the choices.
+#[test]
+fn the_front_normalisation_is_chosen_and_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write_mesh(dir.path(), "plane.glb", &shapes::plane(1.0, 6));
+    let m = mesh.to_str().unwrap();
+    let out = dir.path().join("c.skc");
+    let o = out.to_str().unwrap();
+    for (flag, want) in [
+        (None, skin_core::cache::NORM_FRONT_QUADRATURE),
+        (Some("quadrature"), skin_core::cache::NORM_FRONT_QUADRATURE),
+        (Some("4"), 4 * 16),
+        (Some("off"), 0),
+    ] {
+        let mut args = vec![m, "-o", o, "--front", "16", "--back", "4"];
+        if let Some(f) = flag {
+            args.extend(["--norm-front", f]);
+        }
+        run_ok(&args);
+        let c = Cache::open(&out).unwrap();
+        let v = c.view().unwrap();
+        assert_eq!(v.header.norm_front_probes, want, "{flag:?}");
+        assert_eq!(v.norm.is_some(), want != 0, "{flag:?}");
+    }
+    let e = run_err_with(2, &[m, "-o", o, "--norm-front", "banana"]);
+    assert!(e.contains("banana") && e.contains("quadrature"), "{e}");
+}

@@ -42,7 +42,7 @@ pub(crate) fn write_csv(path: &Path, rows: &[Row]) -> Result<()> {
 fn ratio(s: &mut String, rows: &[Row], ks: &[u32], mesh: &str, d: &str) {
     let _ = writeln!(
         s,
-        "\nRatio estimator (the default: front sums normalised by the rest kernel mass from 8 times the probes, cache section NORM; back not normalised by default) against the plain estimator, same cache, relative RMSE:\n"
+        "\nRatio estimator (the default: front sums normalised by the rest kernel mass, integrated by quadrature over the rest mesh, cache section NORM; back not normalised by default) against the plain estimator, same cache, relative RMSE:\n"
     );
     let _ = writeln!(
         s,
