@@ -6,9 +6,10 @@
 //!
 //! which is the expectation of the MIS front estimator with E = 1 ([`crate::pass`]: the frame
 //! multiplies its K-sample sum by `m / m_K`). The mass probes estimated it with N = 8 K more rays
-//! a point, 82% of the pre-pass's rays and still noisy (Monte Carlo error as 1/sqrt(N)); the
-//! integrand is a smooth kernel over flat triangles, so an adaptive rule gets it to 1e-4 with a
-//! few hundred evaluations and no rays at all.
+//! a point, 82% of the pre-pass's rays and still noisy (1.8% per point on LeePerrySmith at
+//! K = 128); the integrand is a smooth kernel over flat triangles, so an adaptive rule gets it
+//! to about 1e-4 with no rays at all: some 13 000 evaluations a point on that head, whose
+//! slowest kernel reaches a third of it (about 4 000 triangles facing P).
 //!
 //! The rule: each triangle the point's ball reaches (a BVH ball query) is integrated with the
 //! degree-2 rule `A (3/4 f(centroid) + 1/4 mean f(corners))` (exact for quadratics: there the
@@ -31,13 +32,15 @@ use skin_core::mesh::Mesh;
 use skin_core::uv::{UvLayout, NO_CHART};
 
 /// A sub-triangle is split while its estimated error exceeds this fraction of `R_c(0)` times its
-/// area. Summed over a point's ball (whose `∫ R_c(0) dA` is about `y_max^2 / 2 = 43` times the
-/// mass, flat) the error is then at most a few 1e-4 of the mass, and in practice far less: the
-/// sub-triangles' errors have both signs (test `front_mass_matches_the_sphere_and_the_plane`).
+/// area. The estimate is the centroid rule's error, while the value kept is the degree-2 rule's,
+/// far closer; and the sub-triangles' errors have both signs. Measured on LeePerrySmith (47
+/// points, against this rule at 1e-5 and 9 splits): rms relative error of the mass 3e-5 red,
+/// 3e-5 green, 8e-5 blue. Tests: `front_mass_on_a_plane_is_the_planar_kernel_mass`,
+/// `front_mass_on_a_sphere_matches_the_one_dimensional_quadrature` (1e-3 and 2e-3).
 pub const TOLERANCE: f32 = 1e-3;
 
-/// The rule's two settings: [`MassRule::DEFAULT`] is [`TOLERANCE`] and [`MAX_DEPTH`]; tests and
-/// benchmarks converge a reference with tighter ones.
+/// The rule's two settings: [`MassRule::DEFAULT`] is [`TOLERANCE`] and [`MAX_DEPTH`]; a tighter
+/// one converges a reference (how the default's error above was measured).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MassRule {
     pub tolerance: f32,
@@ -51,8 +54,9 @@ impl MassRule {
     };
 }
 
-/// The deepest split below a mesh triangle: 4^10 sub-triangles of a triangle ten times the
-/// fastest channel's mean free path still resolve it to 1% of that path.
+/// The deepest split below a mesh triangle: 1/32 of its width. With [`COARSE`], a kernel whose
+/// mean free path is down to 1/128 of the triangles around P is resolved; a narrower one is left
+/// to the probes ([`front_mass_quadrature`]).
 pub const MAX_DEPTH: u32 = 5;
 
 /// Evaluations of the integrand, summed over points: the quadrature's cost, for the counters.
