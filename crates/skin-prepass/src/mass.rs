@@ -54,7 +54,7 @@ impl MassRule {
     };
 }
 
-/// The deepest split below a mesh triangle: 1/32 of its width. With [`COARSE`], a kernel whose
+/// The deepest split below a mesh triangle: 1/32 of its width. With `COARSE` (4), a kernel whose
 /// mean free path is down to 1/128 of the triangles around P is resolved; a narrower one is left
 /// to the probes ([`front_mass_quadrature`]).
 pub const MAX_DEPTH: u32 = 5;
