@@ -4,7 +4,7 @@
 //! medians:
 //! - the probe profile: BVH nodes visited and triangles tested per MIS probe, by axis;
 //! - front scatter alone (MIS): front samples kept per second at K = 64 and K = 1024;
-//! - the whole pass at --front 64 --back 32 (BVH build excluded from rays/s, included in wall
+//! - the whole pass at the defaults, --front 128 --back 64 (BVH build excluded from rays/s, included in wall
 //!   time), MIS without the ratio estimator, with its 8 K mass probes, and with its masses by
 //!   quadrature (the default), and the paper's sampler.
 //!
@@ -166,8 +166,10 @@ fn main() {
         let (r, c, nbytes) = last.expect("at least one run");
         let samples = c.front.len() + c.back.len();
         println!(
-            "  whole pass {:?} K=64 M=32, ratio-estimator front mass {}, {} threads: {:.2} M rays/s ({} rays + {} for the masses, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
+            "  whole pass {:?} K={} M={}, ratio-estimator front mass {}, {} threads: {:.2} M rays/s ({} rays + {} for the masses, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
             sampler,
+            p.front_probes,
+            p.back_rays,
             norm,
             rayon::current_num_threads(),
             median(rps) / 1e6,
@@ -180,6 +182,6 @@ fn main() {
             nbytes as f64 / samples as f64,
             skin_core::cache::sample_record_size(p.quantised)
         );
-        println!("  accuracy at the same K=64: sphere (s rho = 3, 6, 12) mean-over-96-points relative error {:.4} (worst channel)", sphere_error(sampler, 64));
+        println!("  accuracy at K=64: sphere (s rho = 3, 6, 12) mean-over-96-points relative error {:.4} (worst channel)", sphere_error(sampler, 64));
     }
 }
