@@ -215,8 +215,11 @@ pub const CROSSING_DEPTH: u32 = 3;
 /// P; on LeePerrySmith, red at 1 unit is 0.7% of its peak) or through the creases the scan's
 /// normals make. Measured on LeePerrySmith (47 points, against a reference at tolerance 1e-5,
 /// depth 9): at 0.02, 0.1 and 0.3 the mass's relative error is the same (rms 3e-5 red, 8e-5
-/// blue) for 18 300, 13 200 and 10 500 evaluations a point. 0.1 keeps the split where a fold
-/// brings the edge near P.
+/// blue) for 18 300, 13 200 and 10 500 evaluations a point, and on the demo bust the MIS
+/// sampler's mean difference from the quadrature (test `mis_front_mass_is_unbiased_...`) is
+/// -0.059%, -0.060% and -0.061% with no crossing split at all. 0.1 keeps the split anyway where
+/// a fold brings the edge near P, whose triangles carry the most mass: the few thousand
+/// evaluations it costs bound an error no measured mesh has shown.
 pub const CROSSING_LEVEL: f32 = 0.1;
 
 /// A sub-triangle wider than this many mean free paths of a channel it reaches is split whatever
