@@ -217,7 +217,7 @@ pub const CROSSING_DEPTH: u32 = 3;
 /// depth 9): at 0.02, 0.1 and 0.3 the mass's relative error is the same (rms 3e-5 red, 8e-5
 /// blue) for 18 300, 13 200 and 10 500 evaluations a point, and on the demo bust the MIS
 /// sampler's mean difference from the quadrature (test `mis_front_mass_is_unbiased_...`) is
-/// -0.059%, -0.060% and -0.061% with no crossing split at all. 0.1 keeps the split anyway where
+/// -0.060% at 0.1, -0.061% at 0.3 and -0.059% with no crossing split at all. 0.1 keeps the split anyway where
 /// a fold brings the edge near P, whose triangles carry the most mass: the few thousand
 /// evaluations it costs bound an error no measured mesh has shown.
 pub const CROSSING_LEVEL: f32 = 0.1;
