@@ -104,6 +104,7 @@ impl std::fmt::Display for FrontNorm {
         }
     }
 }
+
 /// The default `norm_back`: off. Back transmittance is heavy-tailed (a ray grazing the surface
 /// near P outweighs every ray through the head), so its ratio gains little: on the same frame,
 /// M = 32, back error 0.117 plain against 0.100 with F = 8, for 8 times the back rays (which cost
