@@ -99,6 +99,8 @@ struct Stats {
     rays: u64,
     rays_per_s: f64,
     trace_seconds: f64,
+    /// Of `trace_seconds`, the front mass's quadrature (not in `rays_per_s`).
+    mass_seconds: f64,
     bvh_seconds: f64,
     wall_seconds: f64,
     counters: skin_prepass::sampler::Counters,
@@ -278,7 +280,9 @@ fn run() -> Result<()> {
     } else {
         0.0
     };
-    let rays_per_s = (c.rays + c.norm_rays) as f64 / result.trace_seconds.max(1e-9);
+    // Over the time the rays took: the mass's quadrature is timed apart.
+    let ray_seconds = result.trace_seconds - result.mass_seconds;
+    let rays_per_s = (c.rays + c.norm_rays) as f64 / ray_seconds.max(1e-9);
     let wall_s = wall.elapsed().as_secs_f64();
     let what = match (params.front_enabled, params.back_enabled) {
         (true, true) => "front+back",
@@ -297,7 +301,7 @@ fn run() -> Result<()> {
         rays_per_s / 1e6,
         if c.mass_triangles > 0 {
             format!(
-                " front masses by quadrature over {:.0} triangles a point ({:.0} evaluations{});",
+                " front masses by quadrature over {:.0} triangles a point ({:.0} evaluations{}), {:.2} s;",
                 c.mass_triangles as f64 / result.points.len().max(1) as f64,
                 c.mass_evaluations as f64 / result.points.len().max(1) as f64,
                 if c.mass_unresolved > 0 {
@@ -308,7 +312,8 @@ fn run() -> Result<()> {
                     )
                 } else {
                     String::new()
-                }
+                },
+                result.mass_seconds
             )
         } else {
             String::new()
@@ -354,6 +359,7 @@ fn run() -> Result<()> {
             rays: c.rays,
             rays_per_s,
             trace_seconds: result.trace_seconds,
+            mass_seconds: result.mass_seconds,
             bvh_seconds: result.bvh_seconds,
             wall_seconds: wall_s,
             counters: *c,

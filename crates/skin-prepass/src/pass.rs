@@ -51,6 +51,9 @@ pub struct PrepassResult {
     pub counters: Counters,
     /// Seconds spent tracing (the parallel loop), BVH build excluded.
     pub trace_seconds: f64,
+    /// Of those, the front mass's quadrature ([`crate::mass`]): its time summed over the
+    /// threads, divided by their number (0 without it). Rays per second leave it out.
+    pub mass_seconds: f64,
     pub bvh_seconds: f64,
 }
 
@@ -119,6 +122,7 @@ pub fn run_points(
         br: Vec<(u32, u32)>,
         norm: Vec<NormRecord>,
         cnt: Counters,
+        mass_time: std::time::Duration,
     }
     let t1 = Instant::now();
     let chunks: Vec<Chunk> = points
@@ -132,6 +136,7 @@ pub fn run_points(
                 br: Vec::with_capacity(pts.len()),
                 norm: Vec::with_capacity(if normalised { pts.len() } else { 0 }),
                 cnt: Counters::default(),
+                mass_time: std::time::Duration::ZERO,
             };
             let mut hits = HitList::default();
             // The mass probes' hits, reused point after point; their counters are kept apart so
@@ -139,6 +144,7 @@ pub fn run_points(
             let (mut extra_front, mut extra_back) = (Vec::new(), Vec::new());
             let mut scratch = MassScratch::default();
             let mut mass_stats = MassStats::default();
+            let mut mass_time = std::time::Duration::ZERO;
             let mut norm_cnt = Counters::default();
             for (j, sp) in pts.iter().enumerate() {
                 let idx = (ci * CHUNK + j) as u32;
@@ -165,7 +171,8 @@ pub fn run_points(
                 }
                 let mut rec = NormRecord::IDENTITY;
                 let exact = if quadrature {
-                    front_mass_quadrature(
+                    let t = Instant::now();
+                    let m = front_mass_quadrature(
                         mass_mesh.as_ref().expect("built when the quadrature is on"),
                         mesh,
                         &tracer,
@@ -175,7 +182,9 @@ pub fn run_points(
                         MassRule::DEFAULT,
                         &mut scratch,
                         &mut mass_stats,
-                    )
+                    );
+                    mass_time += t.elapsed();
+                    m
                 } else {
                     None
                 };
@@ -226,15 +235,19 @@ pub fn run_points(
             c.cnt.mass_triangles += mass_stats.triangles;
             c.cnt.mass_evaluations += mass_stats.evaluations;
             c.cnt.mass_unresolved += mass_stats.unresolved;
+            c.mass_time = mass_time;
             progress(pts.len() as u64);
             c
         })
         .collect();
     let trace_seconds = t1.elapsed().as_secs_f64();
+    let mass_thread_seconds: f64 = chunks.iter().map(|c| c.mass_time.as_secs_f64()).sum();
 
     let mut out = PrepassResult {
         points,
         trace_seconds,
+        mass_seconds: (mass_thread_seconds / rayon::current_num_threads() as f64)
+            .min(trace_seconds),
         bvh_seconds,
         ..Default::default()
     };
