@@ -482,11 +482,11 @@ impl Lighting {
 fn shadow_faces(l: &Light, centre: Vec3, radius: f32, res: u32) -> Vec<FaceSpec> {
     let dir = Vec3::from(l.direction).normalize_or(Vec3::NEG_Z);
     let pos = Vec3::from(l.position);
-    let up_for = |d: Vec3| if d.y.abs() > 0.99 { Vec3::Z } else { Vec3::Y };
+    let cube_res = (res / 2).max(16);
     if l.kind != LightKind::Directional {
         // The texels the light had: a spot's one map of `res`, a cube's faces of `res / 2`.
         let cube = l.kind == LightKind::Point || l.cone_deg > 80.0;
-        let r = if cube { (res / 2).max(16) } else { res };
+        let r = if cube { cube_res } else { res };
         if let Some((face, fov)) = fitted_face(pos, centre, radius, r) {
             if cube || fov < (2.0 * l.cone_deg).to_radians() {
                 return vec![face];
@@ -528,7 +528,7 @@ fn shadow_faces(l: &Light, centre: Vec3, radius: f32, res: u32) -> Vec<FaceSpec>
         _ => {
             let far = pos.distance(centre) + radius;
             let near = (far * 1e-4).max(1e-6);
-            let r = (res / 2).max(16);
+            let r = cube_res;
             let axes = [
                 (Vec3::X, Vec3::NEG_Y),
                 (Vec3::NEG_X, Vec3::NEG_Y),
@@ -558,6 +558,15 @@ fn shadow_faces(l: &Light, centre: Vec3, radius: f32, res: u32) -> Vec<FaceSpec>
     }
 }
 
+/// An up vector for a view along `d`: +Y, or +Z where `d` is nearly vertical.
+fn up_for(d: Vec3) -> Vec3 {
+    if d.y.abs() > 0.99 {
+        Vec3::Z
+    } else {
+        Vec3::Y
+    }
+}
+
 /// One perspective face from a light at `pos` outside the bounding sphere (`centre`,
 /// `radius`), aimed at its centre, its field of view the cone tangent to the sphere (with four
 /// texels to spare for the 3 x 3 filter): with its field of view, or `None` for a light inside
@@ -580,14 +589,8 @@ fn fitted_face(pos: Vec3, centre: Vec3, radius: f32, res: u32) -> Option<(FaceSp
     let fov = 2.0 * (radius / d).asin() * (1.0 + 4.0 / res as f32);
     let far = d + radius;
     let near = (d - radius).max(far * 1e-4);
-    let axis = to / d;
-    let up = if axis.y.abs() > 0.99 {
-        Vec3::Z
-    } else {
-        Vec3::Y
-    };
     let view = View {
-        view: look_at(pos, centre, up),
+        view: look_at(pos, centre, up_for(to / d)),
         proj: perspective(fov, 1.0, near, far),
         width: res,
         height: res,

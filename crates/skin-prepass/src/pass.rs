@@ -194,24 +194,28 @@ pub fn run_points(
                 } else {
                     nk
                 };
-                let kept = front_mass(mesh, sp, &c.front[f0 as usize..], &kernel);
-                if let Some(m) = exact {
-                    rec.front = mass_ratio(m, 1, kept, k).into();
-                } else if probes > 0 {
-                    extra_front.clear();
-                    front_samples(
-                        &surf,
-                        &fr,
-                        &kernel,
-                        params.sampler,
-                        k..probes,
-                        seed,
-                        &mut hits,
-                        &mut extra_front,
-                        &mut norm_cnt,
-                    );
-                    let extra = front_mass(mesh, sp, &extra_front, &kernel);
-                    rec.front = mass_ratio(kept + extra, probes, kept, k).into();
+                if exact.is_some() || probes > 0 {
+                    let kept = front_mass(mesh, sp, &c.front[f0 as usize..], &kernel);
+                    rec.front = match exact {
+                        Some(m) => mass_ratio(m, 1, kept, k),
+                        None => {
+                            extra_front.clear();
+                            front_samples(
+                                &surf,
+                                &fr,
+                                &kernel,
+                                params.sampler,
+                                k..probes,
+                                seed,
+                                &mut hits,
+                                &mut extra_front,
+                                &mut norm_cnt,
+                            );
+                            let extra = front_mass(mesh, sp, &extra_front, &kernel);
+                            mass_ratio(kept + extra, probes, kept, k)
+                        }
+                    }
+                    .into();
                 }
                 if nm > 0 {
                     extra_back.clear();
