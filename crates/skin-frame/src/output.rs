@@ -66,7 +66,15 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>, OutputError> {
                 (c.x, c.y, c.z)
             });
             let mut buf = std::io::Cursor::new(Vec::new());
-            exr::image::Image::from_channels((w, h), channels)
+            // Tiles in increasing order: the crate compresses them on every core and, with the
+            // line order unspecified (its default), writes each as it is finished, so the same
+            // frame rendered twice gave different bytes (the same pixels). A farm compares and
+            // deduplicates outputs by checksum.
+            let encoding = Encoding {
+                line_order: LineOrder::Increasing,
+                ..Encoding::FAST_LOSSLESS
+            };
+            exr::image::Image::from_encoded_channels((w, h), encoding, channels)
                 .write()
                 .to_buffered(&mut buf)
                 .map_err(|e| err(path, e.to_string()))?;
@@ -148,4 +156,33 @@ pub fn encode_points_csv(points: &[PointScatter]) -> Vec<u8> {
 
 pub fn write_points_csv(points: &[PointScatter], path: &Path) -> Result<(), crate::FrameError> {
     Ok(write_atomic(path, &encode_points_csv(points))?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The same image encoded again gives the same EXR bytes. Before the tiles' order was fixed,
+    /// this 512 x 512 image's 64 tiles came out in the order the threads finished them (two
+    /// encodes of a LeePerrySmith frame differed in 95 896 bytes).
+    #[test]
+    fn an_exr_is_the_same_bytes_every_time() {
+        let (w, h) = (512u32, 512u32);
+        let pixels = (0..w * h)
+            .map(|i| {
+                let x = (i.wrapping_mul(2_654_435_761) >> 8) as f32 / 16_777_216.0;
+                Vec3::new(x, x * x, 1.0 - x)
+            })
+            .collect();
+        let img = Image {
+            width: w,
+            height: h,
+            pixels,
+        };
+        let path = Path::new("frame.exr");
+        let first = encode_image(&img, path).expect("encodes");
+        for _ in 0..8 {
+            assert!(encode_image(&img, path).expect("encodes") == first);
+        }
+    }
 }
