@@ -18,6 +18,16 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// mimalloc, not the system allocator: every frame allocates and frees the same megabytes (the
+/// camera's G-buffer and image, the triangle setups, the scatter's outputs), and glibc hands
+/// them back to the OS on free, so each frame faulted them in again. On LeePerrySmith at K = 64
+/// (12-frame sequence, medians, side by side) the raster phase took 21-23 ms with glibc and
+/// 11-13 ms with mimalloc; glibc tuned never to trim or mmap did as well, which says the faults
+/// were the whole difference. The pre-pass, measured the same way, gained nothing and keeps the
+/// system allocator.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// A command-line error: exit status 2.
 macro_rules! usage {
     ($($t:tt)*) => {

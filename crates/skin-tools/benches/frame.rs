@@ -37,6 +37,10 @@ use skin_tools::metrics::rel_rmse;
 use std::path::Path;
 use std::time::Instant;
 
+/// The allocator `skin-frame` runs on (see its `main.rs`): the bench measures the product.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 const SCENE: &str = r#"
 mm_per_unit = 18.0
 ambient = [0.03, 0.03, 0.03]

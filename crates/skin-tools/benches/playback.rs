@@ -20,6 +20,10 @@ use skin_prepass::PrepassParams;
 use std::path::Path;
 use std::time::Instant;
 
+/// The allocator `skin-frame` runs on (see its `main.rs`): the bench measures the product.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     v[v.len() / 2]
