@@ -10,6 +10,8 @@
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use rayon::prelude::*;
 
+mod scan;
+
 /// A visible-surface buffer: per pixel the nearest triangle, its barycentrics and a depth.
 pub struct GBuffer {
     pub width: u32,
@@ -74,82 +76,97 @@ fn clip_near(v: [ClipVert; 3], out: &mut [ClipVert; 4]) -> usize {
 
 fn setups(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32) -> Vec<Setup> {
     let (w, h) = (width as f32, height as f32);
-    clip.par_iter()
-        .zip(depth.par_iter())
+    // Chunks of triangles, each pushing into one vector of its own sized for them, joined once:
+    // a flat_map's growing vectors cost a copy of every setup (and fresh pages) more than this.
+    const CHUNK: usize = 2048;
+    let chunks: Vec<Vec<Setup>> = clip
+        .par_chunks(CHUNK)
+        .zip(depth.par_chunks(CHUNK))
         .enumerate()
-        .flat_map_iter(|(t, (c, d))| {
-            let mut out = [None, None];
-            // Outside one clip plane at all three corners (clip coordinates are linear in the
-            // position, so the whole triangle is): no pixel centre, and no clipping or setup.
-            // Most of a point light's cube faces see little of the mesh.
-            let all = |f: fn(&Vec4) -> bool| c.iter().all(f);
-            if all(|v| v.x > v.w)
-                || all(|v| v.x < -v.w)
-                || all(|v| v.y > v.w)
-                || all(|v| v.y < -v.w)
-                || all(|v| v.z < 0.0)
-            {
-                return out.into_iter().flatten();
+        .map(|(ci, (clip, depth))| {
+            let mut out = Vec::with_capacity(clip.len() + clip.len() / 8);
+            for (k, (c, d)) in clip.iter().zip(depth).enumerate() {
+                setup_triangle(ci * CHUNK + k, c, d, w, h, &mut out);
             }
-            let verts = [
-                ClipVert {
-                    c: c[0],
-                    b: Vec3::X,
-                    d: d[0],
-                },
-                ClipVert {
-                    c: c[1],
-                    b: Vec3::Y,
-                    d: d[1],
-                },
-                ClipVert {
-                    c: c[2],
-                    b: Vec3::Z,
-                    d: d[2],
-                },
-            ];
-            let mut poly = [verts[0]; 4];
-            let n = clip_near(verts, &mut poly);
-            if n >= 3 {
-                for (k, slot) in out.iter_mut().enumerate().take(n - 2) {
-                    let tri = [poly[0], poly[k + 1], poly[k + 2]];
-                    let mut s = [Vec2::ZERO; 3];
-                    let mut inv_w = [0.0; 3];
-                    let mut ok = true;
-                    for j in 0..3 {
-                        let cw = tri[j].c.w;
-                        if cw <= 1e-12 || !tri[j].c.is_finite() {
-                            ok = false;
-                            break;
-                        }
-                        inv_w[j] = 1.0 / cw;
-                        let ndc = tri[j].c.truncate() * inv_w[j];
-                        s[j] = Vec2::new((ndc.x * 0.5 + 0.5) * w, (0.5 - ndc.y * 0.5) * h);
-                    }
-                    if !ok {
-                        continue;
-                    }
-                    let ymin = s[0].y.min(s[1].y).min(s[2].y);
-                    let ymax = s[0].y.max(s[1].y).max(s[2].y);
-                    let y0 = ceil_clamped(ymin - 0.5, 0.0, h - 1.0);
-                    let y1 = floor_clamped(ymax - 0.5, -1.0, h - 1.0);
-                    if y1 < y0 {
-                        continue;
-                    }
-                    *slot = Some(Setup {
-                        s,
-                        inv_w,
-                        b: [tri[0].b, tri[1].b, tri[2].b],
-                        d: [tri[0].d, tri[1].d, tri[2].d],
-                        tri: t as u32,
-                        y0,
-                        y1,
-                    });
-                }
-            }
-            out.into_iter().flatten()
+            out
         })
-        .collect()
+        .collect();
+    chunks.concat()
+}
+
+/// The setups of triangle `t` (clip-space corners `c`, linear depths `d`) on a `w x h` screen,
+/// pushed onto `out`: none where it is outside one clip plane or covers no pixel row, two where
+/// the near plane cuts a corner off.
+#[inline]
+fn setup_triangle(t: usize, c: &[Vec4; 3], d: &[f32; 3], w: f32, h: f32, out: &mut Vec<Setup>) {
+    // Outside one clip plane at all three corners (clip coordinates are linear in the
+    // position, so the whole triangle is): no pixel centre, and no clipping or setup.
+    // Most of a point light's cube faces see little of the mesh.
+    let all = |f: fn(&Vec4) -> bool| c.iter().all(f);
+    if all(|v| v.x > v.w)
+        || all(|v| v.x < -v.w)
+        || all(|v| v.y > v.w)
+        || all(|v| v.y < -v.w)
+        || all(|v| v.z < 0.0)
+    {
+        return;
+    }
+    let verts = [
+        ClipVert {
+            c: c[0],
+            b: Vec3::X,
+            d: d[0],
+        },
+        ClipVert {
+            c: c[1],
+            b: Vec3::Y,
+            d: d[1],
+        },
+        ClipVert {
+            c: c[2],
+            b: Vec3::Z,
+            d: d[2],
+        },
+    ];
+    let mut poly = [verts[0]; 4];
+    let n = clip_near(verts, &mut poly);
+    if n >= 3 {
+        for k in 0..n - 2 {
+            let tri = [poly[0], poly[k + 1], poly[k + 2]];
+            let mut s = [Vec2::ZERO; 3];
+            let mut inv_w = [0.0; 3];
+            let mut ok = true;
+            for j in 0..3 {
+                let cw = tri[j].c.w;
+                if cw <= 1e-12 || !tri[j].c.is_finite() {
+                    ok = false;
+                    break;
+                }
+                inv_w[j] = 1.0 / cw;
+                let ndc = tri[j].c.truncate() * inv_w[j];
+                s[j] = Vec2::new((ndc.x * 0.5 + 0.5) * w, (0.5 - ndc.y * 0.5) * h);
+            }
+            if !ok {
+                continue;
+            }
+            let ymin = s[0].y.min(s[1].y).min(s[2].y);
+            let ymax = s[0].y.max(s[1].y).max(s[2].y);
+            let y0 = ceil_clamped(ymin - 0.5, 0.0, h - 1.0);
+            let y1 = floor_clamped(ymax - 0.5, -1.0, h - 1.0);
+            if y1 < y0 {
+                continue;
+            }
+            out.push(Setup {
+                s,
+                inv_w,
+                b: [tri[0].b, tri[1].b, tri[2].b],
+                d: [tri[0].d, tri[1].d, tri[2].d],
+                tri: t as u32,
+                y0,
+                y1,
+            });
+        }
+    }
 }
 
 /// Rasterise triangles given in clip space (`clip[t]`, e.g. `proj * view * p`) with a linear
@@ -164,29 +181,18 @@ pub fn rasterize(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32
         bary: vec![[0.0; 2]; n],
         depth: vec![f32::INFINITY; n],
     };
-    const BAND: usize = 16;
     let wpx = width as usize;
+    let bins = bin_bands(&setups, height, BAND);
     g.tri
         .par_chunks_mut(BAND * wpx)
         .zip(g.bary.par_chunks_mut(BAND * wpx))
         .zip(g.depth.par_chunks_mut(BAND * wpx))
+        .zip(bins.par_iter())
         .enumerate()
-        .for_each(|(band, ((tri, bary), dep))| {
+        .for_each(|(band, (((tri, bary), dep), bin))| {
             let by0 = (band * BAND) as i32;
             let by1 = by0 + (tri.len() / wpx) as i32 - 1;
-            for st in &setups {
-                if st.y1 < by0 || st.y0 > by1 {
-                    continue;
-                }
-                scan(st, by0.max(st.y0), by1.min(st.y1), width, |x, y, b, d| {
-                    let i = (y - by0) as usize * wpx + x as usize;
-                    if d < dep[i] {
-                        dep[i] = d;
-                        tri[i] = st.tri;
-                        bary[i] = [b.y, b.z];
-                    }
-                });
-            }
+            scan::gbuffer_band(&setups, bin, by0, by1, width, tri, bary, dep);
         });
     g
 }
@@ -214,17 +220,7 @@ pub fn rasterize_depth(
         out.clear();
         return out;
     }
-    let bands = (height as usize).div_ceil(DEPTH_BAND);
-    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); bands];
-    for (i, st) in setups.iter().enumerate() {
-        for bin in bins
-            .iter_mut()
-            .take(st.y1 as usize / DEPTH_BAND + 1)
-            .skip(st.y0 as usize / DEPTH_BAND)
-        {
-            bin.push(i as u32);
-        }
-    }
+    let bins = bin_bands(&setups, height, DEPTH_BAND);
     let wpx = width as usize;
     let n = wpx * height as usize;
     // A recycled map is used as it is, resized within its capacity (its stale depths are
@@ -244,160 +240,33 @@ pub fn rasterize_depth(
             dep.fill(f32::INFINITY);
             let by0 = (band * DEPTH_BAND) as i32;
             let by1 = by0 + (dep.len() / wpx) as i32 - 1;
-            scan_band(&setups, bin, by0, by1, width, dep);
+            scan::depth_band(&setups, bin, by0, by1, width, dep);
         });
     out
 }
 
-/// Rasterise a band's triangles into its rows (`dep`, starting at row `by0`), with the widest
-/// SIMD the CPU has (the eight-pixel loop of [`scan_depth`] compiled for AVX2 where present).
-fn scan_band(setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { scan_band_avx2(setups, bin, by0, by1, width, dep) };
-            return;
+/// The setups that reach each band of `band` rows, in setup order (so that where two triangles
+/// give a pixel the same depth, the first still wins, band by band as over the whole frame).
+fn bin_bands(setups: &[Setup], height: u32, band: usize) -> Vec<Vec<u32>> {
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); (height as usize).div_ceil(band)];
+    for (i, st) in setups.iter().enumerate() {
+        for bin in bins
+            .iter_mut()
+            .take(st.y1 as usize / band + 1)
+            .skip(st.y0 as usize / band)
+        {
+            bin.push(i as u32);
         }
     }
-    scan_band_any(setups, bin, by0, by1, width, dep);
+    bins
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn scan_band_avx2(
-    setups: &[Setup],
-    bin: &[u32],
-    by0: i32,
-    by1: i32,
-    width: u32,
-    dep: &mut [f32],
-) {
-    scan_band_any(setups, bin, by0, by1, width, dep);
-}
-
-#[inline(always)]
-fn scan_band_any(setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep: &mut [f32]) {
-    for &i in bin {
-        let st = &setups[i as usize];
-        let (y0, y1) = (by0.max(st.y0), by1.min(st.y1));
-        // An orthographic face (directional lights) has w = 1 at every corner: its depth is
-        // linear in screen space and needs no per-pixel division.
-        if st.inv_w[0] == st.inv_w[1] && st.inv_w[1] == st.inv_w[2] {
-            scan_depth::<false>(st, y0, y1, width, dep, by0);
-        } else {
-            scan_depth::<true>(st, y0, y1, width, dep, by0);
-        }
-    }
-}
+/// Rows per band of [`rasterize`]'s G-buffer (16 bytes a pixel: a band of a 2048-wide image
+/// stays within L2).
+const BAND: usize = 16;
 
 /// Rows per band of [`rasterize_depth`].
 pub const DEPTH_BAND: usize = 32;
-
-/// [`scan`] for depth alone, into `out` (rows from `y_base`): on each row only the span the three
-/// edges leave open, eight pixels at a time, with the edge functions and the two linear
-/// quantities of the perspective-correct depth (`sum l_i d_i / w_i` and `sum l_i / w_i`)
-/// evaluated from the row start.
-#[inline(always)]
-fn scan_depth<const PERSPECTIVE: bool>(
-    st: &Setup,
-    y0: i32,
-    y1: i32,
-    width: u32,
-    out: &mut [f32],
-    y_base: i32,
-) {
-    let wpx = width as usize;
-    let [a, b, c] = st.s;
-    let area = edge(a, b, c);
-    if area == 0.0 || !area.is_finite() {
-        return;
-    }
-    let inv_area = 1.0 / area;
-    let xmin = a.x.min(b.x).min(c.x);
-    let xmax = a.x.max(b.x).max(c.x);
-    let x0 = ceil_clamped(xmin - 0.5, 0.0, width as f32);
-    let x1 = floor_clamped(xmax - 0.5, -1.0, width as f32 - 1.0);
-    if x1 < x0 {
-        return;
-    }
-    // Per-pixel steps in x of each normalised edge function: edge(u, v, p) changes by
-    // -(v - u).y per unit of p.x.
-    let step = [
-        -(c.y - b.y) * inv_area,
-        -(a.y - c.y) * inv_area,
-        -(b.y - a.y) * inv_area,
-    ];
-    let dw = [
-        st.d[0] * st.inv_w[0],
-        st.d[1] * st.inv_w[1],
-        st.d[2] * st.inv_w[2],
-    ];
-    let w_ortho = 1.0 / st.inv_w[0];
-    for y in y0..=y1 {
-        let p = Vec2::new(x0 as f32 + 0.5, y as f32 + 0.5);
-        let l0 = [
-            edge(b, c, p) * inv_area,
-            edge(c, a, p) * inv_area,
-            edge(a, b, p) * inv_area,
-        ];
-        // The row's covered span from each edge's root (l_i(x0 + k) = l0_i + k step_i >= 0),
-        // widened by one pixel each side: the exact test below decides the boundary pixels, so
-        // the span only saves the tests of the bounding box's empty corners.
-        let span = (x1 - x0) as f32;
-        let (mut ka, mut kb) = (0i32, x1 - x0);
-        // A bounding box at most eight pixels wide is one chunk whatever the span: the exact
-        // test decides every pixel, and the span's three divisions would save nothing.
-        for i in 0..if x1 - x0 < 8 { 0 } else { 3 } {
-            if step[i] > 0.0 {
-                ka = ka.max(floor_clamped(-l0[i] / step[i], -1.0, span + 1.0) - 1);
-            } else if step[i] < 0.0 {
-                kb = kb.min(floor_clamped(-l0[i] / step[i], -2.0, span) + 2);
-            } else if l0[i] < 0.0 {
-                ka = i32::MAX;
-            }
-        }
-        if ka > kb {
-            continue;
-        }
-        // Eight pixels at a time: the edge functions and depth terms at x0 + ka + j are the row
-        // start plus j steps (a form the compiler vectorises), the depth test a masked minimum.
-        let row = &mut out[(y - y_base) as usize * wpx..];
-        let mut k = ka;
-        while k <= kb {
-            let base = k as f32;
-            let mut d = [f32::INFINITY; 8];
-            for (j, dj) in d.iter_mut().enumerate() {
-                let t = base + j as f32;
-                let e0 = l0[0] + step[0] * t;
-                let e1 = l0[1] + step[1] * t;
-                let e2 = l0[2] + step[2] * t;
-                let num = e0 * dw[0] + e1 * dw[1] + e2 * dw[2];
-                let inside = e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 && k + (j as i32) <= kb;
-                *dj = if PERSPECTIVE {
-                    let den = e0 * st.inv_w[0] + e1 * st.inv_w[1] + e2 * st.inv_w[2];
-                    if inside && den > 0.0 {
-                        num / den
-                    } else {
-                        f32::INFINITY
-                    }
-                } else if inside {
-                    // sum e_i = 1: den is inv_w, the same at each corner (1 for an
-                    // orthographic face), and num * w the depth.
-                    num * w_ortho
-                } else {
-                    f32::INFINITY
-                };
-            }
-            let x = (x0 + k) as usize;
-            let n = (wpx - x).min(8);
-            for (slot, &dj) in row[x..x + n].iter_mut().zip(&d) {
-                *slot = slot.min(dj);
-            }
-            k += 8;
-        }
-    }
-}
 
 #[inline(always)]
 fn floor_clamped(x: f32, lo: f32, hi: f32) -> i32 {
@@ -425,41 +294,6 @@ fn ceil_clamped(x: f32, lo: f32, hi: f32) -> i32 {
 #[inline(always)]
 fn edge(a: Vec2, b: Vec2, p: Vec2) -> f32 {
     (b - a).perp_dot(p - a)
-}
-
-fn scan(st: &Setup, y0: i32, y1: i32, width: u32, mut f: impl FnMut(u32, i32, Vec3, f32)) {
-    let [a, b, c] = st.s;
-    let area = edge(a, b, c);
-    if area == 0.0 || !area.is_finite() {
-        return;
-    }
-    let inv_area = 1.0 / area;
-    let xmin = a.x.min(b.x).min(c.x);
-    let xmax = a.x.max(b.x).max(c.x);
-    let x0 = ceil_clamped(xmin - 0.5, 0.0, width as f32);
-    let x1 = floor_clamped(xmax - 0.5, -1.0, width as f32 - 1.0);
-    for y in y0..=y1 {
-        let py = y as f32 + 0.5;
-        for x in x0..=x1 {
-            let p = Vec2::new(x as f32 + 0.5, py);
-            let l0 = edge(b, c, p) * inv_area;
-            let l1 = edge(c, a, p) * inv_area;
-            let l2 = edge(a, b, p) * inv_area;
-            if l0 < 0.0 || l1 < 0.0 || l2 < 0.0 {
-                continue;
-            }
-            // Perspective-correct: interpolate attribute/w and 1/w linearly in screen space.
-            let q = Vec3::new(l0 * st.inv_w[0], l1 * st.inv_w[1], l2 * st.inv_w[2]);
-            let qs = q.x + q.y + q.z;
-            if qs <= 0.0 {
-                continue;
-            }
-            let q = q / qs;
-            let bary = st.b[0] * q.x + st.b[1] * q.y + st.b[2] * q.z;
-            let d = st.d[0] * q.x + st.d[1] * q.y + st.d[2] * q.z;
-            f(x as u32, y, bary, d);
-        }
-    }
 }
 
 /// Right-handed view matrix (looking down -Z, Y up), as glam's `camera::rh::view`.

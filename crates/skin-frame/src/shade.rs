@@ -299,15 +299,17 @@ pub fn render(
             *out = if c.is_finite() { c } else { Vec3::ZERO };
         }
     });
-    downsample(&hi, view.width, view.height, spp)
+    downsample(hi, view.width, view.height, spp)
 }
 
-fn downsample(hi: &[Vec3], w: u32, h: u32, spp: u32) -> Image {
+/// The image at one sample per pixel: the `spp x spp` camera samples of each pixel averaged
+/// (at 1 spp the samples are the image, moved, not copied).
+fn downsample(hi: Vec<Vec3>, w: u32, h: u32, spp: u32) -> Image {
     if spp <= 1 {
         return Image {
             width: w,
             height: h,
-            pixels: hi.to_vec(),
+            pixels: hi,
         };
     }
     let (ow, oh) = (w / spp, h / spp);
