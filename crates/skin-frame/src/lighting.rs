@@ -406,6 +406,11 @@ impl Lighting {
     pub fn triangle_signature(s: [u32; 3]) -> u32 {
         let mut sig = 0;
         for k in 0..16 {
+            // Past the last light any vertex classes (their bits are zero), every class is 0
+            // (unlit, agreed): nothing more to set. Two shadowed lights take two rounds, not 16.
+            if (s[0] | s[1] | s[2]) >> (2 * k) == 0 {
+                break;
+            }
             let (mut seen, mut class) = (false, 0);
             for c in s.map(|x| (x >> (2 * k)) & 3) {
                 if c == 3 {
@@ -424,7 +429,9 @@ impl Lighting {
 
     /// Whether a signature from [`Self::irradiance_and_signature`] has a partly lit light.
     pub fn signature_has_edge(sig: u32) -> bool {
-        (0..16).any(|k| (sig >> (2 * k)) & 3 == 1)
+        // A light's two bits are 01 (partly lit): low bit set, high bit clear.
+        const LOW: u32 = 0x5555_5555;
+        sig & !(sig >> 1) & LOW != 0
     }
 
     /// E(x) with each shadowed light's visibility taken from a triangle's signature
@@ -669,6 +676,14 @@ mod tests {
             "a shadow edge stays an edge across a terminator"
         );
         assert_eq!(one([3, 1, 3]), 1, "partly lit is looked up");
+        // The last of 16 shadowed lights, partly lit at one vertex, the others unlit: still an
+        // edge (the loop stops only where no vertex has a class left).
+        let last = Lighting::triangle_signature([1 << 30, 0, 0]);
+        assert_eq!(last, 1 << 30);
+        assert!(Lighting::signature_has_edge(last));
+        assert!(Lighting::signature_has_edge(sig));
+        assert!(!Lighting::signature_has_edge(0b10_00_10));
+        assert!(!Lighting::signature_has_edge(0));
     }
 
     #[test]

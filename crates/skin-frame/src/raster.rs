@@ -4,8 +4,9 @@
 //! the depth test settles the doubly covered pixels).
 //!
 //! The frame is split into horizontal bands rasterised in parallel; each band owns its rows of
-//! every buffer, so no two threads ever write the same pixel. Shadow maps take the depth-only
-//! path ([`rasterize_depth`]), with triangles binned to bands.
+//! every buffer, so no two threads ever write the same pixel, and scans only the triangles
+//! binned to it (the loops themselves, eight pixels at a time, are in `raster/scan.rs`). Shadow
+//! maps take the depth-only path ([`rasterize_depth`]).
 
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use rayon::prelude::*;

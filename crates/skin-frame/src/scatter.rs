@@ -115,25 +115,17 @@ impl<'a> FrameSurface<'a> {
                     .zip(&mesh.normals)
                     .map(|(p, n)| lighting.irradiance_and_signature(*p, *n))
                     .collect();
-                let edge: Vec<bool> = if mode == IrradianceMode::Vertex {
-                    mesh.triangles
-                        .par_iter()
-                        .with_min_len(1024)
-                        .map(|t| {
-                            Lighting::signature_has_edge(Lighting::triangle_signature(
-                                t.map(|v| es[v as usize].1),
-                            ))
-                        })
-                        .collect()
-                } else {
-                    vec![false; nt]
-                };
-                let sig = mesh
+                let sig: Vec<u32> = mesh
                     .triangles
                     .par_iter()
                     .with_min_len(4096)
                     .map(|t| Lighting::triangle_signature(t.map(|v| es[v as usize].1)))
                     .collect();
+                let edge: Vec<bool> = if mode == IrradianceMode::Vertex {
+                    sig.iter().map(|&s| Lighting::signature_has_edge(s)).collect()
+                } else {
+                    vec![false; nt]
+                };
                 (Some(es.into_iter().map(|x| x.0).collect()), edge, sig)
             }
         };
