@@ -122,7 +122,9 @@ impl<'a> FrameSurface<'a> {
                     .map(|t| Lighting::triangle_signature(t.map(|v| es[v as usize].1)))
                     .collect();
                 let edge: Vec<bool> = if mode == IrradianceMode::Vertex {
-                    sig.iter().map(|&s| Lighting::signature_has_edge(s)).collect()
+                    sig.iter()
+                        .map(|&s| Lighting::signature_has_edge(s))
+                        .collect()
                 } else {
                     vec![false; nt]
                 };

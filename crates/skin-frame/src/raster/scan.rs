@@ -175,7 +175,8 @@ fn scan_gbuffer(
                 let l = [0, 1, 2].map(|i| (rows[i] - e[i].y * (px - o[i].x)) * inv_area);
                 let q = [l[0] * st.inv_w[0], l[1] * st.inv_w[1], l[2] * st.inv_w[2]];
                 let qs = q[0] + q[1] + q[2];
-                ok[j] = l[0] >= 0.0 && l[1] >= 0.0 && l[2] >= 0.0 && x <= x1 && qs > 0.0;
+                // `&`, not `&&`: one mask, no branch per lane (as in `scan_depth`).
+                ok[j] = (l[0] >= 0.0) & (l[1] >= 0.0) & (l[2] >= 0.0) & (x <= x1) & (qs > 0.0);
                 let q = q.map(|q| q / qs);
                 // `b0 q0 + b1 q1 + b2 q2`, per component, as glam's Vec3 sums it.
                 let [b0, b1, b2] = st.b;
@@ -243,6 +244,7 @@ fn scan_depth<const PERSPECTIVE: bool>(
         // start plus j steps (a form the compiler vectorises), the depth test a masked minimum.
         let row = &mut out[(y - y_base) as usize * wpx..];
         let mut k = ka;
+        let last = kb as f32;
         while k <= kb {
             let base = k as f32;
             let mut d = [f32::INFINITY; 8];
@@ -252,20 +254,27 @@ fn scan_depth<const PERSPECTIVE: bool>(
                 let e1 = l0[1] + step[1] * t;
                 let e2 = l0[2] + step[2] * t;
                 let num = e0 * dw[0] + e1 * dw[1] + e2 * dw[2];
-                let inside = e0 >= 0.0 && e1 >= 0.0 && e2 >= 0.0 && k + (j as i32) <= kb;
+                // `&`, not `&&`, and every lane's depth computed before the select: the
+                // short-circuit form compiled to a branch per lane (the perspective faces'
+                // divisions one at a time). Lane indices are exact as floats.
+                let inside = (e0 >= 0.0) & (e1 >= 0.0) & (e2 >= 0.0) & (t <= last);
                 *dj = if PERSPECTIVE {
                     let den = e0 * st.inv_w[0] + e1 * st.inv_w[1] + e2 * st.inv_w[2];
-                    if inside && den > 0.0 {
-                        num / den
+                    let z = num / den;
+                    if inside & (den > 0.0) {
+                        z
                     } else {
                         f32::INFINITY
                     }
-                } else if inside {
+                } else {
                     // sum e_i = 1: den is inv_w, the same at each corner (1 for an
                     // orthographic face), and num * w the depth.
-                    num * w_ortho
-                } else {
-                    f32::INFINITY
+                    let z = num * w_ortho;
+                    if inside {
+                        z
+                    } else {
+                        f32::INFINITY
+                    }
                 };
             }
             let x = (x0 + k) as usize;
