@@ -137,7 +137,9 @@ impl PackedSamples {
             (front_src, rec.front_first, rec.front_count)
         };
         buf.clear();
-        buf.extend(pack(src, mesh, &self.rank, first, count));
+        buf.resize(count as usize, bytemuck::Zeroable::zeroed());
+        let n = pack(src, mesh, &self.rank, first, count, buf);
+        buf.truncate(n);
         buf
     }
 
@@ -224,10 +226,7 @@ impl PackedSamples {
                     let mut at = 0;
                     for rec in &cache.points[p0..(p0 + BLOCK).min(cache.points.len())] {
                         let (first, count) = of(rec);
-                        for h in pack(src, mesh, rank_ref, first, count) {
-                            slice[at] = h;
-                            at += 1;
-                        }
+                        at += pack(src, mesh, rank_ref, first, count, &mut slice[at..]);
                     }
                 });
                 out
@@ -277,27 +276,36 @@ fn sources<'a>(cache: &'a CacheView, res: &'a Resolution) -> (Source<'a>, Source
     }
 }
 
-/// Point records `first..first + count` of a set, resolved ones only, as the hot loop reads them.
-fn pack<'a>(
-    src: Source<'a>,
-    mesh: &'a Mesh,
-    rank: &'a [u32],
+/// Point records `first..first + count` of a set, resolved ones only, as the hot loop reads
+/// them, written into `out` from its start (room for every resolved one); returns how many. A plain
+/// loop into a slice: as a `filter_map` iterator extended into a vector, each record was moved
+/// through stack temporaries on the way, which was most of a single-frame job's decoding.
+#[inline]
+fn pack(
+    src: Source,
+    mesh: &Mesh,
+    rank: &[u32],
     first: u32,
     count: u32,
-) -> impl Iterator<Item = HotSample> + 'a {
-    let tris = src.tri();
-    (first as usize..(first + count) as usize).filter_map(move |j| {
-        let tri = tris[j];
-        (tri != u32::MAX).then(|| {
-            let (b1, b2, inv_pdf, floor_scale) = src.record(j);
-            HotSample {
-                v: mesh.triangles[tri as usize].map(|v| rank[v as usize]),
-                tri,
-                b1,
-                b2,
-                inv_pdf,
-                floor_scale,
-            }
-        })
-    })
+    out: &mut [HotSample],
+) -> usize {
+    let tris = &src.tri()[first as usize..(first + count) as usize];
+    let mut n = 0;
+    for (j, &tri) in (first as usize..).zip(tris) {
+        if tri == u32::MAX {
+            continue;
+        }
+        let (b1, b2, inv_pdf, floor_scale) = src.record(j);
+        let [a, b, c] = mesh.triangles[tri as usize];
+        out[n] = HotSample {
+            v: [rank[a as usize], rank[b as usize], rank[c as usize]],
+            tri,
+            b1,
+            b2,
+            inv_pdf,
+            floor_scale,
+        };
+        n += 1;
+    }
+    n
 }
