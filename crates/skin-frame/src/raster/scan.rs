@@ -8,38 +8,38 @@
 use super::{ceil_clamped, edge, floor_clamped, Setup};
 use glam::Vec2;
 
-/// Runs `$body` (a call of an `#[inline(always)]` loop) compiled for AVX2 where the CPU has it.
-macro_rules! with_widest_simd {
-    ($avx2:ident, ($($arg:ident: $ty:ty),*), $body:expr) => {{
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2")]
-            unsafe fn $avx2($($arg: $ty),*) {
-                $body
+/// A function whose body (calls of `#[inline(always)]` loops) is compiled twice: for AVX2, run
+/// where the CPU has it, and for the baseline target.
+macro_rules! widest_simd_fn {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $(#[$m])*
+        $vis fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($arg: $ty),*) $body
+                if is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2 (checked just above).
+                    unsafe { avx2($($arg),*) };
+                    return;
+                }
             }
-            if is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2 (checked just above).
-                unsafe { $avx2($($arg),*) };
-                return;
-            }
+            $body
         }
-        $body
-    }};
+    };
 }
 
-/// The band's triangles (`bin`, indices into `setups`) into its rows of a depth map (`dep`,
-/// starting at row `by0`).
-pub(super) fn depth_band(
-    setups: &[Setup],
-    bin: &[u32],
-    by0: i32,
-    by1: i32,
-    width: u32,
-    dep: &mut [f32],
-) {
-    with_widest_simd!(
-        depth_band_avx2,
-        (setups: &[Setup], bin: &[u32], by0: i32, by1: i32, width: u32, dep: &mut [f32]),
+widest_simd_fn! {
+    /// The band's triangles (`bin`, indices into `setups`) into its rows of a depth map (`dep`,
+    /// starting at row `by0`).
+    pub(super) fn depth_band(
+        setups: &[Setup],
+        bin: &[u32],
+        by0: i32,
+        by1: i32,
+        width: u32,
+        dep: &mut [f32],
+    ) {
         for &i in bin {
             let st = &setups[i as usize];
             let (y0, y1) = (by0.max(st.y0), by1.min(st.y1));
@@ -51,39 +51,28 @@ pub(super) fn depth_band(
                 scan_depth::<true>(st, y0, y1, width, dep, by0);
             }
         }
-    )
+    }
 }
 
-/// The band's triangles into its rows of a G-buffer (nearest triangle, barycentrics, depth).
-#[allow(clippy::too_many_arguments)]
-pub(super) fn gbuffer_band(
-    setups: &[Setup],
-    bin: &[u32],
-    by0: i32,
-    by1: i32,
-    width: u32,
-    tri: &mut [u32],
-    bary: &mut [[f32; 2]],
-    dep: &mut [f32],
-) {
-    with_widest_simd!(
-        gbuffer_band_avx2,
-        (
-            setups: &[Setup],
-            bin: &[u32],
-            by0: i32,
-            by1: i32,
-            width: u32,
-            tri: &mut [u32],
-            bary: &mut [[f32; 2]],
-            dep: &mut [f32]
-        ),
+widest_simd_fn! {
+    /// The band's triangles into its rows of a G-buffer (nearest triangle, barycentrics, depth).
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn gbuffer_band(
+        setups: &[Setup],
+        bin: &[u32],
+        by0: i32,
+        by1: i32,
+        width: u32,
+        tri: &mut [u32],
+        bary: &mut [[f32; 2]],
+        dep: &mut [f32],
+    ) {
         for &i in bin {
             let st = &setups[i as usize];
             let (y0, y1) = (by0.max(st.y0), by1.min(st.y1));
             scan_gbuffer(st, y0, y1, width, by0, tri, bary, dep);
         }
-    )
+    }
 }
 
 /// The pixel box of a setup's columns, `[x0, x1]` (empty when `x1 < x0`), the inverse of its
@@ -124,6 +113,27 @@ fn row_span(l0: [f32; 3], step: [f32; 3], width: i32) -> Option<(i32, i32)> {
     (ka <= kb).then_some((ka, kb))
 }
 
+/// The three normalised edge functions at the centre of pixel `(x, y)` (`l0` from edge (b, c),
+/// `l1` from (c, a), `l2` from (a, b)), and their steps per pixel in x: `edge(u, v, p)` changes
+/// by `-(v - u).y` per unit of `p.x`.
+#[inline(always)]
+fn edges_at(s: [Vec2; 3], inv_area: f32, x: i32, y: i32) -> ([f32; 3], [f32; 3]) {
+    let [a, b, c] = s;
+    let p = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
+    (
+        [
+            edge(b, c, p) * inv_area,
+            edge(c, a, p) * inv_area,
+            edge(a, b, p) * inv_area,
+        ],
+        [
+            -(c.y - b.y) * inv_area,
+            -(a.y - c.y) * inv_area,
+            -(b.y - a.y) * inv_area,
+        ],
+    )
+}
+
 /// One triangle into a G-buffer band (rows from `y_base`): the nearest triangle per pixel
 /// centre, its perspective-correct barycentrics and linear depth. Each lane evaluates the edge
 /// functions at its own pixel centre, in the same operations and order as a one-pixel-at-a-time
@@ -149,15 +159,9 @@ fn scan_gbuffer(
     let [a, b, c] = st.s;
     // The three edges as (origin, direction): l0 from (b, c), l1 from (c, a), l2 from (a, b).
     let (o, e) = ([b, c, a], [c - b, a - c, b - a]);
-    let step = e.map(|e| -e.y * inv_area);
     for y in y0..=y1 {
         let py = y as f32 + 0.5;
-        let p0 = Vec2::new(x0 as f32 + 0.5, py);
-        let l_start = [
-            edge(b, c, p0) * inv_area,
-            edge(c, a, p0) * inv_area,
-            edge(a, b, p0) * inv_area,
-        ];
+        let (l_start, step) = edges_at(st.s, inv_area, x0, y);
         let Some((ka, kb)) = row_span(l_start, step, x1 - x0) else {
             continue;
         };
@@ -216,14 +220,6 @@ fn scan_depth<const PERSPECTIVE: bool>(
         return;
     };
     let wpx = width as usize;
-    let [a, b, c] = st.s;
-    // Per-pixel steps in x of each normalised edge function: edge(u, v, p) changes by
-    // -(v - u).y per unit of p.x.
-    let step = [
-        -(c.y - b.y) * inv_area,
-        -(a.y - c.y) * inv_area,
-        -(b.y - a.y) * inv_area,
-    ];
     let dw = [
         st.d[0] * st.inv_w[0],
         st.d[1] * st.inv_w[1],
@@ -231,12 +227,7 @@ fn scan_depth<const PERSPECTIVE: bool>(
     ];
     let w_ortho = 1.0 / st.inv_w[0];
     for y in y0..=y1 {
-        let p = Vec2::new(x0 as f32 + 0.5, y as f32 + 0.5);
-        let l0 = [
-            edge(b, c, p) * inv_area,
-            edge(c, a, p) * inv_area,
-            edge(a, b, p) * inv_area,
-        ];
+        let (l0, step) = edges_at(st.s, inv_area, x0, y);
         let Some((ka, kb)) = row_span(l0, step, x1 - x0) else {
             continue;
         };
