@@ -77,9 +77,9 @@ pub struct Renderer<'a> {
     specular_map: Option<Texture>,
     blocking_map: Option<Texture>,
     gltf_materials: Option<GltfMaterials>,
-    /// The addressing of the last frame mesh's layout, keyed by its topology hash: frames with
-    /// the same triangles reuse it; a frame with other triangles (re-diced) gets its own.
-    resolution: Option<(u64, Resolution, PackedSamples)>,
+    /// The addressing of the last frame mesh's layout, keyed by its topology: frames with the
+    /// same triangles reuse it; a frame with other triangles (re-diced) gets its own.
+    resolution: Option<(Topology, Resolution, PackedSamples)>,
     /// A resolution computed before the frame that uses it (on load): reported by that frame.
     fresh_resolution: bool,
     /// The last frame's shadow maps: reused where neither light nor mesh moved.
@@ -90,6 +90,47 @@ pub struct Renderer<'a> {
     /// The camera framing the first frame, when neither the scene nor the glTF has one: kept for
     /// the whole sequence, so the view does not follow the character's bounds frame to frame.
     framing: Option<Camera>,
+}
+
+/// What a resolution was made for: the mesh's topology hash (`skin_core::uv::topology_hash`), and
+/// a copy of everything that hash reads (vertex count, triangles, their primitives' skin flags,
+/// uvs). A sequence's next frame is recognised by comparing those slices, some tens of
+/// microseconds, instead of hashing them again, 0.7 to 0.9 ms a frame on LeePerrySmith. Equal
+/// slices (the uvs bit for bit) give an equal hash; unequal ones fall back to the hash.
+struct Topology {
+    hash: u64,
+    vertices: usize,
+    triangles: Vec<[u32; 3]>,
+    tri_primitive: Vec<u32>,
+    skin: Vec<bool>,
+    uvs: Vec<Vec2>,
+}
+
+impl Topology {
+    fn of(mesh: &Mesh, hash: u64) -> Topology {
+        Topology {
+            hash,
+            vertices: mesh.positions.len(),
+            triangles: mesh.triangles.clone(),
+            tri_primitive: mesh.tri_primitive.clone(),
+            skin: mesh.primitives.iter().map(|p| p.is_skin).collect(),
+            uvs: mesh.uvs.clone(),
+        }
+    }
+
+    fn same_as(&self, mesh: &Mesh) -> bool {
+        self.vertices == mesh.positions.len()
+            && self.triangles == mesh.triangles
+            && self.tri_primitive == mesh.tri_primitive
+            && self.skin.len() == mesh.primitives.len()
+            && self
+                .skin
+                .iter()
+                .zip(&mesh.primitives)
+                .all(|(&s, p)| s == p.is_skin)
+            && bytemuck::cast_slice::<Vec2, u32>(&self.uvs)
+                == bytemuck::cast_slice::<Vec2, u32>(&mesh.uvs)
+    }
 }
 
 /// One evaluated frame.
@@ -192,8 +233,16 @@ impl<'a> Renderer<'a> {
     /// reuse it), or refuse a mesh whose UV layout is not the cache's. Returns whether the
     /// resolution was computed now.
     pub fn prepare(&mut self, mesh: &Mesh, path: &Path) -> Result<bool, FrameError> {
+        if self
+            .resolution
+            .as_ref()
+            .is_some_and(|(t, _, _)| t.same_as(mesh))
+        {
+            return Ok(false);
+        }
         let hash = topology_hash(mesh);
-        if self.resolution.as_ref().is_some_and(|(h, _, _)| *h == hash) {
+        if let Some((t, _, _)) = self.resolution.as_mut().filter(|(t, _, _)| t.hash == hash) {
+            *t = Topology::of(mesh, hash);
             return Ok(false);
         }
         let r = Resolution::new(&self.cache, mesh, &self.cache_path, path)?;
@@ -202,7 +251,7 @@ impl<'a> Renderer<'a> {
         } else {
             PackedSamples::lazy(&self.cache, &r, mesh)
         };
-        self.resolution = Some((hash, r, packed));
+        self.resolution = Some((Topology::of(mesh, hash), r, packed));
         self.fresh_resolution = true;
         Ok(true)
     }

@@ -538,3 +538,56 @@ fn back_scatter_is_the_same_on_a_subdivided_mesh() {
         }
     }
 }
+
+/// One renderer over a sequence whose tessellation changes mid-way (rest, a deformed rest, the
+/// subdivided mesh, a deformed subdivided one, then the rest again): the resolution is
+/// recomputed exactly where the triangles change, reused where only positions move, and each
+/// frame shades as a fresh renderer shades it, bit for bit (a reused resolution that belonged to
+/// the other tessellation would address the wrong triangles).
+#[test]
+fn a_sequence_resolves_again_only_where_the_tessellation_changes() {
+    let scene = Scene::from_toml(
+        include_str!("../../../fixtures/demo-scene.toml"),
+        Path::new("demo"),
+    )
+    .unwrap();
+    let rest = shapes::bust();
+    let fine = subdivide::linear(&rest);
+    let bent = Deformer::new(Deformation::Squash, 0.1, &rest).deform(&rest);
+    let fine_bent = Deformer::new(Deformation::Squash, 0.1, &fine).deform(&fine);
+    let buf = cache(&rest, &scene, 8, 4, 5);
+    let mut r = Renderer::new(
+        view(&buf),
+        Path::new("t.skc"),
+        scene.clone(),
+        FrameSettings::default(),
+    )
+    .unwrap();
+    let frames = [
+        (&rest, true),
+        (&bent, false),
+        (&fine, true),
+        (&fine_bent, false),
+        (&rest, true),
+    ];
+    for (i, (mesh, resolves)) in frames.into_iter().enumerate() {
+        let f = r
+            .evaluate(mesh, &GltfExtras::default(), "t", false, Default::default())
+            .unwrap();
+        assert_eq!(f.report.resolved_now, resolves, "frame {i}");
+        let mut fresh = Renderer::new(
+            view(&buf),
+            Path::new("t.skc"),
+            scene.clone(),
+            FrameSettings::default(),
+        )
+        .unwrap();
+        let g = fresh
+            .evaluate(mesh, &GltfExtras::default(), "t", false, Default::default())
+            .unwrap();
+        assert!(
+            f.points == g.points,
+            "frame {i}: the sequence's shading differs"
+        );
+    }
+}
