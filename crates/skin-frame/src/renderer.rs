@@ -245,7 +245,7 @@ impl<'a> Renderer<'a> {
             *t = Topology::of(mesh, hash);
             return Ok(false);
         }
-        let r = Resolution::new(&self.cache, mesh, &self.cache_path, path)?;
+        let r = Resolution::with_topology_hash(&self.cache, mesh, hash, &self.cache_path, path)?;
         let packed = if self.settings.pack_samples {
             PackedSamples::new(&self.cache, &r, mesh)
         } else {

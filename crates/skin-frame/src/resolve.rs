@@ -201,7 +201,19 @@ impl Resolution {
         cache_path: &Path,
         mesh_path: &Path,
     ) -> Result<Resolution, SkinError> {
-        let same = topology_hash(mesh) == cache.header.topology_hash
+        Self::with_topology_hash(cache, mesh, topology_hash(mesh), cache_path, mesh_path)
+    }
+
+    /// [`Resolution::new`] for a mesh whose [`topology_hash`] the caller has computed already
+    /// (the renderer has, to tell whether the last frame's resolution still holds).
+    pub fn with_topology_hash(
+        cache: &CacheView,
+        mesh: &Mesh,
+        hash: u64,
+        cache_path: &Path,
+        mesh_path: &Path,
+    ) -> Result<Resolution, SkinError> {
+        let same = hash == cache.header.topology_hash
             && mesh.triangles.len() == cache.header.triangle_count as usize;
         if same {
             return Ok(Resolution::same_topology(cache));
