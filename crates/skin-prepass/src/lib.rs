@@ -44,8 +44,9 @@ use skin_core::scene::Scene;
 /// the mass by quadrature, against K = 8192 / M = 2048 traced with another seed: image 0.064 /
 /// 0.042 / 0.035 at 64/32, 128/64, 256/128; error squared times the sequence frame's time 2.2e-4
 /// / 0.94e-4 / 0.97e-4 (quiet-day frame times): 128/64 still ties 256/128, at half the cache
-/// and 0.6 times the single-frame job. Again that afternoon, with the frame pass faster: 1.8e-4 /
-/// 0.95e-4 / 1.2e-4, and for other splits 1.0e-4 at 256/64, 1.1e-4 at 192/64 and at 128/32.
+/// and 0.6 times the single-frame job. Again later that day, with the frame pass faster: 1.3e-4 /
+/// 0.81e-4 / 0.94e-4; in a busier run 0.95e-4 at 128/64 against 1.0e-4 at 256/64, 1.1e-4 at
+/// 192/64 and at 128/32.
 pub const DEFAULT_FRONT_PROBES: u32 = 128;
 /// See [`DEFAULT_FRONT_PROBES`]: M = K/2, as in every measured case (back error 0.31 at M = 32,
 /// 0.18 at 64, 0.16 at 128).
