@@ -277,9 +277,10 @@ fn sources<'a>(cache: &'a CacheView, res: &'a Resolution) -> (Source<'a>, Source
 }
 
 /// Point records `first..first + count` of a set, resolved ones only, as the hot loop reads
-/// them, written into `out` from its start (room for every resolved one); returns how many. A plain
-/// loop into a slice: as a `filter_map` iterator extended into a vector, each record was moved
-/// through stack temporaries on the way, which was most of a single-frame job's decoding.
+/// them, written into `out` from its start (it has room for every resolved one); returns how
+/// many. A plain loop into a slice: as a `filter_map` iterator extended into a vector, each
+/// record was moved through stack temporaries on the way, which was most of a single-frame
+/// job's decoding.
 #[inline]
 fn pack(
     src: Source,
