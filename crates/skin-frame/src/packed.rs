@@ -146,6 +146,60 @@ impl PackedSamples {
     fn build(cache: &CacheView, res: &Resolution, mesh: &Mesh, records: bool) -> PackedSamples {
         let (front_src, back_src) = sources(cache, res);
         let nv = mesh.positions.len();
+        // Pass 1: ranges of resolved samples per point, and the renumbering by first use. The
+        // points are cut into blocks, each walked in parallel for its own first-use list and
+        // ranges from zero; the blocks are then joined in order, a vertex taking its rank from
+        // the first block that used it. That is the whole pass's first-use order exactly, and
+        // the same at any thread count.
+        const BLOCK: usize = 1024;
+        let blocks: Vec<BlockUse> = cache
+            .points
+            .par_chunks(BLOCK)
+            .enumerate()
+            .map_init(
+                || vec![u32::MAX; nv],
+                |seen, (b, points)| {
+                    // `seen[v] == b`: v is in this block's list already (no clearing between
+                    // blocks: each stamps with its own index).
+                    let stamp = b as u32;
+                    let mut used = Vec::new();
+                    let mut walk = |tris: &[u32], first: u32, count: u32, at: &mut u32| {
+                        let start = *at;
+                        for &tri in &tris[first as usize..(first + count) as usize] {
+                            if tri == u32::MAX {
+                                continue;
+                            }
+                            for v in mesh.triangles[tri as usize] {
+                                if seen[v as usize] != stamp {
+                                    seen[v as usize] = stamp;
+                                    used.push(v);
+                                }
+                            }
+                            *at += 1;
+                        }
+                        [start, *at]
+                    };
+                    let (mut nf, mut nb) = (0u32, 0u32);
+                    let mut fr = Vec::with_capacity(points.len());
+                    let mut br = Vec::with_capacity(points.len());
+                    for rec in points {
+                        fr.push(walk(
+                            front_src.tri(),
+                            rec.front_first,
+                            rec.front_count,
+                            &mut nf,
+                        ));
+                        br.push(walk(
+                            back_src.tri(),
+                            rec.back_first,
+                            rec.back_count,
+                            &mut nb,
+                        ));
+                    }
+                    BlockUse { used, fr, br }
+                },
+            )
+            .collect();
         let mut rank = vec![u32::MAX; nv];
         let mut order = Vec::with_capacity(nv);
         let mut number = |v: u32| {
@@ -155,39 +209,15 @@ impl PackedSamples {
                 order.push(v);
             }
         };
-        // Pass 1: ranges of resolved samples per point, and the renumbering.
-        let count =
-            |tris: &[u32], first: u32, count: u32, at: &mut u32, number: &mut dyn FnMut(u32)| {
-                let start = *at;
-                for &tri in &tris[first as usize..(first + count) as usize] {
-                    if tri == u32::MAX {
-                        continue;
-                    }
-                    for v in mesh.triangles[tri as usize] {
-                        number(v);
-                    }
-                    *at += 1;
-                }
-                [start, *at]
-            };
         let (mut nf, mut nb) = (0u32, 0u32);
         let mut front_range = Vec::with_capacity(cache.points.len());
         let mut back_range = Vec::with_capacity(cache.points.len());
-        for rec in cache.points.iter() {
-            front_range.push(count(
-                front_src.tri(),
-                rec.front_first,
-                rec.front_count,
-                &mut nf,
-                &mut number,
-            ));
-            back_range.push(count(
-                back_src.tri(),
-                rec.back_first,
-                rec.back_count,
-                &mut nb,
-                &mut number,
-            ));
+        for BlockUse { used, fr, br } in blocks {
+            used.into_iter().for_each(&mut number);
+            front_range.extend(fr.iter().map(|r| [r[0] + nf, r[1] + nf]));
+            back_range.extend(br.iter().map(|r| [r[0] + nb, r[1] + nb]));
+            nf += fr.last().map_or(0, |r| r[1]);
+            nb += br.last().map_or(0, |r| r[1]);
         }
         // Vertices no sample uses still get a slot (the loop never reads them).
         for v in 0..nv as u32 {
@@ -266,6 +296,15 @@ impl PackedSamples {
             })
             .collect()
     }
+}
+
+/// One block of points in the renumbering pass ([`PackedSamples::new`]): the vertices its samples
+/// use in order of first use, and its points' front and back ranges counted from the block's
+/// start.
+struct BlockUse {
+    used: Vec<u32>,
+    fr: Vec<[u32; 2]>,
+    br: Vec<[u32; 2]>,
 }
 
 /// Where the front and back records come from on this layout (see [`Source`]).

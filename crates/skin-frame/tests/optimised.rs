@@ -213,3 +213,61 @@ fn lazily_decoded_samples_match_the_packed_records() {
         "lazily decoded samples differ from packed ones"
     );
 }
+
+/// The vertex renumbering is built block by block in parallel and joined in order: it is the
+/// first-use order of one sequential walk over every point's front then back samples, on one
+/// thread as on several (so a frame's memory layout, and its timings, do not depend on them).
+#[test]
+fn the_vertex_renumbering_is_the_sequential_first_use_order() {
+    let rest = shapes::bust();
+    let scene = Scene {
+        mm_per_unit: Some(90.0),
+        ..Scene::default()
+    };
+    let buf = bust_cache(
+        &rest,
+        &PrepassParams {
+            front_probes: 16,
+            back_rays: 8,
+            ..PrepassParams::from_scene(&scene)
+        },
+    );
+    let cache = buf.view(Path::new("test.skc")).unwrap();
+    let res = Resolution::new(&cache, &rest, Path::new("test.skc"), Path::new("rest")).unwrap();
+    // The walk, written out: corners of resolved samples in point order, then the unused.
+    let mut want = Vec::new();
+    let mut seen = vec![false; rest.positions.len()];
+    let mut use_vertex = |v: u32| {
+        if !std::mem::replace(&mut seen[v as usize], true) {
+            want.push(v);
+        }
+    };
+    for rec in cache.points.iter() {
+        for (set, first, count) in [
+            (&cache.front, rec.front_first, rec.front_count),
+            (&cache.back, rec.back_first, rec.back_count),
+        ] {
+            for &tri in &set.tri[first as usize..(first + count) as usize] {
+                if tri != u32::MAX {
+                    rest.triangles[tri as usize]
+                        .into_iter()
+                        .for_each(&mut use_vertex);
+                }
+            }
+        }
+    }
+    (0..rest.positions.len() as u32).for_each(&mut use_vertex);
+    assert!(
+        cache.points.len() > 2 * 1024,
+        "one block only: {}",
+        cache.points.len()
+    );
+    for threads in [1, 2, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let packed = pool.install(|| PackedSamples::lazy(&cache, &res, &rest));
+        assert!(packed.order == want, "{threads} threads: another order");
+    }
+}
