@@ -93,9 +93,9 @@ pub struct PackedSamples {
 }
 
 impl PackedSamples {
-    /// Two passes: the vertex renumbering by first use is sequential by nature but touches only
-    /// the corners; the 32-byte records are then written in parallel, point by point, in the
-    /// same order.
+    /// Two passes: the vertex renumbering by first use (blocks of points in parallel, joined in
+    /// order) touches only the corners; the 32-byte records are then written in parallel, point
+    /// by point, in the same order.
     pub fn new(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
         Self::build(cache, res, mesh, true)
     }
