@@ -52,6 +52,20 @@ fn view(b: &AlignedBuf) -> CacheView<'_> {
     b.view(Path::new("t.skc")).unwrap()
 }
 
+/// The demo's scene file (fixtures/demo-scene.toml).
+fn demo_scene() -> Scene {
+    Scene::from_toml(
+        include_str!("../../../fixtures/demo-scene.toml"),
+        Path::new("demo"),
+    )
+    .unwrap()
+}
+
+/// A renderer of the cache in `buf`.
+fn renderer<'a>(buf: &'a AlignedBuf, scene: &Scene, settings: FrameSettings) -> Renderer<'a> {
+    Renderer::new(view(buf), Path::new("t.skc"), scene.clone(), settings).unwrap()
+}
+
 struct Shaded {
     points: Vec<PointScatter>,
     image: Image,
@@ -59,16 +73,14 @@ struct Shaded {
 }
 
 fn shade(buf: &AlignedBuf, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> Shaded {
-    let mut r = Renderer::new(
-        view(buf),
-        Path::new("t.skc"),
-        scene.clone(),
+    let mut r = renderer(
+        buf,
+        scene,
         FrameSettings {
             irradiance: mode,
             ..FrameSettings::default()
         },
-    )
-    .unwrap();
+    );
     let f = r
         .evaluate(mesh, &GltfExtras::default(), "t", true, Default::default())
         .unwrap();
@@ -155,11 +167,7 @@ fn lee_perry_smith_subdivided_and_renumbered_shades_like_the_rest_mesh() {
 /// is lost there: it must still beat the plain estimator on the Loop mesh.
 #[test]
 fn loop_subdivided_bust_keeps_the_error_ratio() {
-    let mut scene = Scene::from_toml(
-        include_str!("../../../fixtures/demo-scene.toml"),
-        Path::new("demo"),
-    )
-    .unwrap();
+    let mut scene = demo_scene();
     if let Some(c) = scene.camera.as_mut() {
         c.width = 128;
         c.height = 128;
@@ -511,11 +519,7 @@ fn a_mirrored_face_lit_on_one_side_keeps_its_dark_half_dark() {
 /// the ears weighed four times as much here: 330%.
 #[test]
 fn back_scatter_is_the_same_on_a_subdivided_mesh() {
-    let scene = Scene::from_toml(
-        include_str!("../../../fixtures/demo-scene.toml"),
-        Path::new("demo"),
-    )
-    .unwrap();
+    let scene = demo_scene();
     let rest = shapes::bust();
     let fine = subdivide::linear(&rest);
     for shadows in [false, true] {
@@ -546,23 +550,13 @@ fn back_scatter_is_the_same_on_a_subdivided_mesh() {
 /// the other tessellation would address the wrong triangles).
 #[test]
 fn a_sequence_resolves_again_only_where_the_tessellation_changes() {
-    let scene = Scene::from_toml(
-        include_str!("../../../fixtures/demo-scene.toml"),
-        Path::new("demo"),
-    )
-    .unwrap();
+    let scene = demo_scene();
     let rest = shapes::bust();
     let fine = subdivide::linear(&rest);
     let bent = Deformer::new(Deformation::Squash, 0.1, &rest).deform(&rest);
     let fine_bent = Deformer::new(Deformation::Squash, 0.1, &fine).deform(&fine);
     let buf = cache(&rest, &scene, 8, 4, 5);
-    let mut r = Renderer::new(
-        view(&buf),
-        Path::new("t.skc"),
-        scene.clone(),
-        FrameSettings::default(),
-    )
-    .unwrap();
+    let mut r = renderer(&buf, &scene, FrameSettings::default());
     let frames = [
         (&rest, true),
         (&bent, false),
@@ -575,14 +569,7 @@ fn a_sequence_resolves_again_only_where_the_tessellation_changes() {
             .evaluate(mesh, &GltfExtras::default(), "t", false, Default::default())
             .unwrap();
         assert_eq!(f.report.resolved_now, resolves, "frame {i}");
-        let mut fresh = Renderer::new(
-            view(&buf),
-            Path::new("t.skc"),
-            scene.clone(),
-            FrameSettings::default(),
-        )
-        .unwrap();
-        let g = fresh
+        let g = renderer(&buf, &scene, FrameSettings::default())
             .evaluate(mesh, &GltfExtras::default(), "t", false, Default::default())
             .unwrap();
         assert!(
