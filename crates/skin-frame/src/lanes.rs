@@ -10,20 +10,24 @@
 //! SIMD: 8-wide AVX2 in a copy compiled for it and chosen at run time where the CPU has it, 4-wide
 //! SSE2 (the x86-64 baseline) otherwise, scalar elsewhere. No allocation, no intrinsics.
 //!
-//! The rare samples that need more than interpolation take a scalar side path: a triangle flagged
-//! for exact irradiance (while gathering, its E is evaluated at the sample), and an interpolated
-//! normal that
-//! vanishes (after the lanes, with the triangle's geometric normal, as
-//! [`skin_core::mesh::Mesh::shading_normal`] does).
+//! Samples whose irradiance is evaluated rather than interpolated
+//! ([`crate::scatter::SampleIrradiance`]) take one of two side paths: with no shadow lookup (a
+//! terminator's triangles, a near back hit) the lanes that need it are evaluated together after
+//! the gather, eight lanes at once
+//! ([`crate::lighting::Lighting::irradiance_known_lanes`]); across a shadow edge,
+//! one sample at a time while gathering. An interpolated normal that vanishes is handled apart,
+//! after the lanes, with the triangle's geometric normal, as
+//! [`skin_core::mesh::Mesh::shading_normal`] does.
 
 use crate::packed::{HotSample, PackedVertex};
-use crate::scatter::FrameSurface;
+use crate::scatter::{FrameSurface, SampleIrradiance};
 use glam::{Vec3, Vec3A, Vec4};
 use skin_core::fastmath::exp1;
 use skin_core::kernel::KernelProfile;
 use skin_core::model::BackCone;
 
-const W: usize = 8;
+/// Lanes per chunk of samples.
+pub const W: usize = 8;
 
 /// Per-point constants of the front sum.
 pub struct FrontPoint {
@@ -49,6 +53,11 @@ struct Lanes {
     e: [[f32; W]; 3],
     /// `dA'/dUV / pdf_uv`; 0 in an unused lane or a sample outside the domain.
     w: [f32; W],
+    /// 1 where `e` is interpolated (and is renormalised with the normal), 0 where it was
+    /// evaluated at the sample.
+    interp: [f32; W],
+    /// The triangle's signature, in the lanes evaluated eight at a time.
+    sig: [u32; W],
 }
 
 /// Sum over `samples` of `E(x) R(|P - x|) Ca(P, x) dA'/dUV / pdf_uv` (paper 3.1; divide by K for
@@ -82,9 +91,21 @@ unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame
 fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
     let mut acc = [[0.0f32; W]; 3];
     let mut lanes = Lanes::default();
+    let ambient = fr.surf.ambient_e;
     for chunk in samples.chunks(W) {
-        gather(&mut lanes, chunk, pt, fr);
-        let mut bad = accumulate(&mut acc, &lanes, pt, fr.kernel);
+        let evaluated = gather(&mut lanes, chunk, pt, fr);
+        if evaluated != 0 {
+            evaluate_lanes(
+                &lanes.x,
+                &lanes.m,
+                &lanes.sig,
+                evaluated,
+                &mut lanes.e,
+                fr.surf,
+                chunk,
+            );
+        }
+        let mut bad = accumulate(&mut acc, &lanes, pt, fr.kernel, ambient);
         while bad != 0 {
             let i = bad.trailing_zeros() as usize;
             bad &= bad - 1;
@@ -104,13 +125,16 @@ fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> V
 /// Fill the lanes from up to eight samples (unused lanes get weight 0). The corners are
 /// interpolated here, one SIMD register per attribute (positions, normals and irradiance sit in
 /// `Vec3A`s), and only the results are spread into lanes: 9 scalar stores per sample rather than
-/// the 27 of spreading the corners.
+/// the 27 of spreading the corners. Returns the lanes whose irradiance is to be evaluated eight
+/// at a time ([`evaluate_lanes`]); a lane across a shadow edge is evaluated here.
 #[inline(always)]
-fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) {
+fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) -> u32 {
+    let mut evaluated = 0;
     for i in 0..W {
         let Some(s) = chunk.get(i) else {
             // Harmless finite values, so an unused lane computes no NaN.
             l.w[i] = 0.0;
+            l.interp[i] = 0.0;
             for k in 0..3 {
                 l.x[k][i] = 0.0;
                 l.m[k][i] = 1.0;
@@ -128,10 +152,16 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
         let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
         let tw = fr.tri_w[s.tri as usize];
         l.w[i] = tw.abs() * s.inv_pdf;
-        let e = if tw.is_sign_negative() {
-            exact_irradiance(l, i, s, x, m, pt, fr)
-        } else {
+        let interpolated = !tw.is_sign_negative();
+        l.interp[i] = if interpolated { 1.0 } else { 0.0 };
+        let e = if interpolated {
             a.e * b0 + b.e * s.b1 + c.e * s.b2
+        } else if fr.surf.sample_e[s.tri as usize] == SampleIrradiance::Evaluated {
+            evaluated |= 1 << i;
+            l.sig[i] = fr.surf.tri_sig[s.tri as usize];
+            Vec3A::ZERO
+        } else {
+            exact_irradiance(l, i, s, x, m, pt, fr)
         };
         for k in 0..3 {
             l.x[k][i] = x[k];
@@ -139,9 +169,51 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
             l.e[k][i] = e[k];
         }
     }
+    evaluated
 }
 
-/// The irradiance of a lane evaluated at the sample (see the module comment).
+/// The irradiance of the lanes in `mask` evaluated at their samples, with no shadow lookup
+/// ([`SampleIrradiance::Evaluated`]): eight lanes at once, from the positions `x` and the
+/// un-normalised normals `m`. A lane whose normal vanishes takes the scalar path (its triangle's
+/// geometric normal, as `Mesh::shading_normal` does).
+#[inline(always)]
+fn evaluate_lanes(
+    x: &[[f32; W]; 3],
+    m: &[[f32; W]; 3],
+    sig: &[u32; W],
+    mask: u32,
+    e: &mut [[f32; W]; 3],
+    surf: &FrameSurface,
+    chunk: &[HotSample],
+) {
+    let mut n = [[0.0f32; W]; 3];
+    let mut vanished = 0u32;
+    for j in 0..W {
+        // Vec3A::try_normalize, lane by lane.
+        let rcp = 1.0 / (m[0][j] * m[0][j] + m[1][j] * m[1][j] + m[2][j] * m[2][j]).sqrt();
+        let ok = rcp <= f32::MAX && rcp > 0.0;
+        for k in 0..3 {
+            n[k][j] = if ok { m[k][j] * rcp } else { 0.0 };
+        }
+        vanished |= (!ok as u32) << j;
+    }
+    surf.lighting
+        .irradiance_known_lanes(x, &n, sig, mask & !vanished, e);
+    let mut left = mask & vanished;
+    while left != 0 {
+        let j = left.trailing_zeros() as usize;
+        left &= left - 1;
+        let t = chunk[j].tri as usize;
+        let xj = Vec3::new(x[0][j], x[1][j], x[2][j]);
+        let ej = surf.irradiance_at(t, xj, surf.face_normal[t]);
+        for k in 0..3 {
+            e[k][j] = ej[k];
+        }
+    }
+}
+
+/// The irradiance of a lane across a shadow edge, evaluated at the sample with its lookups (see
+/// the module comment).
 #[cold]
 #[inline(never)]
 fn exact_irradiance(
@@ -173,10 +245,17 @@ fn degenerate_lane(l: &Lanes, i: usize, pt: &FrontPoint, kernel: &KernelProfile,
     skin_core::model::front_scatter_sample(pt.p, pt.n, x, g, e, kernel, l.w[i])
 }
 
-/// The per-sample formula on eight lanes, added into `acc` (per channel, per lane). Returns the
+/// The per-sample formula on eight lanes, added into `acc` (per channel, per lane), interpolated
+/// irradiance renormalised with the normal (`ambient` the part it leaves alone). Returns the
 /// lanes whose interpolated normal vanished (given no weight here).
 #[inline(always)]
-fn accumulate(acc: &mut [[f32; W]; 3], l: &Lanes, pt: &FrontPoint, kernel: &KernelProfile) -> u32 {
+fn accumulate(
+    acc: &mut [[f32; W]; 3],
+    l: &Lanes,
+    pt: &FrontPoint,
+    kernel: &KernelProfile,
+    ambient: Vec3,
+) -> u32 {
     let mut rcps = [0.0f32; W];
     let (p, n) = (pt.p, pt.n);
     let neg_s = -kernel.s;
@@ -190,6 +269,16 @@ fn accumulate(acc: &mut [[f32; W]; 3], l: &Lanes, pt: &FrontPoint, kernel: &Kern
         // Renormalised shading normal at the sample.
         let rcp = 1.0 / (m0 * m0 + m1 * m1 + m2 * m2).sqrt();
         rcps[i] = rcp;
+        // Interpolated E renormalised: A + (E - A) / |m| (a vanished normal keeps E, as the
+        // plain implementation does).
+        let fix = if rcp <= f32::MAX {
+            l.interp[i] * (rcp - 1.0)
+        } else {
+            0.0
+        };
+        let e0 = e0 + (e0 - ambient.x) * fix;
+        let e1 = e1 + (e1 - ambient.y) * fix;
+        let e2 = e2 + (e2 - ambient.z) * fix;
         let cos_n = (n.x * m0 + n.y * m1 + n.z * m2) * rcp;
         let (dx, dy, dz) = (p.x - x0, p.y - x1, p.z - x2);
         let d = (dx * dx + dy * dy + dz * dz).sqrt();
@@ -239,9 +328,16 @@ pub struct BackFrame<'a> {
 /// Eight back hits, struct of arrays.
 #[derive(Default)]
 struct BackLanes {
-    /// `x - P`.
+    /// The hit point and `x - P`.
+    x: [[f32; W]; 3],
     d: [[f32; W]; 3],
+    /// The interpolated normal before normalisation, and 1 where `e` is interpolated (and is
+    /// renormalised with it), 0 where it was evaluated at the hit.
+    m: [[f32; W]; 3],
+    interp: [f32; W],
     e: [[f32; W]; 3],
+    /// The hit triangle's signature, in the lanes evaluated eight at a time.
+    sig: [u32; W],
     /// The hit triangle's geometric normal, and its longest edge at the rest tessellation's
     /// scale (the contact floor's unit).
     g: [[f32; W]; 3],
@@ -275,11 +371,15 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
     let mut l = BackLanes::default();
     let p = Vec3A::from(pt.p);
     for chunk in samples.chunks(W) {
+        let mut evaluated = 0u32;
         for i in 0..W {
             let Some(s) = chunk.get(i) else {
                 l.w[i] = 0.0;
+                l.interp[i] = 0.0;
                 for k in 0..3 {
+                    l.x[k][i] = 0.0;
                     l.d[k][i] = 1.0;
+                    l.m[k][i] = 1.0;
                     l.e[k][i] = 0.0;
                     l.g[k][i] = 0.0;
                 }
@@ -293,19 +393,22 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
             );
             let b0 = 1.0 - s.b1 - s.b2;
             let x = a.p * b0 + b.p * s.b1 + c.p * s.b2;
+            let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
             let dv = x - p;
             let t = s.tri as usize;
             let geo = fr.tri_geo[t];
             let tw = fr.tri_w[t];
             let near = fr.thin && dv.length() < 3.0 * geo.w;
-            let e = if tw.is_sign_negative() || near {
-                let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
-                let nx = m
-                    .try_normalize()
-                    .unwrap_or_else(|| Vec3A::from(fr.surf.face_normal[t]));
-                Vec3A::from(fr.surf.irradiance_at(t, x.into(), nx.into()))
-            } else {
+            let interpolated = !(tw.is_sign_negative() || near);
+            l.interp[i] = if interpolated { 1.0 } else { 0.0 };
+            let e = if interpolated {
                 a.e * b0 + b.e * s.b1 + c.e * s.b2
+            } else if fr.surf.sample_e[t] != SampleIrradiance::LookedUp {
+                evaluated |= 1 << i;
+                l.sig[i] = fr.surf.tri_sig[t];
+                Vec3A::ZERO
+            } else {
+                looked_up_irradiance(fr.surf, t, x, m)
             };
             l.w[i] = if fr.reweighted {
                 tw.abs() * s.inv_pdf
@@ -313,16 +416,31 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
                 1.0
             };
             for k in 0..3 {
+                l.x[k][i] = x[k];
                 l.d[k][i] = dv[k];
+                l.m[k][i] = m[k];
                 l.e[k][i] = e[k];
                 l.g[k][i] = geo[k];
             }
             l.edge[i] = geo.w * s.floor_scale;
         }
+        if evaluated != 0 {
+            evaluate_lanes(&l.x, &l.m, &l.sig, evaluated, &mut l.e, fr.surf, chunk);
+        }
         back_accumulate(&mut acc, &l, pt, fr);
     }
     let sum = |c: usize| acc[c].iter().sum::<f32>();
     Vec3::new(sum(0), sum(1), sum(2))
+}
+
+/// The irradiance of a back hit across a shadow edge, evaluated at the hit with its lookups.
+#[cold]
+#[inline(never)]
+fn looked_up_irradiance(surf: &FrameSurface, t: usize, x: Vec3A, m: Vec3A) -> Vec3A {
+    let nx = m
+        .try_normalize()
+        .unwrap_or_else(|| Vec3A::from(surf.face_normal[t]));
+    Vec3A::from(surf.irradiance_at(t, x.into(), nx.into()))
 }
 
 /// [`BackCone::hit_density`], [`BackCone::keeps`] and [`skin_core::model::back_scatter_sample`]
@@ -333,6 +451,7 @@ fn back_accumulate(acc: &mut [[f32; W]; 3], l: &BackLanes, pt: &FrontPoint, fr: 
     let pdf = fr.cone.pdf();
     let keep_cos = fr.cone.keep_cos();
     let s = fr.neg_s;
+    let ambient = fr.surf.ambient_e;
     #[allow(clippy::needless_range_loop)] // one index over several arrays: the vectorised form
     for i in 0..W {
         let (dx, dy, dz) = (l.d[0][i], l.d[1][i], l.d[2][i]);
@@ -358,8 +477,19 @@ fn back_accumulate(acc: &mut [[f32; W]; 3], l: &BackLanes, pt: &FrontPoint, fr: 
         } else {
             l.w[i]
         };
-        acc[0][i] += l.e[0][i] * exp1(s.x * d) * w;
-        acc[1][i] += l.e[1][i] * exp1(s.y * d) * w;
-        acc[2][i] += l.e[2][i] * exp1(s.z * d) * w;
+        // Interpolated E renormalised, as in the front sum.
+        let (m0, m1, m2) = (l.m[0][i], l.m[1][i], l.m[2][i]);
+        let rcp = 1.0 / (m0 * m0 + m1 * m1 + m2 * m2).sqrt();
+        let fix = if rcp <= f32::MAX {
+            l.interp[i] * (rcp - 1.0)
+        } else {
+            0.0
+        };
+        let e0 = l.e[0][i] + (l.e[0][i] - ambient.x) * fix;
+        let e1 = l.e[1][i] + (l.e[1][i] - ambient.y) * fix;
+        let e2 = l.e[2][i] + (l.e[2][i] - ambient.z) * fix;
+        acc[0][i] += e0 * exp1(s.x * d) * w;
+        acc[1][i] += e1 * exp1(s.y * d) * w;
+        acc[2][i] += e2 * exp1(s.z * d) * w;
     }
 }

@@ -13,6 +13,7 @@
 //! Only lights with `shadows = true` get a map, so a scene without shadowed lights rasterises
 //! nothing here.
 
+use crate::lanes::W as LANES;
 use crate::raster::{look_at, orthographic, perspective, rasterize_depth, View};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -355,15 +356,18 @@ impl Lighting {
         }
     }
 
-    /// E(x) and a signature of how each shadowed light sees x: two bits per light (the first 16
-    /// shadowed lights), 0 unlit (shadowed), 1 partly lit (inside a shadow map's filter: a shadow
-    /// edge), 2 fully lit, 3 turned away (`N.L <= 0` or outside a spot's cone: no light whatever
-    /// the visibility). Three vertices that agree on each light's visibility (turned-away ones
-    /// saying nothing about it) have visibility that vertex interpolation reproduces; any other
-    /// triangle straddles a shadow edge ([`Self::triangle_signature`]).
-    pub fn irradiance_and_signature(&self, x: Vec3, n: Vec3) -> (Vec3, u32) {
+    /// E(x), a signature of how each shadowed light sees x, and which lights x faces. The
+    /// signature has two bits per light (the first 16 shadowed lights): 0 unlit (shadowed), 1
+    /// partly lit (inside a shadow map's filter: a shadow edge), 2 fully lit, 3 turned away
+    /// (`N.L <= 0` or outside a spot's cone: no light whatever the visibility). Three vertices
+    /// that agree on each light's visibility (turned-away ones saying nothing about it) have
+    /// visibility that vertex interpolation reproduces; any other triangle straddles a shadow
+    /// edge ([`Self::triangle_signature`]). The facing mask has bit `i` set where light `i` (the
+    /// first 32 lights, shadowed or not) reaches x with `N.L > 0` inside its cone: three vertices
+    /// with different masks straddle a terminator ([`Self::crosses_terminator`]).
+    pub fn irradiance_and_signature(&self, x: Vec3, n: Vec3) -> (Vec3, u32, u32) {
         let mut direct = Vec3::ZERO;
-        let mut sig = 0u32;
+        let (mut sig, mut facing) = (0u32, 0u32);
         let mut k = 0;
         for (i, s) in self.lights.iter().enumerate() {
             let (l, spot) = s.toward(x);
@@ -371,6 +375,9 @@ impl Lighting {
             let class = if spot <= 0.0 || n.dot(l) <= 0.0 {
                 3
             } else {
+                if i < 32 {
+                    facing |= 1 << i;
+                }
                 let v = self.visibility(i, x, n, l);
                 if v > 0.0 {
                     direct += s.radiance * (v * spot) * n.dot(l);
@@ -391,15 +398,34 @@ impl Lighting {
         (
             skin_core::model::illumination(self.ka, self.ambient, self.kd, direct),
             sig,
+            facing,
         )
+    }
+
+    /// Whether a triangle whose vertices have these facing masks
+    /// ([`Self::irradiance_and_signature`]) straddles a light's terminator or a spot's cone
+    /// edge. There `max(0, N.L)` has a kink inside the triangle, and interpolating its values at
+    /// the corners overestimates the light on the lit side of the kink and puts light on
+    /// the dark side, where there is none. On the densely scanned LeePerrySmith
+    /// head under the bench's three lights, 32% of the triangles straddle one. Lights past the
+    /// 32nd are not in the mask: their terminators are interpolated.
+    pub fn crosses_terminator(f: [u32; 3]) -> bool {
+        f[0] != f[1] || f[1] != f[2]
+    }
+
+    /// The number of shadowed lights: past 16 a signature has no bits for them, and
+    /// [`Self::irradiance_known`] looks them up everywhere.
+    pub fn shadowed_lights(&self) -> usize {
+        self.lights.iter().filter(|s| !s.shadow.is_empty()).count()
     }
 
     /// A triangle's signature from its three vertices': per shadowed light the visibility they
     /// agree on, unlit (0) or fully lit (2), else partly lit (1: look it up). A vertex turned
     /// away from the light (3) says nothing of visibility and is left out of the agreement: a
     /// triangle across a terminator with its lit vertices fully lit is fully lit (the light goes
-    /// to zero there through `N.L`, as it does for an unshadowed light, and vertex interpolation
-    /// follows it), and one turned away at all three vertices is unlit. Only a real shadow edge
+    /// to zero there through `N.L`, as it does for an unshadowed light; the scatter evaluates
+    /// such a triangle's irradiance at each sample, [`Self::crosses_terminator`]), and one
+    /// turned away at all three vertices is unlit. Only a real shadow edge
     /// (lit against shadowed, or partly lit) is looked up. With it [`Self::irradiance_known`]
     /// looks up only the lights whose shadow edge crosses the triangle, however many others
     /// light it; a triangle signature holds no 3.
@@ -471,6 +497,92 @@ impl Lighting {
             }
         }
         skin_core::model::illumination(self.ka, self.ambient, self.kd, direct)
+    }
+
+    /// [`Self::irradiance_known`] on eight lanes, for the scatter's samples on triangles with no
+    /// shadow edge (no light of the signature partly lit, at most 16 shadowed lights): `x` the
+    /// sample points, `n` their unit shading normals, `sig` their triangles' signatures, all
+    /// component by component; E into `e`. The same formula in the same order, so it agrees with
+    /// the scalar function to rounding; written as plain loops over the lanes, inlined into the
+    /// scatter's loops and compiled with them (AVX2 where the CPU has it, see
+    /// [`crate::lanes`]). Only the lanes in `mask` are meaningful; the others compute harmless
+    /// values and are left as they were.
+    #[inline(always)]
+    pub fn irradiance_known_lanes(
+        &self,
+        x: &[[f32; LANES]; 3],
+        n: &[[f32; LANES]; 3],
+        sig: &[u32; LANES],
+        mask: u32,
+        e: &mut [[f32; LANES]; 3],
+    ) {
+        // Plain f32 arrays and selects, one loop per light kind: a `Vec3` or a branch on the
+        // kind inside the lane loop kept it scalar.
+        let mut direct = [[0.0f32; LANES]; 3];
+        let mut k = 0;
+        for s in &self.lights {
+            // The lane's visibility from its signature: 1 fully lit (2), else 0 (unlit agreed:
+            // 0; a lane with a partly lit light is not passed here).
+            let mut on = [1.0f32; LANES];
+            if !s.shadow.is_empty() {
+                let shift = 2 * k;
+                for (o, g) in on.iter_mut().zip(sig) {
+                    *o = if (g >> shift) & 3 == 2 { 1.0 } else { 0.0 };
+                }
+                k += 1;
+            }
+            let mut w = [0.0f32; LANES];
+            let [dx, dy, dz] = s.dir.to_array();
+            match s.light.kind {
+                LightKind::Directional => {
+                    for j in 0..LANES {
+                        let cos = -(n[0][j] * dx + n[1][j] * dy + n[2][j] * dz);
+                        w[j] = if cos > 0.0 { on[j] * cos } else { 0.0 };
+                    }
+                }
+                LightKind::Point | LightKind::Spot => {
+                    let [px, py, pz] = s.light.position;
+                    let spot_light = s.light.kind == LightKind::Spot;
+                    let (outer, width) = (s.cos_outer, (s.cos_inner - s.cos_outer).max(1e-6));
+                    for j in 0..LANES {
+                        // Vec3::normalize_or_zero, lane by lane.
+                        let (lx, ly, lz) = (px - x[0][j], py - x[1][j], pz - x[2][j]);
+                        let rcp = 1.0 / (lx * lx + ly * ly + lz * lz).sqrt();
+                        let rcp = if (rcp <= f32::MAX) & (rcp > 0.0) {
+                            rcp
+                        } else {
+                            0.0
+                        };
+                        let (lx, ly, lz) = (lx * rcp, ly * rcp, lz * rcp);
+                        let t = ((-(lx * dx + ly * dy + lz * dz) - outer) / width).clamp(0.0, 1.0);
+                        let spot = if spot_light {
+                            t * t * (3.0 - 2.0 * t)
+                        } else {
+                            1.0
+                        };
+                        let cos = n[0][j] * lx + n[1][j] * ly + n[2][j] * lz;
+                        w[j] = if (spot > 0.0) & (cos > 0.0) {
+                            on[j] * spot * cos
+                        } else {
+                            0.0
+                        };
+                    }
+                }
+            }
+            let r = s.radiance;
+            for j in 0..LANES {
+                direct[0][j] += r.x * w[j];
+                direct[1][j] += r.y * w[j];
+                direct[2][j] += r.z * w[j];
+            }
+        }
+        let a = self.ambient * self.ka;
+        for c in 0..3 {
+            for j in 0..LANES {
+                let v = a[c] + direct[c][j] * self.kd;
+                e[c][j] = if (mask >> j) & 1 != 0 { v } else { e[c][j] };
+            }
+        }
     }
 
     /// E(x) = ka La + kd sum_l Lp_l V_l max(0, N.L_l) (the paper's ambient and diffuse functions).

@@ -75,7 +75,8 @@ struct Args {
     #[arg(long)]
     dump_points: Option<PathBuf>,
     /// E at sample points: `vertex` (at mesh vertices, interpolated; exact where that is poor:
-    /// across shadow edges, and for back hits close to P), `exact` (at every sample), or
+    /// across shadow edges and terminators, and for back hits close to P), `exact` (at every
+    /// sample, with every shadow lookup; within 0.003 of `vertex` in the image), or
     /// `vertex-only` (interpolated everywhere, for comparison).
     #[arg(long, default_value = "vertex")]
     irradiance: String,

@@ -26,12 +26,23 @@
 //!
 //! Irradiance at the samples ([`IrradianceMode::Vertex`], the default): E from the frame's
 //! vertices, interpolated, except where interpolation is poor, where E is evaluated at the
-//! sample itself: on triangles that straddle a shadow edge (their vertices see a shadowed light
-//! differently, or partly), for front and back; and for back hits closer to P' than three of
-//! their triangle's edge lengths (a thin ear, where the far side's E is what back scatter shows).
-//! Evaluated at a sample, each shadowed light whose visibility the triangle's three vertices
-//! agree on (all unlit or all fully lit) keeps it, and only the others are looked up in their
-//! shadow maps: a key light's shadow edge costs the key's lookups, not the rim's too.
+//! sample itself ([`SampleIrradiance`]): on triangles that straddle a shadow edge (their
+//! vertices see a shadowed light differently, or partly) or a terminator (a light's `N.L`, or a
+//! spot's cone, changes sign across them), for front and back; and for back hits closer to P'
+//! than three of their triangle's edge lengths (a thin ear, where the far side's E is what back
+//! scatter shows). Evaluated at a sample, each shadowed light whose visibility the triangle's
+//! three vertices agree on (all unlit or all fully lit) keeps it, and only the others are looked
+//! up in their shadow maps: a key light's shadow edge costs the key's lookups, not the rim's too.
+//!
+//! Interpolated E is renormalised with the shading normal: `E = A + (sum b_i E_i - A) / |m|`,
+//! `A = ka La` the ambient term and `m = sum b_i N_i` the interpolated normal before its
+//! normalisation. The direct light at a vertex is `N_i . L` times the light, and interpolating it
+//! gives `m . L`, short of the `m . L / |m|` that evaluating at the sample gives, wherever the
+//! corners' normals disagree (a scan's bumpy normals: `|m|` is 0.97 between normals 30 degrees
+//! apart). Interpolated E was biased low there, and high across terminators, where it spreads
+//! light past the kink of `max(0, N.L)`; on LeePerrySmith under the bench's three lights the two
+//! biases put 0.0206 of relative RMSE into the image at K = 8192 (front 0.0119) against
+//! evaluating every sample. With both corrected, 0.0023 (front 0.0009).
 
 use crate::lighting::Lighting;
 use crate::packed::PackedSamples;
@@ -56,6 +67,20 @@ pub enum IrradianceMode {
     VertexOnly,
 }
 
+/// How the irradiance at the samples on a triangle is found, in the vertex modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SampleIrradiance {
+    /// Interpolated from the corners and renormalised (see the module comment).
+    Interpolated,
+    /// Evaluated at the sample without shadow lookups, each shadowed light's visibility taken
+    /// from the corners, which agree on it: a triangle across a terminator, or a near back hit.
+    /// Eight samples at a time ([`Lighting::irradiance_known`] and its lane form).
+    Evaluated,
+    /// Evaluated at the sample with lookups in the shadow maps of the lights whose shadow edge
+    /// crosses the triangle (or of every shadowed light past the 16th): one sample at a time.
+    LookedUp,
+}
+
 /// How back hits are weighted under deformation (see the module comment).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BackWeighting {
@@ -75,8 +100,11 @@ pub struct FrameSurface<'a> {
     pub face_normal: Vec<Vec3>,
     /// Longest edge per triangle.
     pub edge: Vec<f32>,
-    /// Triangles across which vertex-interpolated E is poor (a shadow edge).
-    pub shadow_edge: Vec<bool>,
+    /// Per triangle, how the irradiance at its samples is found (all
+    /// [`SampleIrradiance::LookedUp`] in exact mode, all interpolated in `VertexOnly`).
+    pub sample_e: Vec<SampleIrradiance>,
+    /// The ambient term `ka La` of E, which the renormalisation of interpolated E leaves alone.
+    pub ambient_e: Vec3,
     /// Per triangle, the light signature its vertices agree on ([`Lighting::triangle_signature`]):
     /// which shadowed lights an exact evaluation on it must look up.
     pub tri_sig: Vec<u32>,
@@ -105,30 +133,41 @@ impl<'a> FrameSurface<'a> {
                 )
             })
             .collect();
-        let (vertex_e, shadow_edge, tri_sig) = match mode {
-            IrradianceMode::Exact => (None, vec![false; nt], vec![0; nt]),
+        let (vertex_e, sample_e, tri_sig) = match mode {
+            IrradianceMode::Exact => (None, vec![SampleIrradiance::LookedUp; nt], vec![0; nt]),
             IrradianceMode::Vertex | IrradianceMode::VertexOnly => {
-                let es: Vec<(Vec3, u32)> = mesh
+                let es: Vec<(Vec3, u32, u32)> = mesh
                     .positions
                     .par_iter()
                     .with_min_len(1024)
                     .zip(&mesh.normals)
                     .map(|(p, n)| lighting.irradiance_and_signature(*p, *n))
                     .collect();
-                let sig: Vec<u32> = mesh
+                let only = mode == IrradianceMode::VertexOnly;
+                let past_signature = lighting.shadowed_lights() > 16;
+                let (sig, how): (Vec<u32>, Vec<SampleIrradiance>) = mesh
                     .triangles
                     .par_iter()
                     .with_min_len(4096)
-                    .map(|t| Lighting::triangle_signature(t.map(|v| es[v as usize].1)))
-                    .collect();
-                let edge: Vec<bool> = if mode == IrradianceMode::Vertex {
-                    sig.iter()
-                        .map(|&s| Lighting::signature_has_edge(s))
-                        .collect()
-                } else {
-                    vec![false; nt]
-                };
-                (Some(es.into_iter().map(|x| x.0).collect()), edge, sig)
+                    .map(|t| {
+                        let sig = Lighting::triangle_signature(t.map(|v| es[v as usize].1));
+                        let how = if only {
+                            SampleIrradiance::Interpolated
+                        } else if Lighting::signature_has_edge(sig) {
+                            SampleIrradiance::LookedUp
+                        } else if Lighting::crosses_terminator(t.map(|v| es[v as usize].2)) {
+                            if past_signature {
+                                SampleIrradiance::LookedUp
+                            } else {
+                                SampleIrradiance::Evaluated
+                            }
+                        } else {
+                            SampleIrradiance::Interpolated
+                        };
+                        (sig, how)
+                    })
+                    .unzip();
+                (Some(es.into_iter().map(|x| x.0).collect()), how, sig)
             }
         };
         FrameSurface {
@@ -136,7 +175,8 @@ impl<'a> FrameSurface<'a> {
             area_per_uv: per_tri.iter().map(|x| x.0).collect(),
             face_normal: per_tri.iter().map(|x| x.1).collect(),
             edge: per_tri.iter().map(|x| x.2).collect(),
-            shadow_edge,
+            sample_e,
+            ambient_e: lighting.ambient * lighting.ka,
             tri_sig,
             lighting,
             mode,
@@ -164,17 +204,31 @@ impl<'a> FrameSurface<'a> {
         (self.mesh.point_at(t, b), self.mesh.shading_normal(t, b))
     }
 
-    /// E at a sample; `exact` asks for evaluation at the sample in the vertex modes. Across a
-    /// shadow edge, or when asked, E is evaluated at the sample ([`Self::irradiance_at`]).
+    /// E at a sample; `exact` asks for evaluation at the sample in the vertex modes. Where the
+    /// triangle says so ([`SampleIrradiance`]), or when asked, E is evaluated at the sample
+    /// ([`Self::irradiance_at`]); else it is interpolated and renormalised (the module comment).
     #[inline]
     pub fn irradiance(&self, r: Resolved, x: Vec3, n: Vec3, exact: bool) -> Vec3 {
         let t = r.tri as usize;
         match &self.vertex_e {
-            Some(_) if exact || self.shadow_edge[t] => self.irradiance_at(t, x, n),
+            Some(_) if exact || self.sample_e[t] != SampleIrradiance::Interpolated => {
+                self.irradiance_at(t, x, n)
+            }
             Some(e) => {
                 let [i, j, k] = self.mesh.triangles[t];
                 let b = r.bary();
-                e[i as usize] * b.x + e[j as usize] * b.y + e[k as usize] * b.z
+                let e = e[i as usize] * b.x + e[j as usize] * b.y + e[k as usize] * b.z;
+                let m = self.mesh.normals[i as usize] * b.x
+                    + self.mesh.normals[j as usize] * b.y
+                    + self.mesh.normals[k as usize] * b.z;
+                let len = m.length();
+                // A vanished normal (the sample takes its triangle's geometric normal, as
+                // Mesh::shading_normal does) keeps the plain interpolation.
+                if len > 0.0 && len.is_finite() {
+                    self.ambient_e + (e - self.ambient_e) / len
+                } else {
+                    e
+                }
             }
             None => self.lighting.irradiance(x, n),
         }
@@ -372,15 +426,20 @@ pub fn scatter_points_plain(
 }
 
 /// Per triangle, the front weight's triangle factor `dA'/dUV`, with the sign bit set where the
-/// sample's irradiance must be evaluated exactly rather than interpolated (a shadow edge, or
-/// every triangle in exact mode): one load answers both.
+/// sample's irradiance is evaluated rather than interpolated ([`SampleIrradiance`]; every
+/// triangle in exact mode): one load answers both.
 fn triangle_weights(surf: &FrameSurface) -> Vec<f32> {
-    let exact_all = surf.vertex_e.is_none();
     surf.area_per_uv
         .par_iter()
         .with_min_len(4096)
-        .zip(&surf.shadow_edge)
-        .map(|(&a, &edge)| if exact_all || edge { -a.abs() - 0.0 } else { a })
+        .zip(&surf.sample_e)
+        .map(|(&a, &how)| {
+            if how != SampleIrradiance::Interpolated {
+                -a.abs() - 0.0
+            } else {
+                a
+            }
+        })
         .collect()
 }
 

@@ -152,10 +152,13 @@ fn rest_pose_round_trip_matches_direct_evaluation() {
 }
 
 /// The cache is glued to the surface: a rigid motion with the lights moved along, and a uniform
-/// scale by k with the attenuation scaled by 1/k, leave front unchanged to 2e-4 relative and back
+/// scale by k with the attenuation scaled by 1/k, leave front unchanged to 4e-4 relative and back
 /// to 1e-3. Front: the f32 rounding of moved positions (2e-7 units) shifts the fastest channel's
 /// exp(-s r) (s = 131 per unit here) by 3e-5 per sample, and a sample on the domain's rim
-/// (N.Nx = 0 to rounding) can flip in or out (measured worst: 1.2e-4). Back: its reweighting carries the Jacobian |cos|/d^2 of hits a few thousandths of a
+/// (N.Nx = 0 to rounding) can flip in or out (measured worst: 1.2e-4); and a vertex at a
+/// terminator (N.L = 0 to rounding) can flip its triangles between interpolated and evaluated
+/// irradiance, which differ by the point light's direction's second-order change over a triangle
+/// (measured worst with it: 2.6e-4, the scale 5.9e-5). Back: its reweighting carries the Jacobian |cos|/d^2 of hits a few thousandths of a
 /// unit away (an ear's rim, where it meets the head), which turns the f32 rounding of rigidly
 /// moved positions (2e-7 units) into a few 1e-4 (measured worst: 4.5e-4).
 #[test]
@@ -193,7 +196,7 @@ fn front_and_back_are_glued_to_the_surface() {
         let mut worst = 0.0f32;
         for (a, b) in base.iter().zip(other.iter()) {
             assert!(
-                rel_close(b.front, a.front, 2e-4, floor),
+                rel_close(b.front, a.front, 4e-4, floor),
                 "{name}: front {} vs {}",
                 b.front,
                 a.front

@@ -1,8 +1,9 @@
 //! The frame pass's optimised scatter (packed samples, eight-lane SIMD sums, see
 //! `skin_frame::lanes`) against the plain scalar implementation of the same formulas
-//! (`scatter_points_plain`), on a randomly deformed mesh with shadowed lights, in every
+//! (`scatter_points_plain`), on a randomly deformed mesh with shadowed lights and a spot, in every
 //! irradiance mode and both back weightings; and the lazily decoded samples of a single frame
-//! against the packed records, on the rest topology and on another tessellation.
+//! against the packed records, on the rest topology and on another tessellation; and the default
+//! vertex irradiance against evaluating it at every sample.
 //!
 //! Both sum non-negative terms, so relative agreement is meaningful point by point. They differ
 //! only in rounding: the lanes sum in eight partial sums (a few ulps over ~60 terms), renormalise
@@ -22,7 +23,7 @@ use skin_frame::packed::PackedSamples;
 use skin_frame::resolve::Resolution;
 use skin_frame::scatter::{
     scatter_points, scatter_points_plain, BackWeighting, FrameSurface, IrradianceMode,
-    ScatterParams,
+    SampleIrradiance, ScatterParams,
 };
 use skin_prepass::PrepassParams;
 use std::path::Path;
@@ -87,6 +88,16 @@ fn optimised_scatter_matches_the_plain_implementation() {
                 shadows: true,
                 ..Light::default()
             },
+            // Unshadowed, its cone edge across the bust: the lane form of every light kind.
+            Light {
+                kind: LightKind::Spot,
+                position: [2.5, 0.5, 3.0],
+                direction: [-0.6, -0.1, -0.8],
+                cone_deg: 20.0,
+                intensity: 0.5,
+                shadows: false,
+                ..Light::default()
+            },
         ],
         ..Scene::default()
     };
@@ -124,9 +135,14 @@ fn optimised_scatter_matches_the_plain_implementation() {
         IrradianceMode::VertexOnly,
     ] {
         let surf = FrameSurface::new(&frame, &lighting, mode);
-        let exact_tris = surf.shadow_edge.iter().filter(|&&e| e).count();
+        let count = |how| surf.sample_e.iter().filter(|&&e| e == how).count();
         if mode == IrradianceMode::Vertex {
-            assert!(exact_tris > 50, "the lights must make shadow edges for the exact path to be tested ({exact_tris} triangles)");
+            let (edges, terminators) = (
+                count(SampleIrradiance::LookedUp),
+                count(SampleIrradiance::Evaluated),
+            );
+            assert!(edges > 50, "the lights must make shadow edges for the looked-up path to be tested ({edges} triangles)");
+            assert!(terminators > 50, "the lights must make terminators for the evaluated path to be tested ({terminators} triangles)");
         }
         for back_weighting in [BackWeighting::Reweighted, BackWeighting::Plain] {
             let params = scatter_params(&scene, &cache, 0.8, back_weighting);
@@ -270,4 +286,90 @@ fn the_vertex_renumbering_is_the_sequential_first_use_order() {
         let packed = pool.install(|| PackedSamples::lazy(&cache, &res, &rest));
         assert!(packed.order == want, "{threads} threads: another order");
     }
+}
+
+/// Vertex irradiance (the default) against irradiance evaluated at every sample, on the same
+/// samples of a bulged bust under a shadowed key, a shadowed point and a spot whose cone edge
+/// crosses it: the interpolation is renormalised with the shading normal and a terminator's
+/// triangles are evaluated at the samples (`skin_frame::scatter`'s module comment), so the two
+/// differ only where the point light's and the spot's second-order variation over a triangle
+/// goes uninterpolated. The same samples on both sides: no Monte Carlo noise in the difference.
+#[test]
+fn vertex_irradiance_agrees_with_evaluating_every_sample() {
+    let rest = shapes::bust();
+    let scene = Scene {
+        mm_per_unit: Some(90.0),
+        lights: vec![
+            Light {
+                kind: LightKind::Directional,
+                direction: [0.6, -0.5, -0.6],
+                shadows: true,
+                ..Light::default()
+            },
+            Light {
+                kind: LightKind::Point,
+                position: [-2.0, 1.5, -3.0],
+                intensity: 0.7,
+                shadows: true,
+                ..Light::default()
+            },
+            Light {
+                kind: LightKind::Spot,
+                position: [2.5, 0.5, 3.0],
+                direction: [-0.6, -0.1, -0.8],
+                cone_deg: 20.0,
+                intensity: 0.5,
+                shadows: false,
+                ..Light::default()
+            },
+        ],
+        ..Scene::default()
+    };
+    let buf = bust_cache(
+        &rest,
+        &PrepassParams {
+            front_probes: 32,
+            back_rays: 16,
+            seed: 3,
+            ..PrepassParams::from_scene(&scene)
+        },
+    );
+    let cache = buf.view(Path::new("test.skc")).unwrap();
+    let frame = Deformer::new(Deformation::Bulge, 0.6, &rest).deform(&rest);
+    let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("frame")).unwrap();
+    let packed = PackedSamples::new(&cache, &res, &frame);
+    let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 1024);
+    let params = scatter_params(&scene, &cache, 0.8, BackWeighting::Reweighted);
+    let front = |mode| -> Vec<Vec3> {
+        let surf = FrameSurface::new(&frame, &lighting, mode);
+        scatter_points(&cache, &res, &packed, &surf, &params)
+            .iter()
+            .map(|p| p.front)
+            .collect()
+    };
+    let exact = front(IrradianceMode::Exact);
+    let rel = |x: &[Vec3]| {
+        let se: f64 = x
+            .iter()
+            .zip(&exact)
+            .map(|(a, b)| (*a - *b).length_squared() as f64)
+            .sum();
+        let ss: f64 = exact.iter().map(|b| b.length_squared() as f64).sum();
+        (se / ss).sqrt()
+    };
+    let vertex = rel(&front(IrradianceMode::Vertex));
+    let only = rel(&front(IrradianceMode::VertexOnly));
+    println!("front against every sample evaluated: vertex {vertex:.2e}, vertex-only {only:.2e}");
+    // Measured: 1.15e-3 (vertex-only 2.4e-2, which interpolates across the shadow edges too).
+    // The plain interpolation this replaced gave 3.9e-3: biased low by 1/|m| wherever the
+    // corners' normals disagree, and high across terminators. Deterministic (the same samples
+    // both sides), so the bound only needs room for rounding.
+    assert!(
+        vertex < 2e-3,
+        "vertex irradiance is {vertex:.3e} from evaluating every sample (vertex-only {only:.3e})"
+    );
+    assert!(
+        only > 10.0 * vertex,
+        "the lights make no shadow edge to tell the modes apart"
+    );
 }
