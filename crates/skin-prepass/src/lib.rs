@@ -34,22 +34,21 @@ use skin_core::scene::Scene;
 
 /// The default K (front probes per shading point) and M (back rays), chosen from the measured
 /// curve on LeePerrySmith (the frame bench: squash 15%, three lights, 512 x 512; image relative
-/// RMSE against K = 1024 / M = 2048, with the ratio estimator at F = `norm_front`):
-/// K/M/F = 64/32/8: 0.079; 128/64/4: 0.060; 128/64/8: 0.050; 256/128/2: 0.053; 256/128/8: 0.043.
-/// Frames are shaded hundreds of times and the pre-pass once, so the default is the case with
-/// the least error for a frame's time (error squared times the sequence frame's time, all five
-/// measured side by side in one run: 128/64/8 is the lowest, 0.61e-3 against 0.97e-3 at
-/// 64/32/8; in a quieter run of the three F = 8 cases, 2.6e-4 against 3.6e-4). Against 64/32 it
-/// costs 1.6 to 1.8 times the frame and 2.5 times the pre-pass. Re-measured on 2026-12-17 with
-/// the mass by quadrature, against K = 8192 / M = 2048 traced with another seed: image 0.064 /
-/// 0.042 / 0.035 at 64/32, 128/64, 256/128; error squared times the sequence frame's time 2.2e-4
-/// / 0.94e-4 / 0.97e-4 (quiet-day frame times): 128/64 still ties 256/128, at half the cache
-/// and 0.6 times the single-frame job. Again later that day, with the frame pass faster: 1.3e-4 /
-/// 0.81e-4 / 0.94e-4; in a busier run 0.95e-4 at 128/64 against 1.0e-4 at 256/64, 1.1e-4 at
-/// 192/64 and at 128/32.
-pub const DEFAULT_FRONT_PROBES: u32 = 128;
-/// See [`DEFAULT_FRONT_PROBES`]: M = K/2, as in every measured case (back error 0.31 at M = 32,
-/// 0.18 at 64, 0.16 at 128).
+/// RMSE against K = 8192 / M = 2048 traced with another seed, exact irradiance; that
+/// reference's own error is about 0.005). Frames are shaded hundreds of times and the pre-pass
+/// once, so the choice weighs the frame: the cheapest case whose image error reaches 0.02, the
+/// threshold below which the per-vertex noise stops showing as blotches on the head's chest and
+/// neck. Measured on 2026-12-17, after the vertex irradiance lost its bias (renormalised, and
+/// evaluated across terminators), in one run (image error, sequence frame on a busy machine):
+/// 64/32 0.061, 0.038 s; 128/64 0.0375, 0.067 s; 256/64 0.029, 0.097 s; 256/128 0.0285,
+/// 0.101 s; 384/64 0.022, 0.150 s; 512/32 0.025, 0.130 s; 512/64 0.0198, 0.136 s. 512/64 is the
+/// only case at 0.02, and also has the least error squared times frame time (5.3e-5, against
+/// 9.4e-5 at 128/64 and 8.1e-5 at 256/64): with the bias gone the error falls as 1/sqrt(K) far
+/// enough for more samples to pay. M = 32 is not enough there (back error 0.31 against 0.18,
+/// image 0.025), and M = 128 buys little (0.0289 -> 0.0285 at K = 256). Until that day the
+/// default was 128/64, when interpolated irradiance put a floor of 0.02 under every K.
+pub const DEFAULT_FRONT_PROBES: u32 = 512;
+/// See [`DEFAULT_FRONT_PROBES`]: back error 0.31 at M = 32, 0.18 at 64, 0.15 at 128.
 pub const DEFAULT_BACK_RAYS: u32 = 64;
 
 /// How the ratio estimator gets each point's front mass `m` ([`pass`]): not at all, from F times

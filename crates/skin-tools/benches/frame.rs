@@ -1,8 +1,8 @@
 //! Frame throughput on the scanned head: `cargo bench -p skin-tools --bench frame`.
 //!
 //! LeePerrySmith under a 15% squash, lit by three lights (a shadowed directional key, a shadowed
-//! point rim from behind, an unshadowed spot fill), a 512 x 512 image, at K/M = 64/32, 128/64
-//! (the defaults) and 256/128, side by side in one run:
+//! point rim from behind, an unshadowed spot fill), a 512 x 512 image, at K/M = 64/32, 128/64,
+//! 256/128 and 512/64 (the defaults), side by side in one run:
 //! - a frame job from the rest cache (fresh renderer: uv resolution included; samples decoded as
 //!   the scatter reaches them, as `skin-frame` does for one frame), per phase;
 //! - a frame within a sequence: the next pose on the same renderer (resolution reused, shadow
@@ -13,7 +13,7 @@
 //!
 //! Medians of 5, each speed with its error beside it: relative RMSE of front, back (over the
 //! shading points) and of the image against a reference traced on the squashed mesh at K = 8192
-//! (32 times the most the methods use; M = 2048, 16 times), full precision, exact irradiance,
+//! (16 times the most the methods use; M = 2048, 16 times), full precision, exact irradiance,
 //! the plain estimator, another pre-pass seed than the caches measured. The cached job's errors are given
 //! with the ratio estimator (the default) and with the plain one on the same cache.
 
@@ -108,12 +108,12 @@ fn cache_seeded(
 
 /// The cases, K/M/F (F the ratio estimator's front normalisation, `--norm-front`: `quadrature`,
 /// a mass-probe multiple, or `off`): `SKIN_BENCH_CASES=64/32/8,256/128/quadrature` measures
-/// others (the default is the three below, at the pre-pass's default F: the defaults' K/M
-/// between half and twice them).
+/// others (the default is the four below, at the pre-pass's default F: the targets at
+/// 64/32 and 256/128, the earlier default 128/64, and the default 512/64).
 fn cases() -> Vec<(u32, u32, FrontNorm)> {
     let f = FrontNorm::DEFAULT;
     let Ok(list) = std::env::var("SKIN_BENCH_CASES") else {
-        return vec![(64, 32, f), (128, 64, f), (256, 128, f)];
+        return vec![(64, 32, f), (128, 64, f), (256, 128, f), (512, 64, f)];
     };
     let bad = || panic!("SKIN_BENCH_CASES: K/M/F,... with F quadrature, off or a multiple");
     list.split(',')
@@ -131,11 +131,13 @@ fn cases() -> Vec<(u32, u32, FrontNorm)> {
 }
 
 /// The reference's pre-pass seed (the measured caches use the default, 0), and its K. Its own
-/// error is the plain estimator's at K = 8192, about 0.012 relative RMSE in the image (from the
-/// plain estimator's 0.096 at K = 128, scaled by sqrt(128 / 8192)); at K = 1024, the reference
-/// this bench used until 2026-12-15, it was 0.025 (measured against K = 8192, another seed), as
-/// much as half the error of the default cache it measured. It adds to every error the bench
-/// prints, in quadrature. The reference's pre-pass takes about a minute and 7 GB.
+/// error, measured on 2026-12-17 as the difference of two such references (seeds 1 and 2) over
+/// sqrt(2): 0.0052 relative RMSE in the image, 0.0057 in front, 0.009 in back. (The estimate
+/// this comment gave before, 0.012, scaled the plain estimator's error at K = 128 by
+/// sqrt(128 / 8192), and overstated it.) At K = 1024, the reference this bench used until
+/// 2026-12-15, it was 0.025, as much as half the error of the default cache it measured. It adds
+/// to every error the bench prints, in quadrature. The reference's pre-pass takes about a minute
+/// and 7 GB.
 const REFERENCE_SEED: u64 = 1;
 const REFERENCE_K: u32 = 8192;
 

@@ -49,7 +49,7 @@ fn run() -> Result<()> {
     // Pre-pass, once.
     let (mesh, _) = skin_core::mesh::load_gltf(&rest_path, &scene.skin)?;
     let layout = UvLayout::analyse(&mesh, 1024);
-    // The defaults (skin_prepass::DEFAULT_FRONT_PROBES: K = 128, M = 64, with the ratio
+    // The defaults (skin_prepass::DEFAULT_FRONT_PROBES: K = 512, M = 64, with the ratio
     // estimator's masses integrated by quadrature, chosen from the measured curve on the scanned
     // head). On this bust at K = 64 the ratio estimator alone (then with 8 K mass probes) took
     // the front error from 0.087 to 0.043.
