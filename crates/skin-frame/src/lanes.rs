@@ -186,16 +186,21 @@ fn evaluate_lanes(
     surf: &FrameSurface,
     chunk: &[HotSample],
 ) {
-    let mut n = [[0.0f32; W]; 3];
-    let mut vanished = 0u32;
+    // Vec3A::try_normalize, lane by lane, without branches (a `&&` or a bit set inside this
+    // loop kept it scalar); a vanished lane's values are garbage and left out of the mask.
+    let mut rcp = [0.0f32; W];
     for j in 0..W {
-        // Vec3A::try_normalize, lane by lane.
-        let rcp = 1.0 / (m[0][j] * m[0][j] + m[1][j] * m[1][j] + m[2][j] * m[2][j]).sqrt();
-        let ok = rcp <= f32::MAX && rcp > 0.0;
-        for k in 0..3 {
-            n[k][j] = if ok { m[k][j] * rcp } else { 0.0 };
+        rcp[j] = 1.0 / (m[0][j] * m[0][j] + m[1][j] * m[1][j] + m[2][j] * m[2][j]).sqrt();
+    }
+    let mut n = [[0.0f32; W]; 3];
+    for k in 0..3 {
+        for j in 0..W {
+            n[k][j] = m[k][j] * rcp[j];
         }
-        vanished |= (!ok as u32) << j;
+    }
+    let mut vanished = 0u32;
+    for (j, r) in rcp.iter().enumerate() {
+        vanished |= (!((*r <= f32::MAX) & (*r > 0.0)) as u32) << j;
     }
     surf.lighting
         .irradiance_known_lanes(x, &n, sig, mask & !vanished, e);

@@ -403,14 +403,30 @@ impl Lighting {
     }
 
     /// Whether a triangle whose vertices have these facing masks
-    /// ([`Self::irradiance_and_signature`]) straddles a light's terminator or a spot's cone
-    /// edge. There `max(0, N.L)` has a kink inside the triangle, and interpolating its values at
-    /// the corners overestimates the light on the lit side of the kink and puts light on
-    /// the dark side, where there is none. On the densely scanned LeePerrySmith
-    /// head under the bench's three lights, 32% of the triangles straddle one. Lights past the
-    /// 32nd are not in the mask: their terminators are interpolated.
-    pub fn crosses_terminator(f: [u32; 3]) -> bool {
-        f[0] != f[1] || f[1] != f[2]
+    /// ([`Self::irradiance_and_signature`]) straddles the terminator or the cone edge of a light
+    /// that lights it (`sig` its [`Self::triangle_signature`]: a shadowed light its corners agree
+    /// is unlit gives no light on either side). There `max(0, N.L)` has a kink inside the
+    /// triangle, and interpolating its values at the corners overestimates the light on the lit
+    /// side of the kink and puts light on the dark side, where there is none. On the densely
+    /// scanned LeePerrySmith head under the bench's three lights, about a third of the triangles
+    /// straddle one. Lights past the 32nd are not in the mask: their terminators are
+    /// interpolated.
+    pub fn crosses_terminator(&self, f: [u32; 3], sig: u32) -> bool {
+        let differ = (f[0] ^ f[1]) | (f[1] ^ f[2]);
+        if differ == 0 {
+            return false;
+        }
+        let mut k = 0;
+        let mut unlit = 0u32;
+        for (i, s) in self.lights.iter().enumerate().take(32) {
+            if !s.shadow.is_empty() {
+                if k < 16 && (sig >> (2 * k)) & 3 == 0 {
+                    unlit |= 1 << i;
+                }
+                k += 1;
+            }
+        }
+        differ & !unlit != 0
     }
 
     /// The number of shadowed lights: past 16 a signature has no bits for them, and
@@ -526,10 +542,17 @@ impl Lighting {
             let mut on = [1.0f32; LANES];
             if !s.shadow.is_empty() {
                 let shift = 2 * k;
-                for (o, g) in on.iter_mut().zip(sig) {
-                    *o = if (g >> shift) & 3 == 2 { 1.0 } else { 0.0 };
-                }
                 k += 1;
+                let mut lit = 0u32;
+                for (j, g) in sig.iter().enumerate() {
+                    lit |= (((g >> shift) & 3 == 2) as u32) << j;
+                }
+                if lit & mask == 0 {
+                    continue; // unlit in every lane asked for (a rim light behind the face)
+                }
+                for (j, o) in on.iter_mut().enumerate() {
+                    *o = if (lit >> j) & 1 != 0 { 1.0 } else { 0.0 };
+                }
             }
             let mut w = [0.0f32; LANES];
             let [dx, dy, dz] = s.dir.to_array();

@@ -155,7 +155,7 @@ impl<'a> FrameSurface<'a> {
                             SampleIrradiance::Interpolated
                         } else if Lighting::signature_has_edge(sig) {
                             SampleIrradiance::LookedUp
-                        } else if Lighting::crosses_terminator(t.map(|v| es[v as usize].2)) {
+                        } else if lighting.crosses_terminator(t.map(|v| es[v as usize].2), sig) {
                             if past_signature {
                                 SampleIrradiance::LookedUp
                             } else {
