@@ -4,9 +4,10 @@
 //! medians:
 //! - the probe profile: BVH nodes visited and triangles tested per MIS probe, by axis;
 //! - front scatter alone (MIS): front samples kept per second at K = 64 and K = 1024;
-//! - the whole pass at the defaults, --front 128 --back 64 (BVH build excluded from rays/s, included in wall
+//! - the whole pass at the defaults, --front 512 --back 64 (BVH build excluded from rays/s, included in wall
 //!   time), MIS without the ratio estimator, with its 8 K mass probes, and with its masses by
-//!   quadrature (the default), and the paper's sampler.
+//!   quadrature (the default), and the paper's sampler; medians of 3 (the 8 K probes take about
+//!   40 s a run at that K).
 //!
 //! Beside each speed, the accuracy the same sampler reaches on an analytic sphere at the same K
 //! (relative error of the mean over 96 points against the 1-D quadrature), so a speed-up that
@@ -141,7 +142,7 @@ fn main() {
             sphere_error(FrontSampler::Mis, k)
         );
     }
-    let runs = 7;
+    let runs = 3;
     for (sampler, norm) in [
         (FrontSampler::Mis, FrontNorm::Off),
         (FrontSampler::Mis, FrontNorm::Probes(8)),
