@@ -69,9 +69,10 @@ fn scatter_params<'a>(
     }
 }
 
-#[test]
-fn optimised_scatter_matches_the_plain_implementation() {
-    let rest = shapes::bust();
+/// The bust's scene for the scatter comparisons: a shadowed key and a shadowed point (shadow
+/// edges: the looked-up path), and an unshadowed spot whose cone edge crosses the bust (with the
+/// lights' terminators, the evaluated path, in the lane form of every light kind).
+fn three_lights() -> Scene {
     let mut scene = Scene {
         mm_per_unit: Some(90.0),
         lights: vec![
@@ -88,7 +89,6 @@ fn optimised_scatter_matches_the_plain_implementation() {
                 shadows: true,
                 ..Light::default()
             },
-            // Unshadowed, its cone edge across the bust: the lane form of every light kind.
             Light {
                 kind: LightKind::Spot,
                 position: [2.5, 0.5, 3.0],
@@ -102,6 +102,13 @@ fn optimised_scatter_matches_the_plain_implementation() {
         ..Scene::default()
     };
     scene.material.blocking = 0.8;
+    scene
+}
+
+#[test]
+fn optimised_scatter_matches_the_plain_implementation() {
+    let rest = shapes::bust();
+    let scene = three_lights();
     let buf = bust_cache(
         &rest,
         &PrepassParams {
@@ -297,34 +304,7 @@ fn the_vertex_renumbering_is_the_sequential_first_use_order() {
 #[test]
 fn vertex_irradiance_agrees_with_evaluating_every_sample() {
     let rest = shapes::bust();
-    let scene = Scene {
-        mm_per_unit: Some(90.0),
-        lights: vec![
-            Light {
-                kind: LightKind::Directional,
-                direction: [0.6, -0.5, -0.6],
-                shadows: true,
-                ..Light::default()
-            },
-            Light {
-                kind: LightKind::Point,
-                position: [-2.0, 1.5, -3.0],
-                intensity: 0.7,
-                shadows: true,
-                ..Light::default()
-            },
-            Light {
-                kind: LightKind::Spot,
-                position: [2.5, 0.5, 3.0],
-                direction: [-0.6, -0.1, -0.8],
-                cone_deg: 20.0,
-                intensity: 0.5,
-                shadows: false,
-                ..Light::default()
-            },
-        ],
-        ..Scene::default()
-    };
+    let scene = three_lights();
     let buf = bust_cache(
         &rest,
         &PrepassParams {
