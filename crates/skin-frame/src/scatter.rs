@@ -221,11 +221,11 @@ impl<'a> FrameSurface<'a> {
                 let m = self.mesh.normals[i as usize] * b.x
                     + self.mesh.normals[j as usize] * b.y
                     + self.mesh.normals[k as usize] * b.z;
-                let len = m.length();
                 // A vanished normal (the sample takes its triangle's geometric normal, as
-                // Mesh::shading_normal does) keeps the plain interpolation.
-                if len > 0.0 && len.is_finite() {
-                    self.ambient_e + (e - self.ambient_e) / len
+                // Mesh::shading_normal does: the same test) keeps the plain interpolation.
+                let rcp = 1.0 / m.length();
+                if rcp.is_finite() && rcp > 0.0 {
+                    self.ambient_e + (e - self.ambient_e) * rcp
                 } else {
                     e
                 }
