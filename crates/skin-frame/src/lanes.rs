@@ -21,6 +21,7 @@
 
 use crate::packed::{HotSample, PackedVertex};
 use crate::scatter::{FrameSurface, SampleIrradiance};
+use bytemuck::Zeroable;
 use glam::{Vec3, Vec3A, Vec4};
 use skin_core::fastmath::exp1;
 use skin_core::kernel::KernelProfile;
@@ -87,39 +88,79 @@ unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame
 }
 
 /// The baseline copy (and, inlined into [`front_sum_avx2`], the AVX2 one).
+///
+/// Samples whose irradiance is evaluated eight lanes at a time are set aside as the chunks reach
+/// them and summed in chunks of their own once eight are waiting (and at the end): evaluated in
+/// place, the lights ran for all eight lanes of nearly every chunk, since a sixth of
+/// LeePerrySmith's triangles cross a terminator and a chunk holds eight samples of thousands of
+/// triangles.
 #[inline(always)]
 fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
     let mut acc = [[0.0f32; W]; 3];
     let mut lanes = Lanes::default();
-    let ambient = fr.surf.ambient_e;
+    let mut waiting = [HotSample::zeroed(); W];
+    let mut n_waiting = 0;
     for chunk in samples.chunks(W) {
         let evaluated = gather(&mut lanes, chunk, pt, fr);
-        if evaluated != 0 {
-            evaluate_lanes(
-                &lanes.x,
-                &lanes.m,
-                &lanes.sig,
-                evaluated,
-                &mut lanes.e,
-                fr.surf,
-                chunk,
-            );
-        }
-        let mut bad = accumulate(&mut acc, &lanes, pt, fr.kernel, ambient);
-        while bad != 0 {
-            let i = bad.trailing_zeros() as usize;
-            bad &= bad - 1;
-            if lanes.w[i] > 0.0 {
-                let g = fr.surf.face_normal[chunk[i].tri as usize];
-                let c = degenerate_lane(&lanes, i, pt, fr.kernel, g);
-                for (k, a) in acc.iter_mut().enumerate() {
-                    a[i] += c[k];
-                }
+        let mut set_aside = evaluated;
+        while set_aside != 0 {
+            let i = set_aside.trailing_zeros() as usize;
+            set_aside &= set_aside - 1;
+            lanes.w[i] = 0.0; // summed with the waiting samples instead
+            waiting[n_waiting] = chunk[i];
+            n_waiting += 1;
+            if n_waiting == W {
+                n_waiting = 0;
+                let mut dense = Lanes::default();
+                let evaluated = gather(&mut dense, &waiting, pt, fr);
+                chunk_sum(&mut acc, &mut dense, evaluated, &waiting, pt, fr);
             }
         }
+        chunk_sum(&mut acc, &mut lanes, 0, chunk, pt, fr);
+    }
+    if n_waiting > 0 {
+        let rest = &waiting[..n_waiting];
+        let evaluated = gather(&mut lanes, rest, pt, fr);
+        chunk_sum(&mut acc, &mut lanes, evaluated, rest, pt, fr);
     }
     let sum = |c: usize| acc[c].iter().sum::<f32>();
     Vec3::new(sum(0), sum(1), sum(2))
+}
+
+/// One gathered chunk into `acc`: the lanes in `evaluated` get their irradiance first, then the
+/// per-sample formula runs on all eight, and lanes whose normal vanished are done apart.
+#[inline(always)]
+fn chunk_sum(
+    acc: &mut [[f32; W]; 3],
+    lanes: &mut Lanes,
+    evaluated: u32,
+    chunk: &[HotSample],
+    pt: &FrontPoint,
+    fr: &FrontFrame,
+) {
+    if evaluated != 0 {
+        evaluate_lanes(
+            &lanes.x,
+            &lanes.m,
+            &lanes.sig,
+            evaluated,
+            &mut lanes.e,
+            fr.surf,
+            chunk,
+        );
+    }
+    let mut bad = accumulate(acc, lanes, pt, fr.kernel, fr.surf.ambient_e);
+    while bad != 0 {
+        let i = bad.trailing_zeros() as usize;
+        bad &= bad - 1;
+        if lanes.w[i] > 0.0 {
+            let g = fr.surf.face_normal[chunk[i].tri as usize];
+            let c = degenerate_lane(lanes, i, pt, fr.kernel, g);
+            for (k, a) in acc.iter_mut().enumerate() {
+                a[i] += c[k];
+            }
+        }
+    }
 }
 
 /// Fill the lanes from up to eight samples (unused lanes get weight 0). The corners are
