@@ -98,33 +98,69 @@ unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame
 fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
     let mut acc = [[0.0f32; W]; 3];
     let mut lanes = Lanes::default();
-    let mut waiting = [HotSample::zeroed(); W];
+    // The set-aside lanes, moved here as gathered, and their samples (for their triangles).
+    let mut waiting = Lanes::default();
+    let mut waiting_samples = [HotSample::zeroed(); W];
     let mut n_waiting = 0;
     for chunk in samples.chunks(W) {
-        let evaluated = gather(&mut lanes, chunk, pt, fr);
-        let mut set_aside = evaluated;
+        let mut set_aside = gather(&mut lanes, chunk, pt, fr);
         while set_aside != 0 {
             let i = set_aside.trailing_zeros() as usize;
             set_aside &= set_aside - 1;
-            lanes.w[i] = 0.0; // summed with the waiting samples instead
-            waiting[n_waiting] = chunk[i];
+            waiting.take_lane(n_waiting, &lanes, i);
+            waiting_samples[n_waiting] = chunk[i];
+            lanes.w[i] = 0.0; // summed with the waiting lanes instead
             n_waiting += 1;
             if n_waiting == W {
                 n_waiting = 0;
-                let mut dense = Lanes::default();
-                let evaluated = gather(&mut dense, &waiting, pt, fr);
-                chunk_sum(&mut acc, &mut dense, evaluated, &waiting, pt, fr);
+                chunk_sum(
+                    &mut acc,
+                    &mut waiting,
+                    u32::MAX >> (32 - W),
+                    &waiting_samples,
+                    pt,
+                    fr,
+                );
             }
         }
         chunk_sum(&mut acc, &mut lanes, 0, chunk, pt, fr);
     }
     if n_waiting > 0 {
-        let rest = &waiting[..n_waiting];
-        let evaluated = gather(&mut lanes, rest, pt, fr);
-        chunk_sum(&mut acc, &mut lanes, evaluated, rest, pt, fr);
+        for j in n_waiting..W {
+            waiting.clear_lane(j);
+        }
+        let evaluated = (1u32 << n_waiting) - 1;
+        let rest = &waiting_samples[..n_waiting];
+        chunk_sum(&mut acc, &mut waiting, evaluated, rest, pt, fr);
     }
     let sum = |c: usize| acc[c].iter().sum::<f32>();
     Vec3::new(sum(0), sum(1), sum(2))
+}
+
+impl Lanes {
+    /// An unused lane: weight 0 and harmless finite values, so it computes no NaN.
+    #[inline(always)]
+    fn clear_lane(&mut self, i: usize) {
+        self.w[i] = 0.0;
+        self.interp[i] = 0.0;
+        for k in 0..3 {
+            self.x[k][i] = 0.0;
+            self.m[k][i] = 1.0;
+            self.e[k][i] = 0.0;
+        }
+    }
+
+    /// Lane `j` of `from`, gathered and waiting for its irradiance, into lane `i`.
+    #[inline(always)]
+    fn take_lane(&mut self, i: usize, from: &Lanes, j: usize) {
+        self.w[i] = from.w[j];
+        self.interp[i] = 0.0;
+        self.sig[i] = from.sig[j];
+        for k in 0..3 {
+            self.x[k][i] = from.x[k][j];
+            self.m[k][i] = from.m[k][j];
+        }
+    }
 }
 
 /// One gathered chunk into `acc`: the lanes in `evaluated` get their irradiance first, then the
@@ -173,14 +209,7 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
     let mut evaluated = 0;
     for i in 0..W {
         let Some(s) = chunk.get(i) else {
-            // Harmless finite values, so an unused lane computes no NaN.
-            l.w[i] = 0.0;
-            l.interp[i] = 0.0;
-            for k in 0..3 {
-                l.x[k][i] = 0.0;
-                l.m[k][i] = 1.0;
-                l.e[k][i] = 0.0;
-            }
+            l.clear_lane(i);
             continue;
         };
         let (a, b, c) = (
