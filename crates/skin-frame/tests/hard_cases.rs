@@ -10,7 +10,7 @@ use skin_fixtures::shapes;
 use skin_frame::resolve::Resolution;
 use skin_frame::scatter::{IrradianceMode, PointScatter};
 use skin_frame::{FrameSettings, Renderer};
-use skin_prepass::sampler::Counters;
+use skin_prepass::sampler::{Counters, FrontSampler};
 use skin_prepass::{PointsKind, PrepassParams, ShadingPoint};
 use std::path::Path;
 
@@ -51,12 +51,27 @@ fn cache_for(
     points: Option<Vec<ShadingPoint>>,
     quantised: bool,
 ) -> Cache {
+    let sampler = PrepassParams::from_scene(scene).sampler;
+    cache_with(mesh, scene, k, m, points, quantised, sampler)
+}
+
+/// [`cache_for`] with a given front sampler.
+fn cache_with(
+    mesh: &Mesh,
+    scene: &Scene,
+    k: u32,
+    m: u32,
+    points: Option<Vec<ShadingPoint>>,
+    quantised: bool,
+    sampler: FrontSampler,
+) -> Cache {
     let layout = UvLayout::analyse(mesh, 512);
     let p = PrepassParams {
         front_probes: k.max(1),
         back_rays: m.max(1),
         quantised,
         seed: 5,
+        sampler,
         ..PrepassParams::from_scene(scene)
     };
     let pts =
@@ -347,8 +362,9 @@ fn grazing_lights_are_finite_and_acne_free() {
     }
 }
 
-/// Zero-area and flipped UV triangles inside the kernel: their hits are counted, none is
-/// unresolved, everything stays finite and front stays within [0, E].
+/// Zero-area and flipped UV triangles inside the kernel: the MIS sampler's hits on them are
+/// counted, the area sampler never draws there (they are outside the domain, as for the mass),
+/// none is unresolved, everything stays finite and front stays within [0, E].
 #[test]
 fn zero_area_and_flipped_uv_triangles() {
     let mut mesh = shapes::plane(4.0, 16);
@@ -368,14 +384,26 @@ fn zero_area_and_flipped_uv_triangles() {
         layout.stats
     );
     let scene = uniform_scene([2.0; 3]);
-    let c = cache_for(&mesh, &scene, 64, 1, None, true);
-    assert!(c.counters.degenerate_uv > 0);
-    // On a renumbered copy every sample is looked up by uv: none may be lost.
-    let renumbered = skin_fixtures::subdivide::shuffle_vertices(&mesh, 11);
-    let r = Resolution::new(&c.view(), &renumbered, Path::new("c"), Path::new("m")).unwrap();
-    assert_eq!(r.stats.unresolved, 0);
-    let out = shade(&c, &scene, &mesh, IrradianceMode::Vertex);
-    assert!(out.iter().all(|p| p.front.x <= 1.5));
+    for sampler in [FrontSampler::Mis, FrontSampler::Area] {
+        let c = cache_with(&mesh, &scene, 64, 1, None, true, sampler);
+        match sampler {
+            FrontSampler::Area => {
+                assert_eq!(c.counters.degenerate_uv, 0);
+                assert!(c.counters.front_kept > 0);
+            }
+            _ => assert!(c.counters.degenerate_uv > 0),
+        }
+        // On a renumbered copy every sample is looked up by uv: none may be lost.
+        let renumbered = skin_fixtures::subdivide::shuffle_vertices(&mesh, 11);
+        let r = Resolution::new(&c.view(), &renumbered, Path::new("c"), Path::new("m")).unwrap();
+        assert_eq!(r.stats.unresolved, 0, "{sampler:?}");
+        let out = shade(&c, &scene, &mesh, IrradianceMode::Vertex);
+        assert!(
+            out.iter()
+                .all(|p| p.front.x.is_finite() && p.front.x <= 1.5),
+            "{sampler:?}"
+        );
+    }
 }
 
 /// The UV sphere's seam (u = 0 = 1) and poles inside the kernel: points on the seam and at the

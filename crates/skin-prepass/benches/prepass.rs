@@ -3,11 +3,12 @@
 //! On `../shared/fixtures/LeePerrySmith` with mm_per_unit = 18, several runs in one process,
 //! medians:
 //! - the probe profile: BVH nodes visited and triangles tested per MIS probe, by axis;
-//! - front scatter alone (MIS): front samples kept per second at K = 64 and K = 1024;
+//! - front scatter alone, the area sampler (the default; its time includes the quadrature it
+//!   draws from) and MIS: front samples kept per second at K = 64, 512 and 1024;
 //! - the whole pass at the defaults, --front 512 --back 64 (BVH build excluded from rays/s, included in wall
-//!   time), MIS without the ratio estimator, with its 8 K mass probes, and with its masses by
-//!   quadrature (the default), and the paper's sampler; medians of 3 (the 8 K probes take about
-//!   40 s a run at that K).
+//!   time): the area sampler with its masses by quadrature (the default), MIS without the ratio
+//!   estimator, with its 8 K mass probes, and with the quadrature, and the paper's sampler;
+//!   medians of 3 (the 8 K probes take about 40 s a run at that K).
 //!
 //! Beside each speed, the accuracy the same sampler reaches on an analytic sphere at the same K
 //! (relative error of the mean over 96 points against the 1-D quadrature), so a speed-up that
@@ -123,27 +124,32 @@ fn main() {
         rayon::current_num_threads()
     );
     probe_profile(&mesh, &layout, &scene);
-    for k in [64u32, 1024] {
-        let mut p = PrepassParams::from_scene(&scene);
-        p.front_probes = k;
-        p.back_enabled = false;
-        // The tracing itself: without the ratio estimator's mass probes (see the whole pass).
-        p.norm_front = skin_prepass::FrontNorm::Off;
-        let (mut rate, mut secs) = (Vec::new(), Vec::new());
-        for _ in 0..if k > 256 { 3 } else { 7 } {
-            let r = run(&mesh, &layout, &p, &|_| {});
-            rate.push(r.counters.front_kept as f64 / r.trace_seconds);
-            secs.push(r.trace_seconds);
+    for k in [64u32, 512, 1024] {
+        for sampler in [FrontSampler::Area, FrontSampler::Mis] {
+            let mut p = PrepassParams::from_scene(&scene);
+            p.front_probes = k;
+            p.back_enabled = false;
+            p.sampler = sampler;
+            // The sampling itself: without the ratio estimator's mass (see the whole pass); the
+            // area sampler still runs the quadrature, which it draws from.
+            p.norm_front = skin_prepass::FrontNorm::Off;
+            let (mut rate, mut secs) = (Vec::new(), Vec::new());
+            for _ in 0..if k > 256 { 3 } else { 5 } {
+                let r = run(&mesh, &layout, &p, &|_| {});
+                rate.push(r.counters.front_kept as f64 / r.trace_seconds);
+                secs.push(r.trace_seconds);
+            }
+            println!(
+                "  front only, {sampler:?} K={k}: {:.2} M front samples kept/s (trace {:.3} s); sphere mean error at this K {:.4}",
+                median(rate) / 1e6,
+                median(secs),
+                sphere_error(sampler, k)
+            );
         }
-        println!(
-            "  front only, MIS K={k}: {:.2} M front samples kept/s (trace {:.3} s); sphere mean error at this K {:.4}",
-            median(rate) / 1e6,
-            median(secs),
-            sphere_error(FrontSampler::Mis, k)
-        );
     }
     let runs = 3;
     for (sampler, norm) in [
+        (FrontSampler::Area, FrontNorm::Quadrature),
         (FrontSampler::Mis, FrontNorm::Off),
         (FrontSampler::Mis, FrontNorm::Probes(8)),
         (FrontSampler::Mis, FrontNorm::Quadrature),
@@ -152,7 +158,8 @@ fn main() {
         let mut p = PrepassParams::from_scene(&scene);
         p.sampler = sampler;
         p.norm_front = norm;
-        let (mut rps, mut trace, mut wall) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut rps, mut kps, mut trace, mut wall) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut last = None;
         for _ in 0..runs {
             let t = Instant::now();
@@ -161,18 +168,20 @@ fn main() {
             let bytes = c.encode().expect("encode");
             wall.push(t.elapsed().as_secs_f64());
             rps.push((r.counters.rays + r.counters.norm_rays) as f64 / r.trace_seconds);
+            kps.push(r.counters.front_kept as f64 / r.trace_seconds);
             trace.push(r.trace_seconds);
             last = Some((r, c, bytes.len()));
         }
         let (r, c, nbytes) = last.expect("at least one run");
         let samples = c.front.len() + c.back.len();
         println!(
-            "  whole pass {:?} K={} M={}, ratio-estimator front mass {}, {} threads: {:.2} M rays/s ({} rays + {} for the masses, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
+            "  whole pass {:?} K={} M={}, ratio-estimator front mass {}, {} threads: {:.2} M front samples kept/s, {:.2} M rays/s ({} rays + {} for the masses, trace {:.3} s, wall {:.3} s incl. BVH and encode); {} front + {} back samples, {:.2} B/sample overall ({} B per front record)",
             sampler,
             p.front_probes,
             p.back_rays,
             norm,
             rayon::current_num_threads(),
+            median(kps) / 1e6,
             median(rps) / 1e6,
             r.counters.rays,
             r.counters.norm_rays,

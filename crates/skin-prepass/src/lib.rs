@@ -141,7 +141,7 @@ impl PrepassParams {
             points: PointsKind::Vertices,
             front_probes: DEFAULT_FRONT_PROBES,
             back_rays: DEFAULT_BACK_RAYS,
-            sampler: FrontSampler::Mis,
+            sampler: FrontSampler::Area,
             seed: 0,
             quantised: true,
             mm_per_unit: scene.mm_per_unit(),
@@ -210,6 +210,7 @@ impl PrepassParams {
             FrontSampler::Mis => SamplerKind::Mis,
             FrontSampler::Paper { reprobe: true } => SamplerKind::Paper,
             FrontSampler::Paper { reprobe: false } => SamplerKind::PaperNoReprobe,
+            FrontSampler::Area => SamplerKind::Area,
         }
     }
 }

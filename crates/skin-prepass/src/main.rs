@@ -63,8 +63,10 @@ struct Args {
     /// default: it gains about 15% of back error at M = 32 for F times the back tracing).
     #[arg(long, default_value_t = skin_prepass::DEFAULT_NORM_BACK)]
     norm_back: u32,
-    /// Front sampler: `mis` (kernel importance sampling, MIS over axes and channels) or `paper` (3.1.0).
-    #[arg(long, default_value = "mis")]
+    /// Front sampler: `mis` (kernel importance sampling, MIS over axes and channels), `area`
+    /// (points drawn on the surface from the kernel's quadrature partition, no rays) or `paper`
+    /// (3.1.0).
+    #[arg(long, default_value = "area")]
     sampler: String,
     /// With `--sampler paper`: drop hits facing away instead of re-probing along +N (paper 4.1).
     #[arg(long)]
@@ -142,10 +144,11 @@ fn run() -> Result<()> {
     };
     let sampler = match args.sampler.as_str() {
         "mis" => FrontSampler::Mis,
+        "area" => FrontSampler::Area,
         "paper" => FrontSampler::Paper {
             reprobe: !args.no_reprobe,
         },
-        other => usage!("--sampler `{other}`: expected `mis` or `paper`"),
+        other => usage!("--sampler `{other}`: expected `mis`, `area` or `paper`"),
     };
     let precision = match args.precision.as_str() {
         "quantised" => Some(true),

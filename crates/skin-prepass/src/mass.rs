@@ -24,7 +24,14 @@
 //! skipped exactly, and one the domain's edge crosses is split at most [`CROSSING_DEPTH`] deep.
 //! A sliver of a triangle inside the ball whose corners and centroid all lie outside it is
 //! missed: it lies at `r_max`, where the slowest kernel is 1e-4 of its peak.
+//!
+//! The same partition is the area sampler's proposal ([`crate::sampler::FrontSampler::Area`]):
+//! asked for [`Leaf`]s, the quadrature also integrates over each final sub-triangle a proposal
+//! `g_c`, the integrand with the domain widened to the facing margin (see [`proposal`]), and
+//! records the sub-triangle with its three masses. The partition is fine where the kernel
+//! varies, so a density constant on each leaf follows the kernel closely.
 
+use crate::sampler::FACING_MARGIN;
 use crate::trace::Tracer;
 use glam::{Vec3, Vec3A};
 use skin_core::kernel::{KernelProfile, KERNEL_Y_MAX};
@@ -74,9 +81,45 @@ pub struct MassStats {
 #[derive(Default)]
 pub struct MassScratch {
     tris: Vec<u32>,
-    at_vertex: Vec<Vec3A>,
+    /// The integrand and the proposal at each mesh vertex.
+    at_vertex: Vec<(Vec3A, Vec3A)>,
     stamp: Vec<u32>,
     current: u32,
+}
+
+/// One final sub-triangle of the quadrature's partition around a point: the area sampler's unit
+/// of proposal (module comment).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Leaf {
+    /// The mesh triangle it lies in.
+    pub tri: u32,
+    /// Its corners, as barycentrics of `tri`.
+    pub bary: [Vec3; 3],
+    /// Its area at rest.
+    pub area: f32,
+    /// `∫ g_c dA` over it by the degree-2 rule, per channel ([`proposal`]); some channel's is > 0.
+    pub g: Vec3,
+}
+
+/// The floor of the concave attenuation in the area sampler's proposal: where `Ca` is clamped to
+/// 0 at rest, a pose can raise it, and a density of zero there would leave that light unsampled.
+pub const PROPOSAL_CA_FLOOR: f32 = 0.25;
+
+/// The area sampler's proposal at a point, per channel (module comment):
+/// `g_c = R_c(|P - x|) [|P - x| <= r_max_c] max(Ca, PROPOSAL_CA_FLOOR) [N . Nx > -FACING_MARGIN]`.
+/// Wider than the integrand's domain, `N . Nx > 0`, by the facing margin the MIS sampler keeps
+/// for poses that turn a hit to face P ([`FACING_MARGIN`]); each channel only within its own
+/// reach, as the MIS sampler's channel probes. What `Integrand::at` computes with its weight.
+pub fn proposal(kernel: &KernelProfile, r: f32, ca: f32, facing: f32) -> Vec3A {
+    if facing <= -FACING_MARGIN {
+        return Vec3A::ZERO;
+    }
+    let reach = Vec3A::from(kernel.r_max_c).cmpge(Vec3A::splat(r));
+    Vec3A::select(
+        reach,
+        kernel.eval_a(r) * ca.max(PROPOSAL_CA_FLOOR),
+        Vec3A::ZERO,
+    )
 }
 
 /// What the quadrature needs for one shading point, borrowed.
@@ -93,47 +136,80 @@ struct Integrand<'a> {
     evaluations: u64,
     /// A sub-triangle at the deepest split was still too coarse for a channel it reaches.
     unresolved: bool,
+    /// Where the area sampler's leaves go, when asked for; `tri` is the mesh triangle being
+    /// integrated.
+    leaves: Option<&'a mut Vec<Leaf>>,
+    tri: u32,
 }
 
-/// A corner of a sub-triangle: position, un-normalised interpolated normal, and the integrand
-/// there.
+/// A corner of a sub-triangle: position, un-normalised interpolated normal, barycentrics in its
+/// mesh triangle, and the integrand and proposal there.
 #[derive(Clone, Copy)]
 struct Corner {
     x: Vec3A,
     n: Vec3A,
+    b: Vec3A,
     f: Vec3A,
+    g: Vec3A,
 }
 
 impl Integrand<'_> {
     /// The integrand at a point: a front sample's weight with E = 1 and unit density, as
-    /// [`skin_core::model::front_scatter_sample`] computes it; 0 outside the domain.
+    /// [`skin_core::model::front_scatter_sample`] computes it; 0 outside the domain. With it the
+    /// area sampler's [`proposal`] when leaves are recorded (else 0).
     #[inline(always)]
-    fn at(&mut self, x: Vec3A, n_raw: Vec3A, ng: Vec3A) -> Vec3A {
+    fn at(&mut self, x: Vec3A, n_raw: Vec3A, ng: Vec3A) -> (Vec3A, Vec3A) {
         self.evaluations += 1;
         let d = x - self.p;
         let d2 = d.length_squared();
+        let record = self.leaves.is_some();
         // The sign of N . Nx is that of N . n_raw (normalising scales it by a positive number).
-        if d2 > self.r_max2 || self.n.dot(n_raw) <= 0.0 && n_raw != Vec3A::ZERO {
-            return Vec3A::ZERO;
+        if d2 > self.r_max2 || !record && self.n.dot(n_raw) <= 0.0 && n_raw != Vec3A::ZERO {
+            return (Vec3A::ZERO, Vec3A::ZERO);
         }
         let nx = n_raw.try_normalize().unwrap_or(ng);
-        if self.n.dot(nx) <= 0.0 {
-            return Vec3A::ZERO;
+        let facing = self.n.dot(nx);
+        if facing <= if record { -FACING_MARGIN } else { 0.0 } {
+            return (Vec3A::ZERO, Vec3A::ZERO);
         }
         // Ca(P, x) of `skin_core::model::concave_attenuation`, with the distance it normalises
         // `P - x` by shared with the kernel's (test `integrand_is_a_front_sample_with_unit_light`).
         let r = d2.sqrt();
         let n_l = if r > 0.0 { -self.n.dot(d) / r } else { 0.0 };
-        let ca = (1.0 - (1.0 - self.n.dot(nx)) * (1.0 - n_l) * 0.5).clamp(0.0, 1.0);
-        self.kernel.eval_a(r) * ca
+        let ca = (1.0 - (1.0 - facing) * (1.0 - n_l) * 0.5).clamp(0.0, 1.0);
+        let f = if facing > 0.0 {
+            self.kernel.eval_a(r) * ca
+        } else {
+            Vec3A::ZERO
+        };
+        let g = if record {
+            proposal(self.kernel, r, ca, facing)
+        } else {
+            Vec3A::ZERO
+        };
+        (f, g)
     }
 
     #[inline(always)]
-    fn corner(&mut self, x: Vec3A, n: Vec3A, ng: Vec3A) -> Corner {
-        Corner {
-            x,
-            n,
-            f: self.at(x, n, ng),
+    fn corner(&mut self, x: Vec3A, n: Vec3A, b: Vec3A, ng: Vec3A) -> Corner {
+        let (f, g) = self.at(x, n, ng);
+        Corner { x, n, b, f, g }
+    }
+
+    /// Record a finished sub-triangle as a leaf, with its proposal by the degree-2 rule.
+    #[inline(always)]
+    fn leaf(&mut self, c: &[Corner; 3], gc: Vec3A, area: f32) {
+        let tri = self.tri;
+        if let Some(leaves) = self.leaves.as_deref_mut() {
+            let g = (gc * 0.75 + (c[0].g + c[1].g + c[2].g) * (0.25 / 3.0)) * area;
+            if g.max_element() > 0.0 {
+                leaves.push(Leaf {
+                    tri,
+                    bary: c.map(|k| Vec3::from(k.b)),
+                    area,
+                    g: g.into(),
+                });
+            }
         }
     }
 
@@ -155,7 +231,7 @@ impl Integrand<'_> {
     /// The integral over the sub-triangle `c` of area `area` and longest edge `h` (module
     /// comment).
     fn integrate(&mut self, c: [Corner; 3], ng: Vec3A, area: f32, h: f32, depth: u32) -> Vec3A {
-        let fc = self.at(
+        let (fc, gc) = self.at(
             (c[0].x + c[1].x + c[2].x) * (1.0 / 3.0),
             c[0].n + c[1].n + c[2].n,
             ng,
@@ -185,15 +261,17 @@ impl Integrand<'_> {
             depth >= self.max_depth || (err.cmple(self.tol * area).all() && !coarse)
         };
         if done {
+            self.leaf(&c, gc, area);
             return q;
         }
-        let mid = |a: &Corner, b: &Corner| ((a.x + b.x) * 0.5, (a.n + b.n) * 0.5);
-        let (x01, n01) = mid(&c[0], &c[1]);
-        let (x12, n12) = mid(&c[1], &c[2]);
-        let (x20, n20) = mid(&c[2], &c[0]);
-        let m01 = self.corner(x01, n01, ng);
-        let m12 = self.corner(x12, n12, ng);
-        let m20 = self.corner(x20, n20, ng);
+        let mid =
+            |a: &Corner, b: &Corner| ((a.x + b.x) * 0.5, (a.n + b.n) * 0.5, (a.b + b.b) * 0.5);
+        let (x01, n01, b01) = mid(&c[0], &c[1]);
+        let (x12, n12, b12) = mid(&c[1], &c[2]);
+        let (x20, n20, b20) = mid(&c[2], &c[0]);
+        let m01 = self.corner(x01, n01, b01, ng);
+        let m12 = self.corner(x12, n12, b12, ng);
+        let m20 = self.corner(x20, n20, b20, ng);
         // Splitting at the midpoints halves every edge.
         let (quarter, half) = (area * 0.25, h * 0.5);
         let d = depth + 1;
@@ -264,7 +342,8 @@ impl MassMesh {
 /// `m_c(P)` per channel (module comment) for the point `p` with normal `n`; `None` where a
 /// channel's kernel is narrower than [`MAX_DEPTH`] splits of a triangle near P resolve (a mean
 /// free path below 1/128 of a triangle: extreme attenuations, or a far too coarse mesh), which
-/// the pass then estimates with probes.
+/// the pass then estimates with probes. With `leaves`, the partition's sub-triangles are
+/// appended there with their proposal masses (module comment), resolved or not.
 #[allow(clippy::too_many_arguments)]
 pub fn front_mass_quadrature(
     mm: &MassMesh,
@@ -276,6 +355,7 @@ pub fn front_mass_quadrature(
     rule: MassRule,
     scratch: &mut MassScratch,
     stats: &mut MassStats,
+    leaves: Option<&mut Vec<Leaf>>,
 ) -> Option<Vec3> {
     let MassScratch {
         tris,
@@ -287,7 +367,7 @@ pub fn front_mass_quadrature(
     tracer.triangles_in_ball(p, kernel.r_max, tris);
     if stamp.len() != mesh.positions.len() {
         *stamp = vec![0; mesh.positions.len()];
-        *at_vertex = vec![Vec3A::ZERO; mesh.positions.len()];
+        *at_vertex = vec![(Vec3A::ZERO, Vec3A::ZERO); mesh.positions.len()];
         *current = 0;
     }
     *current = current.wrapping_add(1);
@@ -295,6 +375,7 @@ pub fn front_mass_quadrature(
         stamp.iter_mut().for_each(|s| *s = 0);
         *current = 1;
     }
+    let record = leaves.is_some();
     let mut f = Integrand {
         p: p.into(),
         n: n.into(),
@@ -305,9 +386,13 @@ pub fn front_mass_quadrature(
         crossing_level: kernel.eval_a(0.0) * CROSSING_LEVEL,
         evaluations: 0,
         unresolved: false,
+        leaves,
+        tri: 0,
     };
     let n = Vec3A::from(n);
     let mut sum = Vec3A::ZERO;
+    // The corners' barycentrics.
+    let unit = [Vec3A::X, Vec3A::Y, Vec3A::Z];
     for &t in tris.iter() {
         let tri = &mm.tris[t as usize];
         if tri.area == 0.0 {
@@ -315,14 +400,20 @@ pub fn front_mass_quadrature(
         }
         let nv = tri.v.map(|v| Vec3A::from(mesh.normals[v as usize]));
         // `N . Nx` is linear in barycentrics before Nx is normalised: a triangle whose three
-        // corners face away from P faces away everywhere and adds nothing.
-        if nv.iter().all(|&m| n.dot(m) <= 0.0) {
+        // corners face away from P faces away everywhere and adds nothing. Normalising makes a
+        // negative `N . Nx` more negative (|Nx| <= 1 before), so one whose corners all face
+        // away by the facing margin has no point inside the proposal's domain either.
+        let away = nv.iter().all(|&m| n.dot(m) <= 0.0);
+        if away && (!record || nv.iter().all(|&m| n.dot(m) <= -FACING_MARGIN)) {
             continue;
         }
+        f.tri = t;
         let mut c = [Corner {
             x: Vec3A::ZERO,
             n: Vec3A::ZERO,
+            b: Vec3A::ZERO,
             f: Vec3A::ZERO,
+            g: Vec3A::ZERO,
         }; 3];
         for k in 0..3 {
             let v = tri.v[k] as usize;
@@ -331,11 +422,24 @@ pub fn front_mass_quadrature(
                 stamp[v] = *current;
                 at_vertex[v] = f.at(x, nv[k], tri.ng);
             }
+            let (fv, gv) = at_vertex[v];
             c[k] = Corner {
                 x,
                 n: nv[k],
-                f: at_vertex[v],
+                b: unit[k],
+                f: fv,
+                g: gv,
             };
+        }
+        if away {
+            // Only the proposal's margin reaches it: one leaf, never split (nothing to integrate).
+            let (_, gc) = f.at(
+                (c[0].x + c[1].x + c[2].x) * (1.0 / 3.0),
+                c[0].n + c[1].n + c[2].n,
+                tri.ng,
+            );
+            f.leaf(&c, gc, tri.area);
+            continue;
         }
         sum += f.integrate(c, tri.ng, tri.area, tri.h, 0);
         stats.triangles += 1;
@@ -374,6 +478,7 @@ pub fn front_masses(
                     MassRule::DEFAULT,
                     scratch,
                     stats,
+                    None,
                 )
             },
         )
@@ -404,6 +509,8 @@ mod tests {
             crossing_level: Vec3A::ZERO,
             evaluations: 0,
             unresolved: false,
+            leaves: None,
+            tri: 0,
         };
         let mut state = 0x2545_f491_u32;
         let mut u = || {
@@ -426,7 +533,7 @@ mod tests {
             } else {
                 want
             };
-            let got = Vec3::from(f.at(x.into(), raw.into(), Vec3A::Z));
+            let got = Vec3::from(f.at(x.into(), raw.into(), Vec3A::Z).0);
             assert!(
                 (got - want).abs().max_element() <= 1e-5 * want.max_element().max(1e-3),
                 "at {x}: {got} against {want}"

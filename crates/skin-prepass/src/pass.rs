@@ -23,7 +23,8 @@
 use crate::mass::{front_mass_quadrature, MassMesh, MassRule, MassScratch, MassStats};
 use crate::points::{shading_points, ShadingPoint};
 use crate::sampler::{
-    self, back_cone, front_samples, BackHit, Counters, FrontHit, ShadingBasis, Surface,
+    self, back_cone, front_samples, AreaProposal, BackHit, Counters, FrontHit, FrontSampler,
+    ShadingBasis, Surface,
 };
 use crate::trace::{HitList, Tracer};
 use crate::{FrontNorm, PrepassParams};
@@ -113,7 +114,10 @@ pub fn run_points(
     let (nk, nm) = (params.norm_front_rays(), params.norm_back_rays());
     let quadrature = params.norm_front == FrontNorm::Quadrature && k > 0;
     let normalised = nk > 0 || nm > 0 || quadrature;
-    let mass_mesh = quadrature.then(|| MassMesh::new(mesh, layout, &normals));
+    // The area sampler draws from the quadrature's partition, so it runs the quadrature first
+    // whatever the mass comes from.
+    let area = params.sampler == FrontSampler::Area && k > 0;
+    let mass_mesh = (quadrature || area).then(|| MassMesh::new(mesh, layout, &normals));
 
     struct Chunk {
         front: Vec<FrontHit>,
@@ -146,16 +150,41 @@ pub fn run_points(
             let mut mass_stats = MassStats::default();
             let mut mass_time = std::time::Duration::ZERO;
             let mut norm_cnt = Counters::default();
+            let mut proposal = AreaProposal::default();
             for (j, sp) in pts.iter().enumerate() {
                 let idx = (ci * CHUNK + j) as u32;
                 let seed = sampler::point_seed(params.seed, idx);
                 let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
+                let exact = if quadrature || area {
+                    let t = Instant::now();
+                    proposal.leaves.clear();
+                    let m = front_mass_quadrature(
+                        mass_mesh.as_ref().expect("built when the quadrature is on"),
+                        mesh,
+                        &tracer,
+                        &kernel,
+                        sp.p,
+                        sp.n,
+                        MassRule::DEFAULT,
+                        &mut scratch,
+                        &mut mass_stats,
+                        area.then_some(&mut proposal.leaves),
+                    );
+                    if area {
+                        proposal.build(&kernel);
+                    }
+                    mass_time += t.elapsed();
+                    m.filter(|_| quadrature)
+                } else {
+                    None
+                };
                 let f0 = c.front.len() as u32;
                 front_samples(
                     &surf,
                     &fr,
                     &kernel,
                     params.sampler,
+                    &proposal,
                     0..k,
                     seed,
                     &mut hits,
@@ -170,24 +199,6 @@ pub fn run_points(
                     continue;
                 }
                 let mut rec = NormRecord::IDENTITY;
-                let exact = if quadrature {
-                    let t = Instant::now();
-                    let m = front_mass_quadrature(
-                        mass_mesh.as_ref().expect("built when the quadrature is on"),
-                        mesh,
-                        &tracer,
-                        &kernel,
-                        sp.p,
-                        sp.n,
-                        MassRule::DEFAULT,
-                        &mut scratch,
-                        &mut mass_stats,
-                    );
-                    mass_time += t.elapsed();
-                    m
-                } else {
-                    None
-                };
                 // A point the quadrature cannot resolve gets the mass probes instead.
                 let probes = if quadrature {
                     k.saturating_mul(crate::QUADRATURE_FALLBACK_F)
@@ -205,6 +216,7 @@ pub fn run_points(
                                 &fr,
                                 &kernel,
                                 params.sampler,
+                                &proposal,
                                 k..probes,
                                 seed,
                                 &mut hits,

@@ -1,11 +1,13 @@
 //! Finding the sample points of one shading point: front scatter by probing the surface around P
-//! (paper 3.1.0, or importance sampling of the kernel with MIS), back scatter by a cone of rays
-//! through the object (paper 3.2.0).
+//! (paper 3.1.0, or importance sampling of the kernel with MIS), or by drawing points on the
+//! surface from the kernel's own partition of it (the area sampler, no rays); back scatter by a
+//! cone of rays through the object (paper 3.2.0).
 //!
 //! Each kept front sample carries its density in area measure `pdf_area` at the rest-pose hit, so
 //! that `front(P) = 1/K sum f(x)/pdf_area(x)` over the K probes (a probe may keep several hits, or
 //! none). The cache converts it to UV-area measure.
 
+use crate::mass::Leaf;
 use crate::trace::{HitList, Tracer};
 use glam::Vec3;
 use skin_core::kernel::KernelProfile;
@@ -24,6 +26,10 @@ pub enum FrontSampler {
     /// Kernel-importance-sampled radius, projection along N, B1 or B2, all hits kept, MIS weights
     /// over axes and channels (as pbrt-v4's BSSRDF probe and Cycles' disk sampling).
     Mis,
+    /// No rays: points drawn on the rest surface itself, from the front mass quadrature's
+    /// partition of the ball around P ([`crate::mass`]), each sub-triangle with the probability
+    /// of its share of the kernel ([`AreaProposal`], [`front_area`]).
+    Area,
 }
 
 /// The MIS sampler keeps front hits that face away from P at rest (`N . Nx <= 0`, outside the
@@ -299,13 +305,15 @@ pub fn mis_probe(fr: &ShadingBasis, kernel: &KernelProfile, i: u32, seed: u32) -
     }
 }
 
-/// Front samples of one point with `sampler`: [`front_mis`] or [`front_paper`] over `probes`.
+/// Front samples of one point with `sampler`: [`front_mis`], [`front_paper`] or [`front_area`]
+/// (which draws from `proposal`, built for this point) over `probes`.
 #[allow(clippy::too_many_arguments)]
 pub fn front_samples(
     surf: &Surface,
     fr: &ShadingBasis,
     kernel: &KernelProfile,
     sampler: FrontSampler,
+    proposal: &AreaProposal,
     probes: Range<u32>,
     seed: u32,
     hits: &mut HitList,
@@ -316,6 +324,181 @@ pub fn front_samples(
         FrontSampler::Mis => front_mis(surf, fr, kernel, probes, seed, hits, out, cnt),
         FrontSampler::Paper { reprobe } => {
             front_paper(surf, fr, kernel, probes, seed, reprobe, out, cnt)
+        }
+        FrontSampler::Area => front_area(surf, fr, kernel, proposal, probes, seed, out, cnt),
+    }
+}
+
+/// The area sampler's density over the surface around one point: the front mass quadrature's
+/// leaves ([`Leaf`], sub-triangles of the rest mesh), and per channel the running sum of their
+/// proposal masses `G_c` ([`crate::mass::proposal`]: the kernel with the concave attenuation,
+/// over the domain widened by the facing margin).
+///
+/// A draw picks a channel c with probability `q_c` (the MIS sampler's split,
+/// [`KernelProfile::channel_prob`], over the channels that have mass), a leaf with probability
+/// `G_c(leaf) / G_c`, and a point uniform in the leaf. Its density in area measure is the
+/// mixture `sum_c q_c G_c(leaf) / (G_c A_leaf)`: the balance heuristic over the channels, as
+/// [`mis_pdf`] is over axes and channels, constant on a leaf. Where the kernel varies the
+/// partition is fine (that is what the quadrature refines for), so the density follows
+/// `R_c Ca` closely and a sample's weight `f / pdf` barely varies: at rest each draw is almost
+/// the mass itself. No ray is fired and every draw lands on the surface.
+///
+/// Unbiased over the domain the frame integrates (within `r_max`, facing P within the facing
+/// margin): every leaf reached carries density, and a draw outside the domain (a leaf's corner
+/// beyond `r_max`, or its point facing away past the margin) counts as zero. A sliver whose four
+/// quadrature points all miss the domain gets no leaf, as the quadrature misses it.
+#[derive(Debug, Default, Clone)]
+pub struct AreaProposal {
+    pub leaves: Vec<Leaf>,
+    /// Per channel, `cdf[c][j]` is the sum of `G_c` over leaves `0..j` (`leaves.len() + 1`
+    /// entries). In f64: a head's point has ~10 000 leaves, whose small masses f32 would round
+    /// away against the total.
+    cdf: [Vec<f64>; 3],
+    /// Per channel the draw probability: `channel_prob` renormalised over channels with mass.
+    q: [f32; 3],
+}
+
+impl AreaProposal {
+    /// Prepare the draws from `self.leaves` (filled by the quadrature for this point).
+    pub fn build(&mut self, kernel: &KernelProfile) {
+        for c in 0..3 {
+            let cdf = &mut self.cdf[c];
+            cdf.clear();
+            cdf.reserve(self.leaves.len() + 1);
+            let mut acc = 0.0f64;
+            cdf.push(0.0);
+            for l in &self.leaves {
+                acc += l.g[c] as f64;
+                cdf.push(acc);
+            }
+        }
+        let have = |c: usize| self.total(c) > 0.0;
+        let share: f32 = (0..3)
+            .filter(|&c| have(c))
+            .map(|c| kernel.channel_prob[c])
+            .sum();
+        self.q = std::array::from_fn(|c| {
+            if have(c) && share > 0.0 {
+                kernel.channel_prob[c] / share
+            } else {
+                0.0
+            }
+        });
+    }
+
+    fn total(&self, c: usize) -> f64 {
+        self.cdf[c].last().copied().unwrap_or(0.0)
+    }
+
+    /// Whether any channel has mass to draw from.
+    pub fn is_empty(&self) -> bool {
+        self.q.iter().all(|&q| q == 0.0)
+    }
+
+    /// The leaf holding `u` of channel `c`'s mass: `cdf[j] <= u G_c < cdf[j + 1]`, so a leaf
+    /// with no mass in `c` is never picked for it.
+    fn pick(&self, c: usize, u: f32) -> usize {
+        let cdf = &self.cdf[c];
+        let target = u as f64 * self.total(c);
+        let j = cdf[1..].partition_point(|&v| v <= target);
+        // u < 1 keeps j in range; rounding at the top falls back to the last leaf with mass.
+        if j < self.leaves.len() {
+            return j;
+        }
+        (0..self.leaves.len())
+            .rev()
+            .find(|&j| cdf[j + 1] > cdf[j])
+            .unwrap_or(0)
+    }
+
+    /// The mixture's density on leaf `j`, in area measure (the type comment).
+    pub fn pdf(&self, j: usize) -> f32 {
+        let mut p = 0.0f64;
+        for c in 0..3 {
+            if self.q[c] > 0.0 {
+                p += self.q[c] as f64 * (self.cdf[c][j + 1] - self.cdf[c][j]) / self.total(c);
+            }
+        }
+        (p / self.leaves[j].area as f64) as f32
+    }
+}
+
+/// The point of `leaf` that two uniforms map to, as barycentrics of its mesh triangle: uniform in
+/// area over the leaf (the square-root warp; the leaf is an affine image of its triangle).
+#[inline]
+fn point_in_leaf(leaf: &Leaf, u0: f32, u1: f32) -> Vec3 {
+    let su = u0.sqrt();
+    let (a, b) = (1.0 - su, u1 * su);
+    leaf.bary[0] * a + leaf.bary[1] * b + leaf.bary[2] * (1.0 - a - b)
+}
+
+/// Front samples of one point, area sampler ([`AreaProposal`], which must be built for this
+/// point): draws `probes` of the point's Sobol sequence, as [`front_mis`] numbers its probes.
+/// Dimensions: 3 the channel, 1 the leaf, 0 and 2 the point in the leaf. Appends kept samples to
+/// `out`; a draw outside the domain is counted and keeps nothing.
+#[allow(clippy::too_many_arguments)]
+pub fn front_area(
+    surf: &Surface,
+    fr: &ShadingBasis,
+    kernel: &KernelProfile,
+    proposal: &AreaProposal,
+    probes: Range<u32>,
+    seed: u32,
+    out: &mut Vec<FrontHit>,
+    cnt: &mut Counters,
+) {
+    let r_max2 = kernel.r_max * kernel.r_max * (1.0 + 1e-5);
+    for i in probes {
+        cnt.front_probes += 1;
+        if proposal.is_empty() {
+            cnt.miss += 1;
+            continue;
+        }
+        // The first channel with mass whose share holds u (the last one if rounding leaves u
+        // above their sum).
+        let u_ch = rng(i, 3, seed);
+        let (mut ch, mut acc) = (0, 0.0);
+        for (c, &q) in proposal.q.iter().enumerate() {
+            if q > 0.0 {
+                ch = c;
+                acc += q;
+                if u_ch < acc {
+                    break;
+                }
+            }
+        }
+        let j = proposal.pick(ch, rng(i, 1, seed));
+        let leaf = &proposal.leaves[j];
+        let bary = point_in_leaf(leaf, rng(i, 0, seed), rng(i, 2, seed));
+        let hit = crate::trace::Hit {
+            t: 0.0,
+            tri: leaf.tri,
+            bary,
+        };
+        if surf.point_on(leaf.tri, bary).distance_squared(fr.p) > r_max2 {
+            cnt.out_of_range += 1;
+            continue;
+        }
+        let pdf = proposal.pdf(j);
+        if !(pdf > 0.0 && pdf.is_finite()) {
+            cnt.out_of_range += 1;
+            continue;
+        }
+        let keep = |turnable: bool, out: &mut Vec<FrontHit>, cnt: &mut Counters| {
+            out.push(FrontHit {
+                tri: hit.tri,
+                bary: hit.bary,
+                pdf_area: pdf,
+            });
+            cnt.front_kept += 1;
+            cnt.kept_facing_away += turnable as u64;
+        };
+        match surf.classify(fr, hit.tri, hit.bary) {
+            Verdict::Keep => keep(false, out, cnt),
+            Verdict::FacingAway(c) if c > -FACING_MARGIN => keep(true, out, cnt),
+            Verdict::OtherSurface => cnt.other_surface += 1,
+            Verdict::Degenerate => cnt.degenerate_uv += 1,
+            Verdict::FacingAway(_) => cnt.facing_away += 1,
         }
     }
 }
@@ -508,6 +691,104 @@ pub fn back_cone(
                     cnt.back_kept += 1;
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three leaves, one with no green mass: the mixture's density integrates to one over the
+    /// leaves, and inverting each channel's running sum at evenly spaced u picks every leaf in
+    /// proportion to its mass in that channel (to one draw in N), never a leaf without any.
+    #[test]
+    fn area_proposal_is_a_normalised_mixture_and_picks_by_mass() {
+        let kernel = KernelProfile::new(Vec3::new(1.0, 2.0, 4.0));
+        let leaf = |tri: u32, area: f32, g: Vec3| Leaf {
+            tri,
+            bary: [Vec3::X, Vec3::Y, Vec3::Z],
+            area,
+            g,
+        };
+        let mut p = AreaProposal {
+            leaves: vec![
+                leaf(0, 0.5, Vec3::new(1.0, 2.0, 0.5)),
+                leaf(1, 2.0, Vec3::new(3.0, 0.0, 0.25)),
+                leaf(2, 0.1, Vec3::new(1e-6, 2.0, 0.25)),
+            ],
+            ..Default::default()
+        };
+        p.build(&kernel);
+        let total: f32 = (0..3).map(|j| p.pdf(j) * p.leaves[j].area).sum();
+        assert!((total - 1.0).abs() < 1e-6, "{total}");
+        let n = 100_000;
+        for c in 0..3 {
+            let mut count = [0u32; 3];
+            for i in 0..n {
+                count[p.pick(c, (i as f32 + 0.5) / n as f32)] += 1;
+            }
+            let sum: f32 = p.leaves.iter().map(|l| l.g[c]).sum();
+            for (j, l) in p.leaves.iter().enumerate() {
+                let want = l.g[c] / sum * n as f32;
+                assert!(
+                    (count[j] as f32 - want).abs() <= 1.0,
+                    "channel {c} leaf {j}: {} draws for {want}",
+                    count[j]
+                );
+            }
+        }
+        assert_eq!(p.pick(1, 0.999_999), 2);
+        assert_eq!(p.pick(1, 0.3), 0);
+        assert!(!p.is_empty());
+        p.leaves.clear();
+        p.build(&kernel);
+        assert!(p.is_empty());
+    }
+
+    /// A point in a leaf is uniform over it: on a 256 x 256 grid of the two uniforms, each
+    /// barycentric of the unit leaf has the uniform triangle's mean 1/3 and second moment 1/6
+    /// (to 1e-3: the grid's midpoint rule), and the leaf's corners map through.
+    #[test]
+    fn a_point_in_a_leaf_is_uniform_over_it() {
+        let unit = Leaf {
+            tri: 0,
+            bary: [Vec3::X, Vec3::Y, Vec3::Z],
+            area: 1.0,
+            g: Vec3::ONE,
+        };
+        let n = 256;
+        let (mut m1, mut m2) = (Vec3::ZERO, Vec3::ZERO);
+        for i in 0..n {
+            for j in 0..n {
+                let u = |k: u32| (k as f32 + 0.5) / n as f32;
+                let b = point_in_leaf(&unit, u(i), u(j));
+                assert!((b.element_sum() - 1.0).abs() < 1e-6 && b.min_element() >= -1e-6);
+                m1 += b;
+                m2 += b * b;
+            }
+        }
+        let (m1, m2) = (m1 / (n * n) as f32, m2 / (n * n) as f32);
+        assert!(
+            (m1 - Vec3::splat(1.0 / 3.0)).abs().max_element() < 1e-3,
+            "{m1}"
+        );
+        assert!(
+            (m2 - Vec3::splat(1.0 / 6.0)).abs().max_element() < 1e-3,
+            "{m2}"
+        );
+        // A sub-leaf: the same warp carried through its corners.
+        let sub = Leaf {
+            bary: [
+                Vec3::new(0.5, 0.5, 0.0),
+                Vec3::new(0.0, 0.5, 0.5),
+                Vec3::new(0.5, 0.0, 0.5),
+            ],
+            ..unit
+        };
+        for ((u0, u1), k) in [((0.0, 0.5), 0), ((1.0, 1.0), 1), ((1.0, 0.0), 2)] {
+            let b = point_in_leaf(&sub, u0, u1);
+            assert!((b - sub.bary[k]).abs().max_element() < 1e-6, "{b}");
         }
     }
 }

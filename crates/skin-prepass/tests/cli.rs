@@ -192,7 +192,8 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     assert!(stray.is_empty(), "left {stray:?}");
 }
 
-/// `back = false`: no back rays traced, none stored; front likewise.
+/// `back = false`: no back rays traced, none stored; front likewise; and the front draws fire
+/// no rays.
 #[test]
 fn switched_off_terms_cost_nothing() {
     let dir = tempfile::tempdir().unwrap();
@@ -225,12 +226,12 @@ fn switched_off_terms_cost_nothing() {
         );
         assert_eq!(v.back_len() > 0, back_on);
         assert_eq!(v.front_len() > 0, front_on);
+        // The default front sampler (area) draws its points on the surface: only the back
+        // cone fires rays.
+        assert_eq!(st["sampler"].as_str(), Some("area"));
         assert_eq!(
             st["rays"].as_u64(),
-            Some(
-                st["counters"]["back_rays"].as_u64().unwrap()
-                    + st["counters"]["front_probes"].as_u64().unwrap()
-            )
+            Some(st["counters"]["back_rays"].as_u64().unwrap())
         );
     }
 }

@@ -1,4 +1,4 @@
-//! The front-scatter estimator against analytic answers, for both samplers.
+//! The front-scatter estimator against analytic answers, for every sampler.
 //!
 //! - A large flat plane under uniform E: front = E (times the kernel mass inside r_max), at every
 //!   point within 3/sqrt(K) relative.
@@ -33,8 +33,9 @@ fn params(s: Vec3, k: u32, sampler: FrontSampler) -> PrepassParams {
     }
 }
 
-const SAMPLERS: [FrontSampler; 3] = [
+const SAMPLERS: [FrontSampler; 4] = [
     FrontSampler::Mis,
+    FrontSampler::Area,
     FrontSampler::Paper { reprobe: true },
     FrontSampler::Paper { reprobe: false },
 ];
@@ -68,12 +69,13 @@ fn flat_plane_under_uniform_light_gives_front_equal_to_e() {
                 &|_| {},
             );
             // Relative standard deviation of one probe. MIS samples the kernel itself: at most 1
-            // (the 3/sqrt(K) bound). The paper's uniform disk weights a sample by
+            // (the 3/sqrt(K) bound); so does the area sampler, whose leaves follow the
+            // kernel over the plane (its per-draw deviation is only the channel mixture's). The paper's uniform disk weights a sample by
             // pi r_max^2 R(r), whose second moment is pi r_max^2 * s^2/(8 pi) = (s r_max)^2/8, so
             // its relative variance is (s r_max)^2/8 - 1: large for the fast channels, which is why
             // the MIS sampler exists.
             let sigma = Vec3::from_array(std::array::from_fn(|c| match sampler {
-                FrontSampler::Mis => 1.0,
+                FrontSampler::Mis | FrontSampler::Area => 1.0,
                 FrontSampler::Paper { .. } => ((s[c] * r_max).powi(2) / 8.0 - 1.0).sqrt(),
             }));
             let bound = sigma * (3.0 / (k as f32).sqrt());
@@ -101,6 +103,74 @@ fn flat_plane_under_uniform_light_gives_front_equal_to_e() {
     }
 }
 
+/// The area sampler's draws on a plane follow the kernel: their distances from P have the
+/// channel mixture's radial law, `sum_c q_c F(s_c r) / F(y_max)` (each channel truncated at its
+/// own reach), within a Kolmogorov-Smirnov distance of 0.02 over K = 4096 draws of one point (the
+/// 95% critical value of independent draws is 1.36 / sqrt(K) = 0.021; the Sobol draws do better,
+/// and what the leaves' constant density costs is far below it). That checks the leaf choice,
+/// the uniform point in a leaf and the channel split together; the plane test checks the weights.
+#[test]
+fn area_draws_follow_the_kernel_on_a_plane() {
+    let s = Vec3::new(1.0, 2.0, 3.0);
+    let mesh = shapes::plane(30.0, 24);
+    let layout = UvLayout::analyse(&mesh, 256);
+    let centre: Vec<ShadingPoint> = shading_points(&mesh, &layout, PointsKind::Vertices)
+        .into_iter()
+        .filter(|p| p.p.x.abs() < 0.3 && p.p.y.abs() < 0.3)
+        .take(1)
+        .collect();
+    assert_eq!(centre.len(), 1);
+    let k = 4096;
+    let res = run_points(
+        &mesh,
+        &layout,
+        centre,
+        &params(s, k, FrontSampler::Area),
+        &|_| {},
+    );
+    let p = res.points[0].p;
+    let mut r: Vec<f32> = res
+        .front_of(0)
+        .iter()
+        .map(|h| {
+            let t = mesh.triangles[h.tri as usize];
+            let x = mesh.positions[t[0] as usize] * h.bary.x
+                + mesh.positions[t[1] as usize] * h.bary.y
+                + mesh.positions[t[2] as usize] * h.bary.z;
+            x.distance(p)
+        })
+        .collect();
+    // A draw in a leaf that straddles r_max can land beyond it and is dropped (counted at
+    // infinity below): a few in a thousand.
+    assert!(
+        r.len() >= (k - k / 200) as usize,
+        "{} of {k} draws kept",
+        r.len()
+    );
+    r.sort_by(f32::total_cmp);
+    let kernel = KernelProfile::new(s);
+    let law = |r: f32| -> f64 {
+        (0..3)
+            .map(|c| {
+                let f = kernel_mass_within(r.min(kernel.r_max_c[c]), s[c])
+                    / kernel_mass_within(kernel.r_max_c[c], s[c]);
+                kernel.channel_prob[c] as f64 * f
+            })
+            .sum()
+    };
+    let n = k as f64;
+    let ks = r
+        .iter()
+        .enumerate()
+        .map(|(i, &ri)| {
+            let f = law(ri);
+            (f - i as f64 / n).abs().max((f - (i + 1) as f64 / n).abs())
+        })
+        .fold(0.0, f64::max);
+    println!("area draws on a plane: KS distance {ks:.4} over {n} draws");
+    assert!(ks < 0.02, "KS distance {ks}");
+}
+
 #[test]
 fn sphere_mean_matches_quadrature_at_k_1024() {
     let rho = 1.0_f32;
@@ -124,7 +194,7 @@ fn sphere_mean_matches_quadrature_at_k_1024() {
             // variance of (s r_max)^2/8 for a channel of s, see the plane test), so it is checked
             // on one s for all three.
             let s = match sampler {
-                FrontSampler::Mis => Vec3::new(sr, 2.0 * sr, 4.0 * sr) / rho,
+                FrontSampler::Mis | FrontSampler::Area => Vec3::new(sr, 2.0 * sr, 4.0 * sr) / rho,
                 FrontSampler::Paper { .. } => Vec3::splat(sr / rho),
             };
             let r_max = kernel_radius(s);
@@ -134,7 +204,7 @@ fn sphere_mean_matches_quadrature_at_k_1024() {
             // The paper's disk cannot hold a sphere smaller than r_max efficiently but still
             // reaches every point of the cap; with s rho = 1, 99% of its probes miss, so its mean
             // over 96 points is too noisy for 1%: it applies from s rho = 3.
-            if sampler != FrontSampler::Mis && sr < 3.0 {
+            if matches!(sampler, FrontSampler::Paper { .. }) && sr < 3.0 {
                 continue;
             }
             let res = run_points(

@@ -131,6 +131,8 @@ pub enum SamplerKind {
     Mis = 0,
     Paper = 1,
     PaperNoReprobe = 2,
+    /// Points drawn on the rest surface from the front mass quadrature's partition, no rays.
+    Area = 3,
 }
 
 impl SamplerKind {
@@ -139,6 +141,7 @@ impl SamplerKind {
             0 => Some(Self::Mis),
             1 => Some(Self::Paper),
             2 => Some(Self::PaperNoReprobe),
+            3 => Some(Self::Area),
             _ => None,
         }
     }
@@ -147,6 +150,7 @@ impl SamplerKind {
             Self::Mis => "mis",
             Self::Paper => "paper",
             Self::PaperNoReprobe => "paper-no-reprobe",
+            Self::Area => "area",
         }
     }
 }
