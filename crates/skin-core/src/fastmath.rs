@@ -68,6 +68,15 @@ pub fn exp1(x: f32) -> f32 {
     p * f32::from_bits(((ni + 127) as u32) << 23)
 }
 
+/// Whether the CPU has AVX2 and FMA, asked once: the hot loops written as plain lanes have an
+/// AVX2 copy (`#[target_feature]`) they call where it does.
+#[cfg(target_arch = "x86_64")]
+pub fn has_avx2_fma() -> bool {
+    use std::sync::OnceLock;
+    static HAS: OnceLock<bool> = OnceLock::new();
+    *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+}
+
 /// `exp` of each of the three lanes.
 #[inline(always)]
 pub fn exp3a(x: Vec3A) -> Vec3A {

@@ -24,6 +24,8 @@ use crate::scatter::{FrameSurface, SampleIrradiance};
 use bytemuck::Zeroable;
 use glam::{Vec3, Vec3A, Vec4};
 use skin_core::fastmath::exp1;
+#[cfg(target_arch = "x86_64")]
+use skin_core::fastmath::has_avx2_fma as avx2;
 use skin_core::kernel::KernelProfile;
 use skin_core::model::BackCone;
 
@@ -72,13 +74,6 @@ pub fn front_sum(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec
         }
     }
     front_sum_lanes(pt, samples, fr)
-}
-
-#[cfg(target_arch = "x86_64")]
-fn avx2() -> bool {
-    use std::sync::OnceLock;
-    static HAS: OnceLock<bool> = OnceLock::new();
-    *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -33,10 +33,12 @@
 
 use crate::sampler::FACING_MARGIN;
 use crate::trace::Tracer;
-use glam::{Vec3, Vec3A};
+use glam::{DVec3, Vec3, Vec3A};
 use skin_core::kernel::{KernelProfile, KERNEL_Y_MAX};
 use skin_core::mesh::Mesh;
 use skin_core::uv::{UvLayout, NO_CHART};
+
+mod lanes;
 
 /// A sub-triangle is split while its estimated error exceeds this fraction of `R_c(0)` times its
 /// area. The estimate is the centroid rule's error, while the value kept is the degree-2 rule's,
@@ -80,11 +82,14 @@ pub struct MassStats {
 /// stamp is the current point's.
 #[derive(Default)]
 pub struct MassScratch {
-    tris: Vec<u32>,
+    /// The ball's BVH slots ([`Tracer::slots_in_ball`]).
+    slots: Vec<u32>,
     /// The integrand and the proposal at each mesh vertex.
     at_vertex: Vec<(Vec3A, Vec3A)>,
     stamp: Vec<u32>,
     current: u32,
+    /// The breadth-first rule's buffers.
+    bfs: lanes::Scratch,
 }
 
 /// One final sub-triangle of the quadrature's partition around a point: the area sampler's unit
@@ -137,9 +142,17 @@ struct Integrand<'a> {
     /// A sub-triangle at the deepest split was still too coarse for a channel it reaches.
     unresolved: bool,
     /// Where the area sampler's leaves go, when asked for; `tri` is the mesh triangle being
-    /// integrated.
+    /// integrated (by the recursive rule).
     leaves: Option<&'a mut Vec<Leaf>>,
     tri: u32,
+}
+
+/// What the rule decides for a sub-triangle, given its corners and centroid value.
+enum Step {
+    /// Keep the degree-2 value.
+    Done(Vec3A),
+    /// Split at the edge midpoints.
+    Split,
 }
 
 /// A corner of a sub-triangle: position, un-normalised interpolated normal, barycentrics in its
@@ -196,10 +209,16 @@ impl Integrand<'_> {
         Corner { x, n, b, f, g }
     }
 
-    /// Record a finished sub-triangle as a leaf, with its proposal by the degree-2 rule.
+    /// Leaves recorded so far (0 when none are asked for).
     #[inline(always)]
-    fn leaf(&mut self, c: &[Corner; 3], gc: Vec3A, area: f32) {
-        let tri = self.tri;
+    fn leaf_count(&self) -> usize {
+        self.leaves.as_ref().map_or(0, |l| l.len())
+    }
+
+    /// Record a finished sub-triangle of mesh triangle `tri` as a leaf, with its proposal by the
+    /// degree-2 rule.
+    #[inline(always)]
+    fn leaf(&mut self, tri: u32, c: &[Corner; 3], gc: Vec3A, area: f32) {
         if let Some(leaves) = self.leaves.as_deref_mut() {
             let g = (gc * 0.75 + (c[0].g + c[1].g + c[2].g) * (0.25 / 3.0)) * area;
             if g.max_element() > 0.0 {
@@ -228,14 +247,11 @@ impl Integrand<'_> {
         ((s * h).cmpgt(Vec3A::splat(COARSE)) & (s * near).cmplt(Vec3A::splat(KERNEL_Y_MAX))).any()
     }
 
-    /// The integral over the sub-triangle `c` of area `area` and longest edge `h` (module
-    /// comment).
-    fn integrate(&mut self, c: [Corner; 3], ng: Vec3A, area: f32, h: f32, depth: u32) -> Vec3A {
-        let (fc, gc) = self.at(
-            (c[0].x + c[1].x + c[2].x) * (1.0 / 3.0),
-            c[0].n + c[1].n + c[2].n,
-            ng,
-        );
+    /// The rule's decision for the sub-triangle `c` of area `area` and longest edge `h` at split
+    /// depth `depth`, whose centroid value is `fc` (module comment); shared by the recursive rule
+    /// and the breadth-first one ([`lanes`]).
+    #[inline(always)]
+    fn decide(&mut self, c: &[Corner; 3], fc: Vec3A, area: f32, h: f32, depth: u32) -> Step {
         let fv = (c[0].f + c[1].f + c[2].f) * (1.0 / 3.0);
         // Degree 2: the centroid rule's error is a quarter of (vertex rule - centroid rule) on a
         // quadratic, so this combination is exact for quadratics; that quarter estimates the
@@ -252,7 +268,7 @@ impl Integrand<'_> {
             let fmax = c[0].f.max(c[1].f).max(c[2].f).max(fc);
             depth >= CROSSING_DEPTH || fmax.cmple(self.crossing_level).all()
         } else {
-            let coarse = self.too_coarse(&c, h);
+            let coarse = self.too_coarse(c, h);
             if depth >= self.max_depth && coarse {
                 // A kernel narrower than the deepest split resolves: the point's mass is left to
                 // the caller (module comment).
@@ -261,17 +277,25 @@ impl Integrand<'_> {
             depth >= self.max_depth || (err.cmple(self.tol * area).all() && !coarse)
         };
         if done {
-            self.leaf(&c, gc, area);
+            Step::Done(q)
+        } else {
+            Step::Split
+        }
+    }
+
+    /// The integral over the sub-triangle `c` of area `area` and longest edge `h` (module
+    /// comment), depth first.
+    fn integrate(&mut self, c: [Corner; 3], ng: Vec3A, area: f32, h: f32, depth: u32) -> Vec3A {
+        let (fc, gc) = self.at(
+            (c[0].x + c[1].x + c[2].x) * (1.0 / 3.0),
+            c[0].n + c[1].n + c[2].n,
+            ng,
+        );
+        if let Step::Done(q) = self.decide(&c, fc, area, h, depth) {
+            self.leaf(self.tri, &c, gc, area);
             return q;
         }
-        let mid =
-            |a: &Corner, b: &Corner| ((a.x + b.x) * 0.5, (a.n + b.n) * 0.5, (a.b + b.b) * 0.5);
-        let (x01, n01, b01) = mid(&c[0], &c[1]);
-        let (x12, n12, b12) = mid(&c[1], &c[2]);
-        let (x20, n20, b20) = mid(&c[2], &c[0]);
-        let m01 = self.corner(x01, n01, b01, ng);
-        let m12 = self.corner(x12, n12, b12, ng);
-        let m20 = self.corner(x20, n20, b20, ng);
+        let [m01, m12, m20] = midpoints(&c).map(|(x, n, b)| self.corner(x, n, b, ng));
         // Splitting at the midpoints halves every edge.
         let (quarter, half) = (area * 0.25, h * 0.5);
         let d = depth + 1;
@@ -280,6 +304,14 @@ impl Integrand<'_> {
             + self.integrate([m20, m12, c[2]], ng, quarter, half, d)
             + self.integrate([m01, m12, m20], ng, quarter, half, d)
     }
+}
+
+/// The edge midpoints 01, 12, 20 of a sub-triangle: position, un-normalised normal and
+/// barycentrics, each the mean of its edge's ends (all three are linear over the triangle).
+#[inline(always)]
+fn midpoints(c: &[Corner; 3]) -> [(Vec3A, Vec3A, Vec3A); 3] {
+    let mid = |a: &Corner, b: &Corner| ((a.x + b.x) * 0.5, (a.n + b.n) * 0.5, (a.b + b.b) * 0.5);
+    [mid(&c[0], &c[1]), mid(&c[1], &c[2]), mid(&c[2], &c[0])]
 }
 
 /// The deepest split below a mesh triangle that the domain's edge (`N . Nx = 0`) crosses. The
@@ -313,25 +345,51 @@ pub struct MassMesh {
 
 #[derive(Clone, Copy)]
 struct MassTriangle {
+    /// Its mesh triangle and vertices.
+    tri: u32,
     v: [u32; 3],
     area: f32,
     h: f32,
     ng: Vec3A,
+    /// Its corners' positions and normals, here so that a point's sweep over the ball reads
+    /// them in runs rather than gathering them from the mesh.
+    x: [Vec3A; 3],
+    n: [Vec3A; 3],
 }
 
 impl MassMesh {
-    pub fn new(mesh: &Mesh, layout: &UvLayout, face_normals: &[Vec3]) -> MassMesh {
-        let tris = (0..mesh.triangles.len())
-            .map(|t| {
+    /// The table in the tracer's BVH slot order ([`Tracer::slots_in_ball`]); an unused slot is
+    /// an entry of area 0.
+    pub fn new(mesh: &Mesh, layout: &UvLayout, face_normals: &[Vec3], tracer: &Tracer) -> MassMesh {
+        let tris = tracer
+            .slot_triangles()
+            .iter()
+            .map(|&id| {
+                let t = id as usize;
+                if t >= mesh.triangles.len() {
+                    return MassTriangle {
+                        tri: 0,
+                        v: [0; 3],
+                        area: 0.0,
+                        h: 0.0,
+                        ng: Vec3A::ZERO,
+                        x: [Vec3A::ZERO; 3],
+                        n: [Vec3A::ZERO; 3],
+                    };
+                }
                 let [a, b, c] = mesh.triangle_positions(t);
                 let eligible = mesh.is_skin_triangle(t) && layout.tri_chart[t] != NO_CHART;
                 let area = 0.5 * (b - a).cross(c - a).length();
                 let h = (b - a).length().max((c - b).length()).max((a - c).length());
+                let v = mesh.triangles[t];
                 MassTriangle {
-                    v: mesh.triangles[t],
+                    tri: id,
+                    v,
                     area: if eligible && area > 0.0 { area } else { 0.0 },
                     h,
                     ng: face_normals[t].into(),
+                    x: v.map(|v| mesh.positions[v as usize].into()),
+                    n: v.map(|v| mesh.normals[v as usize].into()),
                 }
             })
             .collect();
@@ -344,6 +402,9 @@ impl MassMesh {
 /// free path below 1/128 of a triangle: extreme attenuations, or a far too coarse mesh), which
 /// the pass then estimates with probes. With `leaves`, the partition's sub-triangles are
 /// appended there with their proposal masses (module comment), resolved or not.
+///
+/// Breadth first, eight evaluations at a time ([`lanes`]); [`front_mass_quadrature_plain`] is
+/// the same rule depth first, one evaluation at a time, which it is tested against.
 #[allow(clippy::too_many_arguments)]
 pub fn front_mass_quadrature(
     mm: &MassMesh,
@@ -357,76 +418,66 @@ pub fn front_mass_quadrature(
     stats: &mut MassStats,
     leaves: Option<&mut Vec<Leaf>>,
 ) -> Option<Vec3> {
+    let mut slots = std::mem::take(&mut scratch.slots);
+    slots.clear();
+    tracer.slots_in_ball(p, kernel.r_max, &mut slots);
+    let f = Integrand::new(kernel, p, n, rule, leaves);
+    let r = lanes::quadrature(f, mm, mesh.positions.len(), &slots, scratch, stats);
+    scratch.slots = slots;
+    r
+}
+
+/// [`front_mass_quadrature`] depth first, one evaluation at a time: the plain form of the rule,
+/// the reference the breadth-first one is tested against (leaves in another order, the same
+/// partition).
+#[allow(clippy::too_many_arguments)]
+pub fn front_mass_quadrature_plain(
+    mm: &MassMesh,
+    mesh: &Mesh,
+    tracer: &Tracer,
+    kernel: &KernelProfile,
+    p: Vec3,
+    n: Vec3,
+    rule: MassRule,
+    scratch: &mut MassScratch,
+    stats: &mut MassStats,
+    leaves: Option<&mut Vec<Leaf>>,
+) -> Option<Vec3> {
     let MassScratch {
-        tris,
+        slots,
         at_vertex,
         stamp,
         current,
+        ..
     } = scratch;
-    tris.clear();
-    tracer.triangles_in_ball(p, kernel.r_max, tris);
-    if stamp.len() != mesh.positions.len() {
-        *stamp = vec![0; mesh.positions.len()];
-        *at_vertex = vec![(Vec3A::ZERO, Vec3A::ZERO); mesh.positions.len()];
-        *current = 0;
-    }
-    *current = current.wrapping_add(1);
-    if *current == 0 {
-        stamp.iter_mut().for_each(|s| *s = 0);
-        *current = 1;
-    }
+    slots.clear();
+    tracer.slots_in_ball(p, kernel.r_max, slots);
+    new_stamp(stamp, at_vertex, current, mesh.positions.len());
     let record = leaves.is_some();
-    let mut f = Integrand {
-        p: p.into(),
-        n: n.into(),
-        kernel,
-        r_max2: kernel.r_max * kernel.r_max * (1.0 + 1e-5),
-        tol: kernel.eval_a(0.0) * rule.tolerance,
-        max_depth: rule.max_depth,
-        crossing_level: kernel.eval_a(0.0) * CROSSING_LEVEL,
-        evaluations: 0,
-        unresolved: false,
-        leaves,
-        tri: 0,
-    };
-    let n = Vec3A::from(n);
-    let mut sum = Vec3A::ZERO;
-    // The corners' barycentrics.
-    let unit = [Vec3A::X, Vec3A::Y, Vec3A::Z];
-    for &t in tris.iter() {
-        let tri = &mm.tris[t as usize];
-        if tri.area == 0.0 {
+    let mut f = Integrand::new(kernel, p, n, rule, leaves);
+    let n = f.n;
+    // In double: some 4 000 triangles' values, whose f32 sum would depend on its order to 1e-5.
+    let mut sum = DVec3::ZERO;
+    for &slot in slots.iter() {
+        let tri = &mm.tris[slot as usize];
+        let Some(away) = tri.reached(n, record) else {
             continue;
-        }
-        let nv = tri.v.map(|v| Vec3A::from(mesh.normals[v as usize]));
-        // `N . Nx` is linear in barycentrics before Nx is normalised: a triangle whose three
-        // corners face away from P faces away everywhere and adds nothing. Normalising makes a
-        // negative `N . Nx` more negative (|Nx| <= 1 before), so one whose corners all face
-        // away by the facing margin has no point inside the proposal's domain either.
-        let away = nv.iter().all(|&m| n.dot(m) <= 0.0);
-        if away && (!record || nv.iter().all(|&m| n.dot(m) <= -FACING_MARGIN)) {
-            continue;
-        }
+        };
+        let t = tri.tri;
         f.tri = t;
-        let mut c = [Corner {
-            x: Vec3A::ZERO,
-            n: Vec3A::ZERO,
-            b: Vec3A::ZERO,
-            f: Vec3A::ZERO,
-            g: Vec3A::ZERO,
-        }; 3];
+        let mut c = [Corner::ZERO; 3];
         for k in 0..3 {
             let v = tri.v[k] as usize;
-            let x = Vec3A::from(mesh.positions[v]);
+            let (x, nv) = (tri.x[k], tri.n[k]);
             if stamp[v] != *current {
                 stamp[v] = *current;
-                at_vertex[v] = f.at(x, nv[k], tri.ng);
+                at_vertex[v] = f.at(x, nv, tri.ng);
             }
             let (fv, gv) = at_vertex[v];
             c[k] = Corner {
                 x,
-                n: nv[k],
-                b: unit[k],
+                n: nv,
+                b: UNIT_BARY[k],
                 f: fv,
                 g: gv,
             };
@@ -438,10 +489,10 @@ pub fn front_mass_quadrature(
                 c[0].n + c[1].n + c[2].n,
                 tri.ng,
             );
-            f.leaf(&c, gc, tri.area);
+            f.leaf(t, &c, gc, tri.area);
             continue;
         }
-        sum += f.integrate(c, tri.ng, tri.area, tri.h, 0);
+        sum += Vec3::from(f.integrate(c, tri.ng, tri.area, tri.h, 0)).as_dvec3();
         stats.triangles += 1;
     }
     stats.evaluations += f.evaluations;
@@ -449,7 +500,86 @@ pub fn front_mass_quadrature(
         stats.unresolved += 1;
         return None;
     }
-    Some(sum.into())
+    Some(sum.as_vec3())
+}
+
+/// The corners' barycentrics in their own triangle.
+const UNIT_BARY: [Vec3A; 3] = [Vec3A::X, Vec3A::Y, Vec3A::Z];
+
+impl Corner {
+    const ZERO: Corner = Corner {
+        x: Vec3A::ZERO,
+        n: Vec3A::ZERO,
+        b: Vec3A::ZERO,
+        f: Vec3A::ZERO,
+        g: Vec3A::ZERO,
+    };
+}
+
+/// Start a new point in the per-vertex memo: a fresh stamp (sized to the mesh on first use).
+fn new_stamp(
+    stamp: &mut Vec<u32>,
+    at_vertex: &mut Vec<(Vec3A, Vec3A)>,
+    current: &mut u32,
+    nv: usize,
+) {
+    if stamp.len() != nv {
+        *stamp = vec![0; nv];
+        *at_vertex = vec![(Vec3A::ZERO, Vec3A::ZERO); nv];
+        *current = 0;
+    }
+    *current = current.wrapping_add(1);
+    if *current == 0 {
+        stamp.iter_mut().for_each(|s| *s = 0);
+        *current = 1;
+    }
+}
+
+impl MassTriangle {
+    /// Whether the point's integrand or proposal reaches this triangle at all: `None` if not
+    /// (outside the domain, or all three corners facing away from P, by the facing margin when
+    /// leaves are recorded), else whether it faces away (only the proposal's margin reaches it).
+    ///
+    /// `N . Nx` is linear in barycentrics before Nx is normalised: a triangle whose three corners
+    /// face away from P faces away everywhere and adds nothing. Normalising makes a negative
+    /// `N . Nx` more negative (|Nx| <= 1 before), so one whose corners all face away by the
+    /// facing margin has no point inside the proposal's domain either.
+    #[inline(always)]
+    fn reached(&self, n: Vec3A, record: bool) -> Option<bool> {
+        if self.area == 0.0 {
+            return None;
+        }
+        let side = self.n.map(|m| n.dot(m));
+        let away = side.iter().all(|&d| d <= 0.0);
+        if away && (!record || side.iter().all(|&d| d <= -FACING_MARGIN)) {
+            return None;
+        }
+        Some(away)
+    }
+}
+
+impl<'a> Integrand<'a> {
+    fn new(
+        kernel: &'a KernelProfile,
+        p: Vec3,
+        n: Vec3,
+        rule: MassRule,
+        leaves: Option<&'a mut Vec<Leaf>>,
+    ) -> Integrand<'a> {
+        Integrand {
+            p: p.into(),
+            n: n.into(),
+            kernel,
+            r_max2: kernel.r_max * kernel.r_max * (1.0 + 1e-5),
+            tol: kernel.eval_a(0.0) * rule.tolerance,
+            max_depth: rule.max_depth,
+            crossing_level: kernel.eval_a(0.0) * CROSSING_LEVEL,
+            evaluations: 0,
+            unresolved: false,
+            leaves,
+            tri: 0,
+        }
+    }
 }
 
 /// `m_c` of every point in `points`, with the default rule: a tracer and triangle table built
@@ -462,7 +592,7 @@ pub fn front_masses(
 ) -> Vec<Option<Vec3>> {
     use rayon::prelude::*;
     let tracer = Tracer::new(mesh);
-    let mm = MassMesh::new(mesh, layout, &crate::face_normals(mesh));
+    let mm = MassMesh::new(mesh, layout, &crate::face_normals(mesh), &tracer);
     points
         .par_iter()
         .map_init(

@@ -117,7 +117,7 @@ pub fn run_points(
     // The area sampler draws from the quadrature's partition, so it runs the quadrature first
     // whatever the mass comes from.
     let area = params.sampler == FrontSampler::Area && k > 0;
-    let mass_mesh = (quadrature || area).then(|| MassMesh::new(mesh, layout, &normals));
+    let mass_mesh = (quadrature || area).then(|| MassMesh::new(mesh, layout, &normals, &tracer));
 
     struct Chunk {
         front: Vec<FrontHit>,

@@ -321,6 +321,22 @@ impl Tracer {
             });
     }
 
+    /// The same triangles as [`Tracer::triangles_in_ball`], as their slots in the BVH's leaf order
+    /// ([`Tracer::slot_triangles`] maps a slot to its mesh triangle): a table kept in that order
+    /// is then read in runs, since a leaf's triangles, and neighbouring leaves, are neighbours.
+    pub fn slots_in_ball(&self, center: Vec3, r: f32, out: &mut Vec<u32>) {
+        self.bvh
+            .for_each_leaf_in_ball(Vec3A::from(center), r, |leaf, count| {
+                let first = (leaf * LEAF_SIZE) as u32;
+                out.extend(first..first + count as u32);
+            });
+    }
+
+    /// The mesh triangle in each BVH slot ([`NO_PRIMITIVE`] in a leaf's unused slots).
+    pub fn slot_triangles(&self) -> &[u32] {
+        &self.ids
+    }
+
     /// BVH nodes visited and triangles tested by [`Tracer::all_hits`] on this segment.
     pub fn visit_counts(&self, org: Vec3, dir: Vec3, tmin: f32, tmax: f32) -> (u32, u32) {
         self.bvh

@@ -126,3 +126,76 @@ fn mis_front_mass_is_unbiased_against_the_quadrature_on_the_bust() {
     assert!(rms < 0.05, "rms {rms:.4}");
     eprintln!("MIS against quadrature: mean {mean:.5} (se {se:.5}), rms {rms:.4}");
 }
+
+/// The breadth-first, eight-lane quadrature (the pass's) is the depth-first rule reorganised:
+/// on the bust under a skin-like kernel, with and without the area sampler's leaves, every
+/// point gets the same number of evaluations and of triangles, the same verdict (resolved or
+/// not), the same mass to 1e-5 relative (only the order of the sum, and `exp`'s FMA contraction
+/// in the AVX2 copy, differ) and the same leaves: the same sub-triangles with the same proposal
+/// masses, in another order.
+#[test]
+fn breadth_first_quadrature_is_the_plain_rule() {
+    use skin_prepass::mass::{
+        front_mass_quadrature, front_mass_quadrature_plain, MassMesh, MassRule, MassScratch,
+        MassStats,
+    };
+    use skin_prepass::trace::Tracer;
+    let mesh = shapes::bust();
+    let layout = UvLayout::analyse(&mesh, 512);
+    let kernel = KernelProfile::new(Vec3::new(4.0, 9.0, 17.0));
+    let tracer = Tracer::new(&mesh);
+    let mm = MassMesh::new(&mesh, &layout, &skin_prepass::face_normals(&mesh), &tracer);
+    let all = shading_points(&mesh, &layout, PointsKind::Vertices);
+    let (mut sa, mut sb) = (MassScratch::default(), MassScratch::default());
+    let mut compared = 0;
+    for sp in all.iter().step_by((all.len() / 60).max(1)) {
+        for record in [false, true] {
+            let (mut la, mut lb) = (Vec::new(), Vec::new());
+            let (mut ta, mut tb) = (MassStats::default(), MassStats::default());
+            let a = front_mass_quadrature(
+                &mm,
+                &mesh,
+                &tracer,
+                &kernel,
+                sp.p,
+                sp.n,
+                MassRule::DEFAULT,
+                &mut sa,
+                &mut ta,
+                record.then_some(&mut la),
+            );
+            let b = front_mass_quadrature_plain(
+                &mm,
+                &mesh,
+                &tracer,
+                &kernel,
+                sp.p,
+                sp.n,
+                MassRule::DEFAULT,
+                &mut sb,
+                &mut tb,
+                record.then_some(&mut lb),
+            );
+            assert_eq!(ta, tb, "at {}", sp.p);
+            let (a, b) = (a.expect("resolved"), b.expect("resolved"));
+            assert!(
+                ((a - b) / b.max(Vec3::splat(1e-12))).abs().max_element() <= 1e-5,
+                "at {}: {a} against {b}",
+                sp.p
+            );
+            assert_eq!(la.len(), lb.len());
+            let key = |l: &skin_prepass::mass::Leaf| {
+                let c = (l.bary[0] + l.bary[1] + l.bary[2]) / 3.0;
+                (l.tri, (c.x * 1e6) as i64, (c.y * 1e6) as i64)
+            };
+            la.sort_by_key(key);
+            lb.sort_by_key(key);
+            for (x, y) in la.iter().zip(&lb) {
+                assert_eq!(key(x), key(y));
+                assert!((x.g - y.g).abs().max_element() <= 1e-5 * y.g.max_element());
+            }
+            compared += 1;
+        }
+    }
+    assert!(compared >= 100, "{compared}");
+}

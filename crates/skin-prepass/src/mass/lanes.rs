@@ -1,0 +1,394 @@
+//! The front mass quadrature breadth first, its integrand eight evaluations at a time.
+//!
+//! The depth-first rule ([`super::front_mass_quadrature_plain`]) evaluates one point, decides,
+//! and recurses: some 14 000 scalar evaluations a point on LeePerrySmith, each a normalisation,
+//! two square roots and three `exp`, were most of the pre-pass. Here the ball's triangles go in
+//! blocks of [`BLOCK`] (in the ball query's order, so a block is a patch of the surface): the
+//! vertices the block first reaches are evaluated together, then level by level every
+//! sub-triangle's centroid, the decisions (the same [`Integrand::decide`]), and the midpoints of
+//! those that split, each batch in lanes of [`W`] with plain loops the compiler vectorises (an
+//! AVX2 copy where the CPU has it). The evaluation points and the decisions are the plain rule's,
+//! so the partition and the leaves are the same; only the order of the sum (and of the leaves,
+//! level by level within a block) differs.
+
+use super::{
+    midpoints, new_stamp, Corner, Integrand, Leaf, MassMesh, MassScratch, MassStats, Step,
+    PROPOSAL_CA_FLOOR, UNIT_BARY,
+};
+use crate::sampler::FACING_MARGIN;
+use glam::{DVec3, Vec3, Vec3A};
+use skin_core::fastmath::exp1;
+
+/// Lanes of one batch of evaluations.
+pub const W: usize = 8;
+
+/// Triangles of the ball per block: enough sub-triangles at every level to fill the lanes,
+/// few enough that a block's pieces stay in the first cache levels.
+const BLOCK: usize = 128;
+
+/// A sub-triangle waiting for its centroid: its corners (indices into the point's corner pool,
+/// [`Scratch::pool`], so that a split writes three new corners, not twelve), area and longest
+/// edge, its triangle's slot in the [`MassMesh`]; `away` if only the proposal's margin reaches it (one leaf, no split).
+#[derive(Clone, Copy)]
+struct Piece {
+    c: [u32; 3],
+    area: f32,
+    h: f32,
+    slot: u32,
+    /// Its mesh triangle's place among the block's (the leaves are put back in that order).
+    root: u32,
+    away: bool,
+}
+
+/// A point to evaluate: position, un-normalised normal, and the geometric normal it falls back
+/// to where that normal vanishes.
+#[derive(Clone, Copy)]
+struct EvalPoint {
+    x: Vec3A,
+    n: Vec3A,
+    ng: Vec3A,
+}
+
+/// The breadth-first rule's buffers, reused point after point.
+#[derive(Default)]
+pub struct Scratch {
+    /// Every corner of the point's sub-triangles: each mesh triangle's three (barycentrics are
+    /// per triangle), then the midpoints of each split.
+    pool: Vec<Corner>,
+    /// The block's vertices the point reaches first there.
+    verts: Vec<u32>,
+    cur: Vec<Piece>,
+    next: Vec<Piece>,
+    pts: Vec<EvalPoint>,
+    vals: Vec<(Vec3A, Vec3A)>,
+    split: Vec<u32>,
+    /// The block's leaves' roots, and a buffer to reorder them by it.
+    leaf_root: Vec<u32>,
+    leaf_buf: Vec<Leaf>,
+    root_start: Vec<u32>,
+}
+
+/// The integrand's constants, by channel, for the lanes.
+struct Consts {
+    p: [f32; 3],
+    n: [f32; 3],
+    r_max2: f32,
+    /// `N . Nx` must exceed this: 0, or minus the facing margin when leaves are recorded.
+    lo: f32,
+    record: bool,
+    norm: [f32; 3],
+    s: [f32; 3],
+    r_max_c: [f32; 3],
+}
+
+impl Consts {
+    fn new(f: &Integrand) -> Consts {
+        let record = f.leaves.is_some();
+        Consts {
+            p: f.p.to_array(),
+            n: f.n.to_array(),
+            r_max2: f.r_max2,
+            lo: if record { -FACING_MARGIN } else { 0.0 },
+            record,
+            norm: f.kernel.eval_a(0.0).to_array(),
+            s: f.kernel.s.to_array(),
+            r_max_c: f.kernel.r_max_c.to_array(),
+        }
+    }
+}
+
+/// The whole quadrature of one point over the ball's triangles `tris` (see
+/// [`super::front_mass_quadrature`]).
+pub(super) fn quadrature(
+    mut f: Integrand,
+    mm: &MassMesh,
+    vertices: usize,
+    slots: &[u32],
+    scratch: &mut MassScratch,
+    stats: &mut MassStats,
+) -> Option<Vec3> {
+    let MassScratch {
+        at_vertex,
+        stamp,
+        current,
+        bfs: s,
+        ..
+    } = scratch;
+    new_stamp(stamp, at_vertex, current, vertices);
+    s.pool.clear();
+    let record = f.leaves.is_some();
+    let k = Consts::new(&f);
+    let n = f.n;
+    // In double, as the plain rule's.
+    let mut sum = DVec3::ZERO;
+    for block in slots.chunks(BLOCK) {
+        // The block's pieces, and the vertices it is the first to reach, evaluated together.
+        s.pts.clear();
+        s.verts.clear();
+        s.cur.clear();
+        for &slot in block {
+            let tri = &mm.tris[slot as usize];
+            let Some(away) = tri.reached(n, record) else {
+                continue;
+            };
+            for (k, &v) in tri.v.iter().enumerate() {
+                let vi = v as usize;
+                if stamp[vi] != *current {
+                    stamp[vi] = *current;
+                    s.verts.push(v);
+                    s.pts.push(EvalPoint {
+                        x: tri.x[k],
+                        n: tri.n[k],
+                        ng: tri.ng,
+                    });
+                }
+            }
+            stats.triangles += !away as u64;
+            // Its own three corners: barycentrics are the triangle's.
+            let first = s.pool.len() as u32;
+            s.cur.push(Piece {
+                c: [first, first + 1, first + 2],
+                area: tri.area,
+                h: tri.h,
+                slot,
+                root: s.cur.len() as u32,
+                away,
+            });
+            s.pool.extend((0..3).map(|_| Corner::ZERO));
+        }
+        evaluate(&k, &s.pts, &mut s.vals);
+        f.evaluations += s.pts.len() as u64;
+        for (&v, &val) in s.verts.iter().zip(&s.vals) {
+            at_vertex[v as usize] = val;
+        }
+        for p in &s.cur {
+            let tri = &mm.tris[p.slot as usize];
+            for (c, &i) in p.c.iter().enumerate() {
+                let (fv, gv) = at_vertex[tri.v[c] as usize];
+                s.pool[i as usize] = Corner {
+                    x: tri.x[c],
+                    n: tri.n[c],
+                    b: UNIT_BARY[c],
+                    f: fv,
+                    g: gv,
+                };
+            }
+        }
+        let (roots, first_leaf) = (s.cur.len(), f.leaf_count());
+        s.leaf_root.clear();
+        sum += levels(&mut f, &k, mm, s);
+        if let Some(leaves) = f.leaves.as_deref_mut() {
+            by_root(&mut leaves[first_leaf..], roots, s);
+        }
+    }
+    stats.evaluations += f.evaluations;
+    if f.unresolved {
+        stats.unresolved += 1;
+        return None;
+    }
+    Some(sum.as_vec3())
+}
+
+/// The rule over one block's pieces (`s.cur`), level by level until none is left to split.
+fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec3 {
+    let mut sum = DVec3::ZERO;
+    let mut depth = 0;
+    while !s.cur.is_empty() {
+        s.pts.clear();
+        let pool = &s.pool;
+        s.pts.extend(s.cur.iter().map(|p| {
+            let [a, b, c] = p.c.map(|i| &pool[i as usize]);
+            EvalPoint {
+                x: (a.x + b.x + c.x) * (1.0 / 3.0),
+                n: a.n + b.n + c.n,
+                ng: mm.tris[p.slot as usize].ng,
+            }
+        }));
+        evaluate(k, &s.pts, &mut s.vals);
+        f.evaluations += s.pts.len() as u64;
+        // The decisions; a split's three midpoints are pooled now and evaluated together after.
+        s.pts.clear();
+        s.split.clear();
+        s.next.clear();
+        let first_mid = s.pool.len();
+        for (i, p) in s.cur.iter().enumerate() {
+            let (fc, gc) = s.vals[i];
+            let c = p.c.map(|i| s.pool[i as usize]);
+            let tri = &mm.tris[p.slot as usize];
+            let leaf = |f: &mut Integrand, root: &mut Vec<u32>| {
+                let before = f.leaf_count();
+                f.leaf(tri.tri, &c, gc, p.area);
+                if f.leaf_count() > before {
+                    root.push(p.root);
+                }
+            };
+            if p.away {
+                leaf(f, &mut s.leaf_root);
+                continue;
+            }
+            match f.decide(&c, fc, p.area, p.h, depth) {
+                Step::Done(q) => {
+                    sum += Vec3::from(q).as_dvec3();
+                    leaf(f, &mut s.leaf_root);
+                }
+                Step::Split => {
+                    s.split.push(i as u32);
+                    let ng = tri.ng;
+                    for (x, n, b) in midpoints(&c) {
+                        s.pts.push(EvalPoint { x, n, ng });
+                        s.pool.push(Corner {
+                            x,
+                            n,
+                            b,
+                            ..Corner::ZERO
+                        });
+                    }
+                }
+            }
+        }
+        evaluate(k, &s.pts, &mut s.vals);
+        f.evaluations += s.pts.len() as u64;
+        for (corner, &(fm, gm)) in s.pool[first_mid..].iter_mut().zip(&s.vals) {
+            corner.f = fm;
+            corner.g = gm;
+        }
+        for (j, &i) in s.split.iter().enumerate() {
+            let p = s.cur[i as usize];
+            let [c0, c1, c2] = p.c;
+            let m = (first_mid + 3 * j) as u32;
+            let (m01, m12, m20) = (m, m + 1, m + 2);
+            // The children as `super::children` orders them; splitting at the midpoints halves
+            // every edge.
+            for c in [
+                [c0, m01, m20],
+                [m01, c1, m12],
+                [m20, m12, c2],
+                [m01, m12, m20],
+            ] {
+                s.next.push(Piece {
+                    c,
+                    area: p.area * 0.25,
+                    h: p.h * 0.5,
+                    ..p
+                });
+            }
+        }
+        std::mem::swap(&mut s.cur, &mut s.next);
+        depth += 1;
+    }
+    sum
+}
+
+/// Put a block's leaves (made level by level) in the order of their mesh triangles in the block,
+/// each triangle's coarser leaves first: a counting sort by `s.leaf_root`. The area sampler's
+/// draws are stratified along the leaves' order, so it should walk the surface: level by level
+/// it jumps across the block at every level, and the LeePerrySmith frame's front error at
+/// K = 512 was 0.0230 that way, against 0.0219 in the plain rule's depth-first order.
+fn by_root(leaves: &mut [Leaf], roots: usize, s: &mut Scratch) {
+    debug_assert_eq!(leaves.len(), s.leaf_root.len());
+    s.root_start.clear();
+    s.root_start.resize(roots + 1, 0);
+    for &r in &s.leaf_root {
+        s.root_start[r as usize + 1] += 1;
+    }
+    for i in 0..roots {
+        s.root_start[i + 1] += s.root_start[i];
+    }
+    s.leaf_buf.clear();
+    s.leaf_buf.extend_from_slice(leaves);
+    for (leaf, &r) in s.leaf_buf.iter().zip(&s.leaf_root) {
+        let at = &mut s.root_start[r as usize];
+        leaves[*at as usize] = *leaf;
+        *at += 1;
+    }
+}
+
+/// The integrand and the proposal at every point of `pts`, into `out` (cleared first).
+fn evaluate(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
+    out.clear();
+    out.reserve(pts.len());
+    #[cfg(target_arch = "x86_64")]
+    {
+        if skin_core::fastmath::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            unsafe { evaluate_avx2(k, pts, out) };
+            return;
+        }
+    }
+    evaluate_lanes(k, pts, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn evaluate_avx2(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
+    evaluate_lanes(k, pts, out)
+}
+
+/// The baseline copy (and, inlined into [`evaluate_avx2`], the AVX2 one): points transposed
+/// into lanes, evaluated, transposed back. A short last chunk evaluates zeros in its unused
+/// lanes and drops them.
+#[inline(always)]
+fn evaluate_lanes(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
+    for chunk in pts.chunks(W) {
+        let mut x = [[0.0f32; W]; 3];
+        let mut n = [[0.0f32; W]; 3];
+        let mut ng = [[0.0f32; W]; 3];
+        for (l, p) in chunk.iter().enumerate() {
+            for a in 0..3 {
+                x[a][l] = p.x[a];
+                n[a][l] = p.n[a];
+                ng[a][l] = p.ng[a];
+            }
+        }
+        let (fl, gl) = at_lanes(k, &x, &n, &ng);
+        for l in 0..chunk.len() {
+            out.push((
+                Vec3A::new(fl[0][l], fl[1][l], fl[2][l]),
+                Vec3A::new(gl[0][l], gl[1][l], gl[2][l]),
+            ));
+        }
+    }
+}
+
+/// `Integrand::at` on eight lanes, branch-free: the same formula (its comments say why), with
+/// selects for its early returns.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn at_lanes(
+    k: &Consts,
+    x: &[[f32; W]; 3],
+    nr: &[[f32; W]; 3],
+    ng: &[[f32; W]; 3],
+) -> ([[f32; W]; 3], [[f32; W]; 3]) {
+    let mut f = [[0.0f32; W]; 3];
+    let mut g = [[0.0f32; W]; 3];
+    for l in 0..W {
+        let d = [x[0][l] - k.p[0], x[1][l] - k.p[1], x[2][l] - k.p[2]];
+        let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let len = (nr[0][l] * nr[0][l] + nr[1][l] * nr[1][l] + nr[2][l] * nr[2][l]).sqrt();
+        let inv = 1.0 / len;
+        // `try_normalize`: the normal where its reciprocal length is finite and positive, else
+        // the geometric normal.
+        let ok = inv.is_finite() & (inv > 0.0);
+        let nx: [f32; 3] = std::array::from_fn(|a| if ok { nr[a][l] * inv } else { ng[a][l] });
+        let facing = k.n[0] * nx[0] + k.n[1] * nx[1] + k.n[2] * nx[2];
+        let valid = (d2 <= k.r_max2) & (facing > k.lo);
+        let r = d2.sqrt();
+        let along = k.n[0] * d[0] + k.n[1] * d[1] + k.n[2] * d[2];
+        let n_l = if r > 0.0 { -along / r } else { 0.0 };
+        #[allow(clippy::manual_clamp)]
+        let ca = (1.0 - (1.0 - facing) * (1.0 - n_l) * 0.5).max(0.0).min(1.0);
+        let in_f = valid & (facing > 0.0);
+        let ca_g = ca.max(PROPOSAL_CA_FLOOR);
+        for c in 0..3 {
+            let kc = k.norm[c] * exp1(-k.s[c] * r);
+            f[c][l] = if in_f { kc * ca } else { 0.0 };
+            g[c][l] = if k.record & valid & (r <= k.r_max_c[c]) {
+                kc * ca_g
+            } else {
+                0.0
+            };
+        }
+    }
+    (f, g)
+}
