@@ -177,17 +177,24 @@ impl KernelProfile {
     /// 0.055, at no cost to the frame. Pushing further to red (0.6 / 0.25 / 0.15) gave the image
     /// 0.046 and front 0.056: blue pays for it.
     pub fn channel_share(s: Vec3) -> [f32; 3] {
-        let w = Vec3::ONE / s.max(Vec3::splat(f32::MIN_POSITIVE)).powf(0.5);
+        Self::shares(s, 0.5, CHANNEL_SHARE_MIN)
+    }
+
+    /// Shares in proportion to `s_c^-power`, none below `floor` (at most a third), summing to
+    /// one: the rule behind [`Self::channel_share`] and the area sampler's split.
+    pub fn shares(s: Vec3, power: f32, floor: f32) -> [f32; 3] {
+        let w = Vec3::ONE / s.max(Vec3::splat(f32::MIN_POSITIVE)).powf(power);
         if !(w.is_finite() && w.element_sum() > 0.0) {
             return [1.0 / 3.0; 3];
         }
+        let floor = floor.clamp(0.0, 1.0 / 3.0);
         // Water-filling to the floor: a channel below it is raised to it and the others share
         // what is left in their proportions (two passes settle three channels).
         let mut q = w / w.element_sum();
         let mut low = glam::BVec3::FALSE;
         for _ in 0..2 {
-            low |= q.cmplt(Vec3::splat(CHANNEL_SHARE_MIN * (1.0 - 1e-6)));
-            let fixed = Vec3::select(low, Vec3::splat(CHANNEL_SHARE_MIN), Vec3::ZERO);
+            low |= q.cmplt(Vec3::splat(floor * (1.0 - 1e-6)));
+            let fixed = Vec3::select(low, Vec3::splat(floor), Vec3::ZERO);
             let free = Vec3::select(low, Vec3::ZERO, w);
             if free.element_sum() <= 0.0 {
                 break;

@@ -104,8 +104,13 @@ fn rel_close(a: Vec3, b: Vec3, rel: f32, floor: f32) -> bool {
 }
 
 /// The rest pose through the uv round trip equals the same samples evaluated directly at the hit
-/// points the pre-pass traced, within 1e-5 relative (full-precision records, exact irradiance,
-/// unshadowed lights so both sides see the same E).
+/// points the pre-pass traced, front within 3e-5 relative and back within 1e-5 (full-precision
+/// records, exact irradiance,
+/// unshadowed lights so both sides see the same E). The tolerance is f32's: the bust's blue
+/// attenuation is 132 per unit (skin1 at 90 mm a unit), so the round trip's rounding of a
+/// sample's position (rest uv to triangle and barycentrics, in f32: an ulp is 6e-8 at the
+/// bust's half-unit size) changes its blue kernel by 8e-6 an ulp; two or three ulps is 2e-5,
+/// which the area sampler's samples reach at one point of 10 000 (1e-5 passed the MIS ones).
 #[test]
 fn rest_pose_round_trip_matches_direct_evaluation() {
     let mesh = shapes::bust();
@@ -132,7 +137,7 @@ fn rest_pose_round_trip_matches_direct_evaluation() {
         // Absolute floor: 1e-6 of the mean, for channels that are zero up to rounding.
         let floor = 1e-6 * mean_front.max_element();
         assert!(
-            rel_close(pts[i].front, f, 1e-5, floor),
+            rel_close(pts[i].front, f, 3e-5, floor),
             "point {i}: front {} vs {f}",
             pts[i].front
         );

@@ -334,8 +334,8 @@ pub fn front_samples(
 /// proposal masses `G_c` ([`crate::mass::proposal`]: the kernel with the concave attenuation,
 /// over the domain widened by the facing margin).
 ///
-/// A draw picks a channel c with probability `q_c` (the MIS sampler's split,
-/// [`KernelProfile::channel_prob`], over the channels that have mass), a leaf with probability
+/// A draw picks a channel c with probability `q_c` ([`area_channel_share`], renormalised over
+/// the channels that have mass), a leaf with probability
 /// `G_c(leaf) / G_c`, and a point uniform in the leaf. Its density in area measure is the
 /// mixture `sum_c q_c G_c(leaf) / (G_c A_leaf)`: the balance heuristic over the channels, as
 /// [`mis_pdf`] is over axes and channels, constant on a leaf. Where the kernel varies the
@@ -358,6 +358,27 @@ pub struct AreaProposal {
     q: [f32; 3],
 }
 
+/// How the area sampler splits its draws between the channels' proposals: in proportion to
+/// `1 / s_c^2`, none below [`AREA_SHARE_MIN`]; on skin about 0.79 / 0.11 / 0.10.
+///
+/// Why not the MIS sampler's `1 / sqrt(s)` (0.49 / 0.30 / 0.21): a draw of any channel weighs
+/// for all three (the mixture density), and the fast channels' kernels lie inside the slow
+/// one's, so red's draws near P serve blue too, while only red's reach its far footprint, where
+/// the light varies most (shadows, terminators). A MIS probe's hits are not split that way: a
+/// red probe's long chord keeps more hits than a blue one's, so its effective share is larger
+/// than its probes'. Measured on the frame bench's squashed LeePerrySmith at K = 512, M = 64
+/// against K = 8192 (image / front relative RMSE, seed 0): 0.49 / 0.30 / 0.21 gives 0.0210 /
+/// 0.0220, 0.65 / 0.2 / 0.15 gives 0.0192 / 0.0208, 0.75 / 0.15 / 0.10 gives 0.0177 / 0.0194,
+/// 0.8 / 0.1 / 0.1 gives 0.0178 / 0.0198, 0.85 / 0.1 / 0.05 gives 0.0175 / 0.0205 (blue pays);
+/// the MIS sampler 0.0198 / 0.0225 with 16% more samples. The floor keeps every channel sampled
+/// in its own right however far apart the attenuations are.
+pub fn area_channel_share(s: Vec3) -> [f32; 3] {
+    KernelProfile::shares(s, 2.0, AREA_SHARE_MIN)
+}
+
+/// The least share of the area sampler's draws a channel gets ([`area_channel_share`]).
+pub const AREA_SHARE_MIN: f32 = 0.1;
+
 impl AreaProposal {
     /// Prepare the draws from `self.leaves` (filled by the quadrature for this point).
     pub fn build(&mut self, kernel: &KernelProfile) {
@@ -373,13 +394,11 @@ impl AreaProposal {
             }
         }
         let have = |c: usize| self.total(c) > 0.0;
-        let share: f32 = (0..3)
-            .filter(|&c| have(c))
-            .map(|c| kernel.channel_prob[c])
-            .sum();
+        let base = area_channel_share(kernel.s);
+        let share: f32 = (0..3).filter(|&c| have(c)).map(|c| base[c]).sum();
         self.q = std::array::from_fn(|c| {
             if have(c) && share > 0.0 {
-                kernel.channel_prob[c] / share
+                base[c] / share
             } else {
                 0.0
             }
@@ -744,6 +763,30 @@ mod tests {
         p.leaves.clear();
         p.build(&kernel);
         assert!(p.is_empty());
+    }
+
+    /// The area sampler's split: `1 / s^2` normalised, the floor raising every channel below it
+    /// (here both fast ones), a third each for equal channels, and always a sum of one.
+    #[test]
+    fn area_shares_follow_one_over_s_squared_above_the_floor() {
+        let q = area_channel_share(Vec3::new(1.0, 3.0, 6.0));
+        assert!(
+            (Vec3::from(q) - Vec3::new(0.8, 0.1, 0.1))
+                .abs()
+                .max_element()
+                < 1e-5,
+            "{q:?}"
+        );
+        let q = area_channel_share(Vec3::new(1.0, 1.5, 1.5));
+        // 1 : 0.444 : 0.444, no floor reached.
+        assert!(
+            (q[0] / q[1] - 2.25).abs() < 1e-4 && q[1] > AREA_SHARE_MIN,
+            "{q:?}"
+        );
+        let q = area_channel_share(Vec3::splat(4.0));
+        assert!(q.iter().all(|q| (q - 1.0 / 3.0).abs() < 1e-6), "{q:?}");
+        let q = area_channel_share(Vec3::new(1.0, 1e3, 1e6));
+        assert!((q.iter().sum::<f32>() - 1.0).abs() < 1e-6 && q[2] >= AREA_SHARE_MIN * 0.999);
     }
 
     /// A point in a leaf is uniform over it: on a 256 x 256 grid of the two uniforms, each

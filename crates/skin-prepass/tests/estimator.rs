@@ -104,7 +104,8 @@ fn flat_plane_under_uniform_light_gives_front_equal_to_e() {
 }
 
 /// The area sampler's draws on a plane follow the kernel: their distances from P have the
-/// channel mixture's radial law, `sum_c q_c F(s_c r) / F(y_max)` (each channel truncated at its
+/// channel mixture's radial law, `sum_c q_c F(s_c r) / F(y_max)` (q its channel split, each
+/// channel truncated at its
 /// own reach), within a Kolmogorov-Smirnov distance of 0.02 over K = 4096 draws of one point (the
 /// 95% critical value of independent draws is 1.36 / sqrt(K) = 0.021; the Sobol draws do better,
 /// and what the leaves' constant density costs is far below it). That checks the leaf choice,
@@ -154,7 +155,7 @@ fn area_draws_follow_the_kernel_on_a_plane() {
             .map(|c| {
                 let f = kernel_mass_within(r.min(kernel.r_max_c[c]), s[c])
                     / kernel_mass_within(kernel.r_max_c[c], s[c]);
-                kernel.channel_prob[c] as f64 * f
+                skin_prepass::sampler::area_channel_share(s)[c] as f64 * f
             })
             .sum()
     };
