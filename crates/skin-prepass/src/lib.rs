@@ -2,9 +2,11 @@
 //! (u,v) of its front- and back-scatter sample points (paper 4.3, 4.4: cacheFrontScatter).
 //!
 //! - [`trace`]: the BVH and the watertight ray test.
-//! - [`sampler`]: the front samplers (paper 3.1.0 and MIS) and the back-scatter cone (3.2.0).
+//! - [`sampler`]: the front samplers (the area sampler, no rays; MIS probes; paper 3.1.0) and the
+//!   back-scatter cone (3.2.0).
 //! - [`points`]: where the shading points are (vertices or texel centres).
-//! - [`mass`]: the ratio estimator's front mass, by quadrature over the rest surface.
+//! - [`mass`]: the ratio estimator's front mass, by quadrature over the rest surface; its
+//!   partition is the area sampler's proposal.
 //! - [`pass`]: the parallel, deterministic pass over the points, and the rest-pose estimates.
 //! - [`records`]: rest-pose hits to cache records (uv, chart, pdf in UV-area measure).
 //! - this module: the parameters that decide the output.
@@ -47,6 +49,12 @@ use skin_core::scene::Scene;
 /// enough for more samples to pay. M = 32 is not enough there (back error 0.31 against 0.18,
 /// image 0.025), and M = 128 buys little (0.0289 -> 0.0285 at K = 256). Until that day the
 /// default was 128/64, when interpolated irradiance put a floor of 0.02 under every K.
+///
+/// Those figures are the MIS sampler's. With the area sampler (the default since the evening of
+/// 2026-12-17), the same bench's image error, two seeds (0 and 10): 128/64 0.0358 / 0.0366,
+/// 256/64 0.0244 / 0.0247, 384/64 0.0208 / 0.0211, 512/64 0.0178 / 0.0184, each with about 14%
+/// fewer samples than MIS at the same K (a draw keeps at most one). 384 misses 0.02, so K stays
+/// 512, now with a margin (MIS: 0.0198 / 0.0201).
 pub const DEFAULT_FRONT_PROBES: u32 = 512;
 /// See [`DEFAULT_FRONT_PROBES`]: back error 0.31 at M = 32, 0.18 at 64, 0.15 at 128.
 pub const DEFAULT_BACK_RAYS: u32 = 64;
@@ -141,6 +149,7 @@ impl PrepassParams {
             points: PointsKind::Vertices,
             front_probes: DEFAULT_FRONT_PROBES,
             back_rays: DEFAULT_BACK_RAYS,
+            // The area sampler: see `FrontSampler::Area` and `sampler::area_channel_share`.
             sampler: FrontSampler::Area,
             seed: 0,
             quantised: true,

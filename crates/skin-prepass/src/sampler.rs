@@ -448,7 +448,11 @@ impl AreaProposal {
 fn point_in_leaf(leaf: &Leaf, u0: f32, u1: f32) -> Vec3 {
     let su = u0.sqrt();
     let (a, b) = (1.0 - su, u1 * su);
-    leaf.bary[0] * a + leaf.bary[1] * b + leaf.bary[2] * (1.0 - a - b)
+    let w = leaf.bary[0] * a + leaf.bary[1] * b + leaf.bary[2] * (1.0 - a - b);
+    // Rounding can leave a weight at -1e-8 on the triangle's edge, which the cache rejects
+    // (its records must lie in their triangle): clamp and renormalise.
+    let w = w.max(Vec3::ZERO);
+    w / w.element_sum()
 }
 
 /// Front samples of one point, area sampler ([`AreaProposal`], which must be built for this
@@ -832,6 +836,40 @@ mod tests {
         for ((u0, u1), k) in [((0.0, 0.5), 0), ((1.0, 1.0), 1), ((1.0, 0.0), 2)] {
             let b = point_in_leaf(&sub, u0, u1);
             assert!((b - sub.bary[k]).abs().max_element() < 1e-6, "{b}");
+        }
+        // Every weight >= 0 and the stored pair's sum <= 1, as the cache requires of a record
+        // (a weight of -1.5e-8 was written once, by rounding on a triangle's edge): a million
+        // pairs of uniforms up to 1 - 2^-24 (the largest a Sobol sample takes), half of them
+        // with u1 within 2^-20 of it, where `1 - a - b` can round below zero; on a sub-leaf with
+        // two corners on an edge.
+        let edge_leaf = Leaf {
+            bary: [
+                Vec3::new(0.126_598_6, 0.873_401_4, 0.0),
+                Vec3::new(0.0, 1.0, 0.0),
+                Vec3::new(0.3, 0.0, 0.7),
+            ],
+            ..unit
+        };
+        let mut state = 0x9e37_79b9_u32;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for i in 0..1_000_000 {
+            let leaf = if i % 2 == 0 { &sub } else { &edge_leaf };
+            let u0 = next();
+            let u1 = if i % 4 < 2 {
+                (1.0 - next() * 2f32.powi(-20)).min(1.0 - 2f32.powi(-24))
+            } else {
+                next()
+            };
+            let b = point_in_leaf(leaf, u0, u1);
+            assert!(
+                b.min_element() >= 0.0 && b.y + b.z <= 1.0 + 1e-6,
+                "{b} at {u0}, {u1}"
+            );
         }
     }
 }
