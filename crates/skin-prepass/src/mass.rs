@@ -403,8 +403,9 @@ impl MassMesh {
 /// the pass then estimates with probes. With `leaves`, the partition's sub-triangles are
 /// appended there with their proposal masses (module comment), resolved or not.
 ///
-/// Breadth first, eight evaluations at a time ([`lanes`]); [`front_mass_quadrature_plain`] is
-/// the same rule depth first, one evaluation at a time, which it is tested against.
+/// Breadth first, eight evaluations at a time (module `mass::lanes`);
+/// [`front_mass_quadrature_plain`] is the same rule depth first, one evaluation at a time, which
+/// it is tested against.
 #[allow(clippy::too_many_arguments)]
 pub fn front_mass_quadrature(
     mm: &MassMesh,
