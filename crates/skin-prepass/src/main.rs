@@ -294,7 +294,7 @@ fn run() -> Result<()> {
         (false, false) => "no scatter",
     };
     println!(
-        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced ({} more for the ratio estimator's masses), {:.2} M rays/s;{} front kept {} ({} of them facing away at rest, kept for poses that turn them; rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
+        "skin-prepass: {} points ({what}, {} K={} M={}), {} rays traced ({} more for the ratio estimator's masses), {:.2} M rays/s, {:.2} M front samples kept per second of the pass;{} front kept {} ({} of them facing away at rest, kept for poses that turn them; rejected: miss {}, other surface {}, facing away {}, degenerate uv {}, out of range {}), back kept {} of {}; cache {} bytes, {} B per front record, {:.2} B/sample overall; wall {:.2} s",
         result.points.len(),
         params.sampler_kind().name(),
         params.effective_front(),
@@ -302,6 +302,7 @@ fn run() -> Result<()> {
         c.rays,
         c.norm_rays,
         rays_per_s / 1e6,
+        c.front_kept as f64 / result.trace_seconds.max(1e-9) / 1e6,
         if c.mass_triangles > 0 {
             format!(
                 " front masses by quadrature over {:.0} triangles a point ({:.0} evaluations{}), {:.2} s;",
