@@ -416,6 +416,24 @@ struct BackLanes {
     w: [f32; W],
 }
 
+impl BackLanes {
+    /// An unused lane: weight 0 and harmless finite values, so it computes no NaN (as
+    /// [`Lanes::clear_lane`] for the front).
+    #[inline(always)]
+    fn clear_lane(&mut self, i: usize) {
+        self.w[i] = 0.0;
+        self.interp[i] = 0.0;
+        for k in 0..3 {
+            self.x[k][i] = 0.0;
+            self.d[k][i] = 1.0;
+            self.m[k][i] = 1.0;
+            self.e[k][i] = 0.0;
+            self.g[k][i] = 0.0;
+        }
+        self.edge[i] = 0.0;
+    }
+}
+
 /// Sum over a point's cached back hits of `E(x) exp(-s |P - x|) w` (paper 3.2; times Kb / M
 /// for back), the hits that left P's cone counting as misses. Picks the widest SIMD the CPU has.
 pub fn back_sum(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
@@ -444,16 +462,7 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
         let mut evaluated = 0u32;
         for i in 0..W {
             let Some(s) = chunk.get(i) else {
-                l.w[i] = 0.0;
-                l.interp[i] = 0.0;
-                for k in 0..3 {
-                    l.x[k][i] = 0.0;
-                    l.d[k][i] = 1.0;
-                    l.m[k][i] = 1.0;
-                    l.e[k][i] = 0.0;
-                    l.g[k][i] = 0.0;
-                }
-                l.edge[i] = 0.0;
+                l.clear_lane(i);
                 continue;
             };
             let (a, b, c) = (

@@ -216,20 +216,23 @@ impl Integrand<'_> {
     }
 
     /// Record a finished sub-triangle of mesh triangle `tri` as a leaf, with its proposal by the
-    /// degree-2 rule.
+    /// degree-2 rule; whether it was recorded (leaves asked for, and some proposal mass).
     #[inline(always)]
-    fn leaf(&mut self, tri: u32, c: &[Corner; 3], gc: Vec3A, area: f32) {
-        if let Some(leaves) = self.leaves.as_deref_mut() {
-            let g = (gc * 0.75 + (c[0].g + c[1].g + c[2].g) * (0.25 / 3.0)) * area;
-            if g.max_element() > 0.0 {
-                leaves.push(Leaf {
-                    tri,
-                    bary: c.map(|k| Vec3::from(k.b)),
-                    area,
-                    g: g.into(),
-                });
-            }
+    fn leaf(&mut self, tri: u32, c: &[Corner; 3], gc: Vec3A, area: f32) -> bool {
+        let Some(leaves) = self.leaves.as_deref_mut() else {
+            return false;
+        };
+        let g = (gc * 0.75 + (c[0].g + c[1].g + c[2].g) * (0.25 / 3.0)) * area;
+        if g.max_element() <= 0.0 {
+            return false;
         }
+        leaves.push(Leaf {
+            tri,
+            bary: c.map(|k| Vec3::from(k.b)),
+            area,
+            g: g.into(),
+        });
+        true
     }
 
     /// Whether a sub-triangle is too coarse for its corners and centroid to be trusted: wider

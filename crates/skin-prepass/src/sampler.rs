@@ -492,13 +492,11 @@ pub fn front_area(
         }
         let j = proposal.pick(ch, rng(i, 1, seed));
         let leaf = &proposal.leaves[j];
-        let bary = point_in_leaf(leaf, rng(i, 0, seed), rng(i, 2, seed));
-        let hit = crate::trace::Hit {
-            t: 0.0,
-            tri: leaf.tri,
-            bary,
-        };
-        if surf.point_on(leaf.tri, bary).distance_squared(fr.p) > r_max2 {
+        let (tri, bary) = (
+            leaf.tri,
+            point_in_leaf(leaf, rng(i, 0, seed), rng(i, 2, seed)),
+        );
+        if surf.point_on(tri, bary).distance_squared(fr.p) > r_max2 {
             cnt.out_of_range += 1;
             continue;
         }
@@ -509,14 +507,14 @@ pub fn front_area(
         }
         let keep = |turnable: bool, out: &mut Vec<FrontHit>, cnt: &mut Counters| {
             out.push(FrontHit {
-                tri: hit.tri,
-                bary: hit.bary,
+                tri,
+                bary,
                 pdf_area: pdf,
             });
             cnt.front_kept += 1;
             cnt.kept_facing_away += turnable as u64;
         };
-        match surf.classify(fr, hit.tri, hit.bary) {
+        match surf.classify(fr, tri, bary) {
             Verdict::Keep => keep(false, out, cnt),
             Verdict::FacingAway(c) if c > -FACING_MARGIN => keep(true, out, cnt),
             Verdict::OtherSurface => cnt.other_surface += 1,

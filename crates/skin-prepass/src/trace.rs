@@ -312,18 +312,10 @@ impl Tracer {
         out.sort_and_dedupe((tmax - tmin).abs().max(tmax.abs()));
     }
 
-    /// Every triangle that may come within `r` of `center` (its leaf's box does; a caller tests
-    /// the triangle itself), appended to `out` in no particular order, each once.
-    pub fn triangles_in_ball(&self, center: Vec3, r: f32, out: &mut Vec<u32>) {
-        self.bvh
-            .for_each_leaf_in_ball(Vec3A::from(center), r, |leaf, count| {
-                out.extend_from_slice(&self.ids[leaf * LEAF_SIZE..leaf * LEAF_SIZE + count]);
-            });
-    }
-
-    /// The same triangles as [`Tracer::triangles_in_ball`], as their slots in the BVH's leaf order
-    /// ([`Tracer::slot_triangles`] maps a slot to its mesh triangle): a table kept in that order
-    /// is then read in runs, since a leaf's triangles, and neighbouring leaves, are neighbours.
+    /// The BVH slots of every triangle that may come within `r` of `center` (its leaf's box
+    /// does; a caller tests the triangle itself), appended to `out` in no particular order, each
+    /// once. [`Tracer::slot_triangles`] maps a slot to its mesh triangle; a table kept in slot
+    /// order is read in runs, since a leaf's triangles, and neighbouring leaves, are neighbours.
     pub fn slots_in_ball(&self, center: Vec3, r: f32, out: &mut Vec<u32>) {
         self.bvh
             .for_each_leaf_in_ball(Vec3A::from(center), r, |leaf, count| {
@@ -465,7 +457,10 @@ mod tests {
             (Vec3::new(0.0, 0.0, 2.0), 0.5),
         ] {
             out.clear();
-            tr.triangles_in_ball(c, r, &mut out);
+            tr.slots_in_ball(c, r, &mut out);
+            for slot in out.iter_mut() {
+                *slot = tr.slot_triangles()[*slot as usize];
+            }
             let mut sorted = out.clone();
             sorted.sort_unstable();
             sorted.dedup();

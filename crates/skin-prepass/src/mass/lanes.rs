@@ -216,9 +216,7 @@ fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec
             let c = p.c.map(|i| s.pool[i as usize]);
             let tri = &mm.tris[p.slot as usize];
             let leaf = |f: &mut Integrand, root: &mut Vec<u32>| {
-                let before = f.leaf_count();
-                f.leaf(tri.tri, &c, gc, p.area);
-                if f.leaf_count() > before {
+                if f.leaf(tri.tri, &c, gc, p.area) {
                     root.push(p.root);
                 }
             };
