@@ -173,7 +173,7 @@ fn scatter_moved(buf: &AlignedBuf, mesh: &Mesh, q: Quat, t: Vec3) -> (Vec<Vec3>,
             &moved,
             &GltfExtras::default(),
             "r",
-            false,
+            skin_frame::Wants::Points,
             Default::default(),
         )
         .unwrap();

@@ -23,7 +23,7 @@ pub mod scatter;
 pub mod shade;
 pub mod texture;
 
-pub use renderer::{Frame, FrameSettings, Outputs, Renderer};
+pub use renderer::{Frame, FrameSettings, Outputs, Renderer, Wants};
 pub use report::{FrameReport, Timings};
 pub use skin_core::frames::{frame_path, parse_frames};
 use skin_core::SkinError;

@@ -412,6 +412,7 @@ fn run() -> Result<()> {
                 "timings_ms": report.timings,
                 "total_ms": report.timings.total(),
                 "points": report.points,
+                "points_shaded": report.points_shaded,
                 "samples": report.samples,
                 "samples_per_s": report.samples_per_s,
                 "warnings": report.warnings,

@@ -133,9 +133,32 @@ impl Topology {
     }
 }
 
+/// What a frame is evaluated for, which decides what it computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wants {
+    /// Every shading point's scatter and no image (a point dump, a scatter map, a report).
+    Points,
+    /// Every shading point's scatter and the image.
+    PointsAndImage,
+    /// The image alone: the scatter runs only at the shading points the image reads
+    /// ([`shade::points_seen`]), and the image is the same bit for bit as with every point.
+    /// What a frame job that writes only its image does.
+    Image,
+}
+
+impl Wants {
+    pub fn image(self) -> bool {
+        self != Wants::Points
+    }
+}
+
 /// One evaluated frame.
 pub struct Frame {
+    /// Every shading point, in the cache's order. With [`Wants::Image`] the points the camera
+    /// does not see (`seen[i]` false) carry no scatter: their front and back are zero.
     pub points: Vec<PointScatter>,
+    /// The points that were scattered, with [`Wants::Image`]; `None`: all of them.
+    pub seen: Option<Vec<bool>>,
     pub image: Option<Image>,
     pub report: FrameReport,
 }
@@ -320,7 +343,7 @@ impl<'a> Renderer<'a> {
         mesh: &Mesh,
         extras: &GltfExtras,
         label: &str,
-        want_image: bool,
+        wants: Wants,
         timings: Timings,
     ) -> Result<Frame, FrameError> {
         let mut t = timings;
@@ -377,6 +400,38 @@ impl<'a> Renderer<'a> {
         }
         computed.push(format!("{} lights", lighting.light_count()));
 
+        // The visible surface first, when the image is wanted: with the image alone, it says
+        // which points the scatter must reach. Its time counts as the raster's.
+        let t0 = Instant::now();
+        let front_on_or_back = front_on || back_on;
+        let lookup = if !front_on_or_back {
+            None
+        } else if self.cache.points_kind() == PointsKind::Vertices {
+            match (&res.addressing, &res.corners) {
+                (Addressing::ByUv, Some(corners)) => Some(shade::PointLookup::Corners(corners)),
+                _ => Some(shade::PointLookup::Vertex),
+            }
+        } else {
+            Some(shade::PointLookup::Texel(self.cache.header.texel_res))
+        };
+        let spp = self.settings.spp.max(1);
+        let visible = wants.image().then(|| {
+            let view = shade::camera_view(&camera, mesh, spp);
+            let g = shade::visible_surface(mesh, &view);
+            (view, g)
+        });
+        let seen = match (wants, &visible, lookup) {
+            (Wants::Image, Some((_, g)), Some(lookup)) => Some(shade::points_seen(
+                g,
+                mesh,
+                &self.cache,
+                lookup,
+                &res.tri_chart,
+            )),
+            _ => None,
+        };
+        let visibility_ms = ms(t0);
+
         let t0 = Instant::now();
         let params = ScatterParams {
             s: scene.attenuation_per_unit(),
@@ -396,7 +451,8 @@ impl<'a> Renderer<'a> {
                 None
             },
         };
-        let points = scatter::scatter_points(&self.cache, res, packed, &surf, &params);
+        let points =
+            scatter::scatter_points(&self.cache, res, packed, &surf, &params, seen.as_deref());
         t.scatter = ms(t0);
         if front_on {
             computed.push(
@@ -415,39 +471,56 @@ impl<'a> Renderer<'a> {
         if back_on {
             computed.push("back".into());
         }
-        let samples = (if front_on { self.cache.front_len() } else { 0 })
-            + (if back_on { self.cache.back_len() } else { 0 });
+        // The samples the scatter read: those of the points it reached.
+        let samples: usize = match &seen {
+            None => {
+                (if front_on { self.cache.front_len() } else { 0 })
+                    + (if back_on { self.cache.back_len() } else { 0 })
+            }
+            Some(seen) => self
+                .cache
+                .points
+                .iter()
+                .zip(seen)
+                .filter(|(_, &s)| s)
+                .map(|(rec, _)| {
+                    (if front_on {
+                        rec.front_count as usize
+                    } else {
+                        0
+                    }) + (if back_on { rec.back_count as usize } else { 0 })
+                })
+                .sum(),
+        };
+        let points_shaded = seen
+            .as_ref()
+            .map_or(points.len(), |s| s.iter().filter(|&&x| x).count());
+        if seen.is_some() {
+            computed.push(format!(
+                "scatter at the {points_shaded} of {} points the camera sees",
+                points.len()
+            ));
+        }
 
         let t0 = Instant::now();
-        let image = if want_image {
-            let spp = self.settings.spp.max(1);
-            let view = shade::camera_view(&camera, mesh, spp);
+        let image = if let Some((view, g)) = &visible {
             let (ft, bt) = (Vec3::from(m.front_tint), Vec3::from(m.back_tint));
-            let source = if !(front_on || back_on) {
-                ScatterSource::None
-            } else if self.cache.points_kind() == PointsKind::Vertices {
-                match (&res.addressing, &res.corners) {
-                    (Addressing::ByUv, Some(corners)) => {
-                        ScatterSource::Corners(shade::corner_scatter(corners, &points, ft, bt))
-                    }
-                    _ => ScatterSource::Vertex(shade::vertex_scatter(
-                        mesh,
-                        &self.cache,
-                        &points,
-                        ft,
-                        bt,
-                    )),
+            let source = match lookup {
+                None => ScatterSource::None,
+                Some(shade::PointLookup::Corners(corners)) => {
+                    ScatterSource::Corners(shade::corner_scatter(corners, &points, ft, bt))
                 }
-            } else {
-                let scatter = points
-                    .iter()
-                    .map(|p| skin_core::model::Composition::scatter(p.front, p.back, ft, bt))
-                    .collect();
-                ScatterSource::Texel {
+                Some(shade::PointLookup::Vertex) => {
+                    ScatterSource::Vertex(shade::vertex_scatter(mesh, &self.cache, &points, ft, bt))
+                }
+                Some(shade::PointLookup::Texel(res)) => ScatterSource::Texel {
                     cache: &self.cache,
-                    scatter,
-                    res: self.cache.header.texel_res,
-                }
+                    scatter: points
+                        .iter()
+                        .map(|p| skin_core::model::Composition::scatter(p.front, p.back, ft, bt))
+                        .collect(),
+                    res,
+                },
             };
             let maps = MaterialMaps {
                 material: m,
@@ -466,7 +539,8 @@ impl<'a> Renderer<'a> {
             }
             Some(shade::render(
                 mesh,
-                &view,
+                view,
+                g,
                 Vec3::from(camera.position),
                 spp,
                 &lighting,
@@ -477,7 +551,7 @@ impl<'a> Renderer<'a> {
         } else {
             None
         };
-        t.raster = ms(t0);
+        t.raster = visibility_ms + ms(t0);
 
         let unresolved_points = res.point_stats.unresolved;
         let report = FrameReport {
@@ -485,6 +559,7 @@ impl<'a> Renderer<'a> {
             frame: None,
             time_s: None,
             points: points.len(),
+            points_shaded,
             samples,
             unresolved_samples: res.stats.unresolved,
             snapped_samples: res.stats.snapped,
@@ -497,6 +572,7 @@ impl<'a> Renderer<'a> {
         };
         Ok(Frame {
             points,
+            seen,
             image,
             report,
         })
@@ -541,7 +617,16 @@ impl<'a> Renderer<'a> {
                 self.cache_path.display()
             )));
         }
-        let frame = self.evaluate(mesh, extras, label, outputs.image.is_some(), timings)?;
+        // Every point when an output lists them; the image alone needs only those it reads.
+        let wants = match (
+            outputs.image.is_some(),
+            outputs.dump_points.is_some() || outputs.scatter_map.is_some(),
+        ) {
+            (true, false) => Wants::Image,
+            (true, true) => Wants::PointsAndImage,
+            (false, _) => Wants::Points,
+        };
+        let frame = self.evaluate(mesh, extras, label, wants, timings)?;
         let t0 = Instant::now();
         if let (Some(p), Some(img)) = (&outputs.image, &frame.image) {
             output::write_image(img, p)?;

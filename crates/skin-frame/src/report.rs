@@ -35,6 +35,10 @@ pub struct FrameReport {
     /// The animation time the frame was posed at (frame / fps), with `--animation`.
     pub time_s: Option<f32>,
     pub points: usize,
+    /// The points the scatter reached: all of them, or with the image alone the ones the camera
+    /// sees.
+    pub points_shaded: usize,
+    /// The samples the scatter read (those of the points it reached).
     pub samples: usize,
     pub unresolved_samples: u64,
     pub snapped_samples: u64,
@@ -54,7 +58,7 @@ impl FrameReport {
     pub fn summary(&self) -> String {
         let t = &self.timings;
         format!(
-            "skin-frame: {}{}: {} points, {} samples, {} unresolved ({} snapped), {} unresolved points; ms load {:.1} playback {:.1} resolve {:.1}{} lighting {:.1} scatter {:.1} raster {:.1} write {:.1} (total {:.1}); {:.2} M samples/s; computed: {}",
+            "skin-frame: {}{}: {} points{}, {} samples, {} unresolved ({} snapped), {} unresolved points; ms load {:.1} playback {:.1} resolve {:.1}{} lighting {:.1} scatter {:.1} raster {:.1} write {:.1} (total {:.1}); {:.2} M samples/s; computed: {}",
             self.mesh,
             match (self.frame, self.time_s) {
                 (Some(f), Some(t)) => format!(" frame {f} (t = {t:.4} s)"),
@@ -62,6 +66,11 @@ impl FrameReport {
                 _ => String::new(),
             },
             self.points,
+            if self.points_shaded == self.points {
+                String::new()
+            } else {
+                format!(" ({} seen)", self.points_shaded)
+            },
             self.samples,
             self.unresolved_samples,
             self.snapped_samples,

@@ -444,13 +444,16 @@ fn triangle_weights(surf: &FrameSurface) -> Vec<f32> {
 }
 
 /// Front and back of every cached shading point on this frame, from the packed layout (see
-/// [`crate::packed`]); the same sums as [`scatter_points_plain`].
+/// [`crate::packed`]); the same sums as [`scatter_points_plain`]. With `seen`, only the points
+/// it marks are scattered (the image alone reads no others, see [`crate::shade::points_seen`]);
+/// the others keep their position and normal and get no scatter: zero front and back.
 pub fn scatter_points(
     cache: &CacheView,
     res: &Resolution,
     packed: &PackedSamples,
     surf: &FrameSurface,
     params: &ScatterParams,
+    seen: Option<&[bool]>,
 ) -> Vec<PointScatter> {
     let k = cache.header.front_probes;
     let m = cache.header.back_rays;
@@ -493,6 +496,16 @@ pub fn scatter_points(
                 return PointScatter::unresolved(uv);
             }
             let (p, n) = surf.point(pr);
+            if seen.is_some_and(|seen| !seen.get(i).copied().unwrap_or(true)) {
+                return PointScatter {
+                    uv,
+                    p,
+                    n,
+                    front: Vec3::ZERO,
+                    back: Vec3::ZERO,
+                    resolved: true,
+                };
+            }
             let scale = params.normalisation(i, k, m);
             let mut front = Vec3::ZERO;
             if params.front && k > 0 {

@@ -6,10 +6,14 @@
 //! S comes from the shading points: barycentrically from the three vertices' points for vertex
 //! points; for texel points by a bilinear lookup in the texel grid, among the texels of the
 //! pixel's own chart (so mirrored halves do not bleed into each other).
+//!
+//! The visible surface ([`visible_surface`]) is rasterised before the scatter, so that a frame
+//! whose only output is the image shades only the points the image reads ([`points_seen`]).
 
 use crate::lighting::Lighting;
 use crate::materials::{perturb, GltfMaterials};
-use crate::raster::{look_at, perspective, rasterize, View};
+use crate::raster::{look_at, perspective, rasterize, GBuffer, View};
+use crate::resolve::CornerWeights;
 use crate::scatter::PointScatter;
 use crate::texture::Texture;
 use glam::{Vec2, Vec3};
@@ -111,24 +115,9 @@ impl ScatterSource<'_> {
                 scatter,
                 res,
             } => {
-                let n = *res as f32;
-                let x = uv.x * n - 0.5;
-                let y = uv.y * n - 0.5;
-                let (x0, y0) = (x.floor(), y.floor());
-                let (fx, fy) = (x - x0, y - y0);
                 let mut acc = Vec3::ZERO;
                 let mut wsum = 0.0;
-                for (dx, dy, w) in [
-                    (0, 0, (1.0 - fx) * (1.0 - fy)),
-                    (1, 0, fx * (1.0 - fy)),
-                    (0, 1, (1.0 - fx) * fy),
-                    (1, 1, fx * fy),
-                ] {
-                    let (ix, iy) = (x0 as i64 + dx, y0 as i64 + dy);
-                    if ix < 0 || iy < 0 || ix >= *res as i64 || iy >= *res as i64 || w <= 0.0 {
-                        continue;
-                    }
-                    let texel = (iy as u32) * res + ix as u32;
+                for (texel, w) in texel_taps(uv, *res) {
                     if let Some(p) = find_texel_point(cache, *res, texel, chart) {
                         acc += scatter[p] * w;
                         wsum += w;
@@ -138,6 +127,134 @@ impl ScatterSource<'_> {
             }
         }
     }
+}
+
+/// The texels of the bilinear lookup at `uv` in a `res x res` grid, with their weights; taps
+/// outside the grid or of no weight are left out.
+fn texel_taps(uv: Vec2, res: u32) -> impl Iterator<Item = (u32, f32)> {
+    let n = res as f32;
+    let x = uv.x * n - 0.5;
+    let y = uv.y * n - 0.5;
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    [
+        (0, 0, (1.0 - fx) * (1.0 - fy)),
+        (1, 0, fx * (1.0 - fy)),
+        (0, 1, (1.0 - fx) * fy),
+        (1, 1, fx * fy),
+    ]
+    .into_iter()
+    .filter_map(move |(dx, dy, w)| {
+        let (ix, iy) = (x0 as i64 + dx, y0 as i64 + dy);
+        let outside = ix < 0 || iy < 0 || ix >= res as i64 || iy >= res as i64;
+        (!outside && w > 0.0).then(|| ((iy as u32) * res + ix as u32, w))
+    })
+}
+
+/// How the image finds S at a pixel from the shading points: what a [`ScatterSource`] will hold,
+/// known before the scatter has run.
+#[derive(Clone, Copy)]
+pub enum PointLookup<'a> {
+    /// [`ScatterSource::Vertex`].
+    Vertex,
+    /// [`ScatterSource::Corners`], with the corners' cached points and weights.
+    Corners(&'a [[CornerWeights; 3]]),
+    /// [`ScatterSource::Texel`] in a `res x res` grid.
+    Texel(u32),
+}
+
+/// The camera's visible surface: per camera sample, the nearest triangle and its barycentrics.
+pub fn visible_surface(mesh: &Mesh, view: &View) -> GBuffer {
+    let (clip, depth) = view.project(&mesh.positions, &mesh.triangles);
+    rasterize(&clip, &depth, view.width, view.height)
+}
+
+/// Which shading points the image reads: those S is interpolated from at some camera sample of
+/// `g` on a skin triangle, by the same lookup [`render`] makes (`lookup`). A frame whose only
+/// output is the image scatters at these alone: the rest (the back of the head, under the chin,
+/// inside the mouth) would be computed to be thrown away. Each point's own sums do not depend on
+/// which others are computed, so the image is the same bit for bit.
+pub fn points_seen(
+    g: &GBuffer,
+    mesh: &Mesh,
+    cache: &CacheView,
+    lookup: PointLookup,
+    tri_chart: &[u32],
+) -> Vec<bool> {
+    let mut seen = vec![false; cache.points.len()];
+    match lookup {
+        PointLookup::Vertex | PointLookup::Corners(_) => {
+            let mut seen_tri = vec![false; mesh.triangles.len()];
+            for &t in &g.tri {
+                if let Some(s) = seen_tri.get_mut(t as usize) {
+                    *s = true;
+                }
+            }
+            let skin_seen = |t: usize| seen_tri[t] && mesh.is_skin_triangle(t);
+            match lookup {
+                PointLookup::Corners(corners) => {
+                    for (t, tri) in corners.iter().enumerate() {
+                        if !skin_seen(t) {
+                            continue;
+                        }
+                        for &(p, _) in tri.iter().flatten() {
+                            if let Some(s) = seen.get_mut(p as usize) {
+                                *s = true;
+                            }
+                        }
+                    }
+                }
+                _ => {
+                    let mut seen_vertex = vec![false; mesh.positions.len()];
+                    for (t, tri) in mesh.triangles.iter().enumerate() {
+                        if skin_seen(t) {
+                            for &v in tri {
+                                seen_vertex[v as usize] = true;
+                            }
+                        }
+                    }
+                    for (s, rec) in seen.iter_mut().zip(cache.points.iter()) {
+                        *s = seen_vertex
+                            .get(rec.vertex as usize)
+                            .copied()
+                            .unwrap_or(false);
+                    }
+                }
+            }
+        }
+        PointLookup::Texel(res) => {
+            // The texel points a pixel's bilinear lookup reads, found as `render` finds them.
+            let found: Vec<Vec<u32>> = g
+                .tri
+                .par_chunks(g.width.max(1) as usize)
+                .enumerate()
+                .map(|(y, row)| {
+                    let mut found = Vec::new();
+                    for (x, &t) in row.iter().enumerate() {
+                        let t = t as usize;
+                        if t >= mesh.triangles.len() || !mesh.is_skin_triangle(t) {
+                            continue;
+                        }
+                        let bi = g.bary[y * g.width as usize + x];
+                        let b = Vec3::new(1.0 - bi[0] - bi[1], bi[0], bi[1]);
+                        let [ua, ub, uc] = mesh.triangle_uvs(t);
+                        let uv = ua * b.x + ub * b.y + uc * b.z;
+                        let chart = tri_chart.get(t).copied().unwrap_or(u32::MAX);
+                        for (texel, _) in texel_taps(uv, res) {
+                            if let Some(p) = find_texel_point(cache, res, texel, chart) {
+                                found.push(p as u32);
+                            }
+                        }
+                    }
+                    found
+                })
+                .collect();
+            for p in found.into_iter().flatten() {
+                seen[p as usize] = true;
+            }
+        }
+    }
+    seen
 }
 
 /// Index of the texel point for (texel, chart), by binary search on the cache's point order.
@@ -201,11 +318,13 @@ pub fn corner_scatter(
         .collect()
 }
 
-/// Render the frame. `tri_chart` is the cache chart of every frame triangle.
+/// Shade the frame's visible surface `g` (from [`visible_surface`] with the same view). `tri_chart`
+/// is the cache chart of every frame triangle.
 #[allow(clippy::too_many_arguments)]
 pub fn render(
     mesh: &Mesh,
     view: &View,
+    g: &GBuffer,
     eye: Vec3,
     spp: u32,
     lighting: &Lighting,
@@ -213,8 +332,6 @@ pub fn render(
     scatter: &ScatterSource,
     tri_chart: &[u32],
 ) -> Image {
-    let (clip, depth) = view.project(&mesh.positions, &mesh.triangles);
-    let g = rasterize(&clip, &depth, view.width, view.height);
     let m = maps.material;
     let albedo_c = m.albedo_or_default();
     let w = view.width as usize;

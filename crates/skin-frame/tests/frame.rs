@@ -59,7 +59,7 @@ fn evaluate(
             mesh,
             &GltfExtras::default(),
             "test",
-            false,
+            skin_frame::Wants::Points,
             Default::default(),
         )
         .expect("the frame evaluates");

@@ -102,7 +102,7 @@ fn shade(cache: &Cache, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> Vec
             mesh,
             &GltfExtras::default(),
             "hard",
-            true,
+            skin_frame::Wants::PointsAndImage,
             Default::default(),
         )
         .expect("the frame evaluates");

@@ -1,6 +1,7 @@
 //! skin-frame's integration tests, one module per file, one binary.
 
 mod cli;
+mod culling;
 mod farm;
 mod frame;
 mod hard_cases;

@@ -73,7 +73,13 @@ fn centre_pixel(glb: &Path, scene: &Scene) -> (Vec3, Vec<String>) {
     .unwrap();
     r.use_materials(&ch);
     let f = r
-        .evaluate(&mesh, &extras, "m", true, Default::default())
+        .evaluate(
+            &mesh,
+            &extras,
+            "m",
+            skin_frame::Wants::PointsAndImage,
+            Default::default(),
+        )
         .expect("the frame evaluates");
     let img = f.image.unwrap();
     let c = img.pixels[(img.height / 2 * img.width + img.width / 2) as usize];
@@ -184,7 +190,13 @@ fn normal_maps_bend_reflection_not_scatter() {
         .unwrap();
         r.use_materials(&ch);
         let f = r
-            .evaluate(&mesh, &extras, "m", true, Default::default())
+            .evaluate(
+                &mesh,
+                &extras,
+                "m",
+                skin_frame::Wants::PointsAndImage,
+                Default::default(),
+            )
             .expect("the frame evaluates");
         let img = f.image.unwrap();
         (

@@ -153,10 +153,10 @@ fn optimised_scatter_matches_the_plain_implementation() {
         }
         for back_weighting in [BackWeighting::Reweighted, BackWeighting::Plain] {
             let params = scatter_params(&scene, &cache, 0.8, back_weighting);
-            let fast = scatter_points(&cache, &res, &packed, &surf, &params);
+            let fast = scatter_points(&cache, &res, &packed, &surf, &params, None);
             // A single frame's samples decoded point by point: the same sums, bit for bit.
             assert!(
-                scatter_points(&cache, &res, &lazy, &surf, &params) == fast,
+                scatter_points(&cache, &res, &lazy, &surf, &params, None) == fast,
                 "{mode:?} {back_weighting:?}: lazily decoded samples differ from packed ones"
             );
             let plain = scatter_points_plain(&cache, &res, &surf, &params);
@@ -219,6 +219,7 @@ fn lazily_decoded_samples_match_the_packed_records() {
         &PackedSamples::new(&cache, &res, &frame),
         &surf,
         &params,
+        None,
     );
     let lazy = scatter_points(
         &cache,
@@ -226,6 +227,7 @@ fn lazily_decoded_samples_match_the_packed_records() {
         &PackedSamples::lazy(&cache, &res, &frame),
         &surf,
         &params,
+        None,
     );
     assert!(packed.iter().filter(|p| p.resolved).count() > 1000);
     assert!(packed
@@ -322,7 +324,7 @@ fn vertex_irradiance_agrees_with_evaluating_every_sample() {
     let params = scatter_params(&scene, &cache, 0.8, BackWeighting::Reweighted);
     let front = |mode| -> Vec<Vec3> {
         let surf = FrameSurface::new(&frame, &lighting, mode);
-        scatter_points(&cache, &res, &packed, &surf, &params)
+        scatter_points(&cache, &res, &packed, &surf, &params, None)
             .iter()
             .map(|p| p.front)
             .collect()

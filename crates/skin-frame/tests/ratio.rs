@@ -44,7 +44,7 @@ fn shade(
             mesh,
             &GltfExtras::default(),
             "test",
-            false,
+            skin_frame::Wants::Points,
             Default::default(),
         )
         .unwrap();

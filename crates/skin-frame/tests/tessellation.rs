@@ -82,7 +82,13 @@ fn shade(buf: &AlignedBuf, scene: &Scene, mesh: &Mesh, mode: IrradianceMode) -> 
         },
     );
     let f = r
-        .evaluate(mesh, &GltfExtras::default(), "t", true, Default::default())
+        .evaluate(
+            mesh,
+            &GltfExtras::default(),
+            "t",
+            skin_frame::Wants::PointsAndImage,
+            Default::default(),
+        )
         .unwrap();
     assert_eq!(f.report.unresolved_samples, 0, "unresolved samples");
     Shaded {
@@ -242,7 +248,7 @@ fn a_moved_chart_is_refused_by_name() {
             &moved,
             &GltfExtras::default(),
             "moved.glb",
-            false,
+            skin_frame::Wants::Points,
             Default::default(),
         )
         .err()
@@ -386,7 +392,7 @@ fn back_scatter_follows_a_bend() {
             &bent,
             &GltfExtras::default(),
             "p",
-            false,
+            skin_frame::Wants::Points,
             Default::default(),
         )
         .unwrap()
@@ -566,11 +572,23 @@ fn a_sequence_resolves_again_only_where_the_tessellation_changes() {
     ];
     for (i, (mesh, resolves)) in frames.into_iter().enumerate() {
         let f = r
-            .evaluate(mesh, &GltfExtras::default(), "t", false, Default::default())
+            .evaluate(
+                mesh,
+                &GltfExtras::default(),
+                "t",
+                skin_frame::Wants::Points,
+                Default::default(),
+            )
             .unwrap();
         assert_eq!(f.report.resolved_now, resolves, "frame {i}");
         let g = renderer(&buf, &scene, FrameSettings::default())
-            .evaluate(mesh, &GltfExtras::default(), "t", false, Default::default())
+            .evaluate(
+                mesh,
+                &GltfExtras::default(),
+                "t",
+                skin_frame::Wants::Points,
+                Default::default(),
+            )
             .unwrap();
         assert!(
             f.points == g.points,

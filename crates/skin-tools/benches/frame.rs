@@ -4,7 +4,8 @@
 //! point rim from behind, an unshadowed spot fill), a 512 x 512 image, at K/M = 64/32, 128/64,
 //! 256/128 and 512/64 (the defaults), side by side in one run:
 //! - a frame job from the rest cache (fresh renderer: uv resolution included; samples decoded as
-//!   the scatter reaches them, as `skin-frame` does for one frame), per phase;
+//!   the scatter reaches them, as `skin-frame` does for one frame), per phase, as `skin-frame`
+//!   runs it for an image (the scatter only at the points the camera sees) and with every point;
 //! - a frame within a sequence: the next pose on the same renderer (resolution reused, shadow
 //!   maps re-rendered because the mesh moved), and the same pose again (shadow maps reused);
 //! - the scatter alone, optimised (packed records, eight lanes) against the plain scalar
@@ -31,7 +32,7 @@ use skin_frame::scatter::{
     ScatterParams,
 };
 use skin_frame::shade::Image;
-use skin_frame::{Frame, FrameSettings, Renderer, Timings};
+use skin_frame::{Frame, FrameSettings, Renderer, Timings, Wants};
 use skin_prepass::{FrontNorm, PrepassParams};
 use skin_tools::metrics::rel_rmse;
 use std::path::Path;
@@ -178,12 +179,17 @@ fn renderer_with<'a>(buf: &'a AlignedBuf, scene: &Scene, settings: FrameSettings
     Renderer::new(view(buf), Path::new("bench"), scene.clone(), settings).expect("renderer")
 }
 
+/// Every point and the image: what the errors need.
 fn eval(r: &mut Renderer, mesh: &Mesh) -> Frame {
+    eval_for(r, mesh, Wants::PointsAndImage)
+}
+
+fn eval_for(r: &mut Renderer, mesh: &Mesh, wants: Wants) -> Frame {
     r.evaluate(
         mesh,
         &GltfExtras::default(),
         "bench",
-        true,
+        wants,
         Timings::default(),
     )
     .expect("the frame evaluates")
@@ -247,28 +253,47 @@ fn main() {
         let prepass_s = t.elapsed().as_secs_f64();
         let (mut job, mut seq, mut same, mut phases) =
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let mut samples = 0;
+        let (mut job_all, mut seq_all) = (Vec::new(), Vec::new());
+        let (mut samples, mut seen_samples, mut seen_points) = (0, 0, 0);
         let mut err = String::new();
+        let mut same_image = true;
         for _ in 0..5 {
+            // A frame job as skin-frame runs it for an image (the scatter at the points the
+            // camera sees), then with every point, alternating.
             let t = Instant::now();
-            let f = eval(&mut job_renderer(&rest_cache, &scene), &frame);
+            let f = eval_for(&mut job_renderer(&rest_cache, &scene), &frame, Wants::Image);
             job.push(t.elapsed().as_secs_f64());
-            samples = f.report.samples;
-            err = errors(&f, &truth);
+            let t = Instant::now();
+            let f_all = eval(&mut job_renderer(&rest_cache, &scene), &frame);
+            job_all.push(t.elapsed().as_secs_f64());
+            samples = f_all.report.samples;
+            err = errors(&f_all, &truth);
+            same_image &=
+                f.image.as_ref().map(|i| &i.pixels) == f_all.image.as_ref().map(|i| &i.pixels);
             // A sequence: packed once, on the first frame (not timed).
+            let mut r = renderer(&rest_cache, &scene, IrradianceMode::Vertex);
+            let _ = eval_for(&mut r, &frame, Wants::Image);
+            let t = Instant::now();
+            let g = eval_for(&mut r, &next, Wants::Image);
+            seq.push(t.elapsed().as_secs_f64());
+            (seen_samples, seen_points) = (g.report.samples, g.report.points_shaded);
+            phases.push(g.report.timings);
+            let t = Instant::now();
+            let _ = eval_for(&mut r, &next, Wants::Image);
+            same.push(t.elapsed().as_secs_f64());
             let mut r = renderer(&rest_cache, &scene, IrradianceMode::Vertex);
             let _ = eval(&mut r, &frame);
             let t = Instant::now();
-            let g = eval(&mut r, &next);
-            seq.push(t.elapsed().as_secs_f64());
-            phases.push(g.report.timings);
-            let t = Instant::now();
             let _ = eval(&mut r, &next);
-            same.push(t.elapsed().as_secs_f64());
+            seq_all.push(t.elapsed().as_secs_f64());
         }
         let ph = |f: fn(&Timings) -> f64| median(phases.iter().map(f).collect());
         println!("K={k} M={m} F={f}: {samples} samples per frame, pre-pass {prepass_s:.2} s");
-        println!("  cached frame job   {:.3} s  {err}", median(job.clone()));
+        println!(
+            "  cached frame job   {:.3} s  (every point {:.3} s; image the same bit for bit: {same_image})  {err}",
+            median(job.clone()),
+            median(job_all)
+        );
         // The same cache through the plain estimator: what the ratio estimator's normalisation
         // (section NORM, its masses integrated in the pre-pass) buys.
         let plain = eval(
@@ -284,12 +309,13 @@ fn main() {
         );
         println!("    plain estimator         {}", errors(&plain, &truth));
         println!(
-            "  sequence frame     {:.3} s  (resolve {:.1} ms, lighting {:.1} ms, scatter {:.1} ms = {:.1} M samples/s, raster {:.1} ms)",
+            "  sequence frame     {:.3} s  (every point {:.3} s; resolve {:.1} ms, lighting {:.1} ms, scatter {:.1} ms at {seen_points} points seen = {:.1} M samples/s, raster {:.1} ms)",
             median(seq.clone()),
+            median(seq_all),
             ph(|t| t.resolve),
             ph(|t| t.lighting),
             ph(|t| t.scatter),
-            samples as f64 / (ph(|t| t.scatter) / 1e3) / 1e6,
+            seen_samples as f64 / (ph(|t| t.scatter) / 1e3) / 1e6,
             ph(|t| t.raster),
         );
         println!(
@@ -325,7 +351,7 @@ fn main() {
             let (mut fast, mut plain) = (Vec::new(), Vec::new());
             for _ in 0..5 {
                 let t = Instant::now();
-                std::hint::black_box(scatter_points(&cv, &res, &packed, &surf, &params));
+                std::hint::black_box(scatter_points(&cv, &res, &packed, &surf, &params, None));
                 fast.push(t.elapsed().as_secs_f64());
                 let t = Instant::now();
                 std::hint::black_box(scatter_points_plain(&cv, &res, &surf, &params));

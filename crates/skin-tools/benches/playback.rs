@@ -65,7 +65,13 @@ fn bench(name: &str, path: &Path, scene: &Scene, anim: &str, fps: f32) {
         pose_ms.push(t.elapsed().as_secs_f64() * 1e3);
         let t = Instant::now();
         let _ = r
-            .evaluate(&mesh, &extras, name, true, Default::default())
+            .evaluate(
+                &mesh,
+                &extras,
+                name,
+                skin_frame::Wants::PointsAndImage,
+                Default::default(),
+            )
             .expect("the frame evaluates");
         shade_ms.push(t.elapsed().as_secs_f64() * 1e3);
         let fresh = ch.pose(at).0;

@@ -37,7 +37,7 @@ fn report_runs_small_and_writes_its_files() {
     // and 200, twice; cached-retess and traced-retess at 4 and 16.
     assert_eq!(rows.len(), 5 * 2 + 3 * 2 + 2 * 2, "{csv}");
     assert!(
-        header.ends_with("scatter_ms,raster_ms,scatter_samples_per_s"),
+        header.ends_with("scatter_ms,raster_ms,scatter_samples_per_s,points_seen,points"),
         "{header}"
     );
     for r in &rows {
@@ -78,12 +78,15 @@ fn report_runs_small_and_writes_its_files() {
     let gain = front("cached", "16") / front("cached-plain", "16");
     println!("ratio estimator, K = 16: front error {gain:.3} of the plain estimator's");
     assert!(gain < 0.7, "ratio / plain front error = {gain}");
-    // The cached rows carry their frame phases: positive times, a sample rate.
+    // The cached rows carry their frame phases: positive times, a sample rate, and the points
+    // the camera saw, some but not all of the bust's (the demo camera sees one side).
     for r in rows.iter().filter(|r| r[0] == "cached") {
         for v in &r[10..16] {
             let x: f64 = v.parse().unwrap_or(-1.0);
             assert!(x.is_finite() && x > 0.0, "phases of {r:?}");
         }
+        let (seen, all): (usize, usize) = (r[16].parse().unwrap(), r[17].parse().unwrap());
+        assert!(seen > 0 && seen < all, "points seen of {r:?}");
     }
     // Re-tessellated (subdivided once): the rest cache through its (u,v) is as accurate as
     // tracing the subdivided mesh. At K = 16 both errors are about 0.35 (Monte Carlo, with

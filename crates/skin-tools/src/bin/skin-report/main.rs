@@ -2,7 +2,8 @@
 //!
 //! For each mesh and deformation, and each K in the list (back rays M = K/2 alongside), it times
 //! and measures:
-//! - `cached`: the rest-pose cache (mis, quantised) shaded on the deformed mesh (vertex irradiance);
+//! - `cached`: the rest-pose cache (the default sampler, area; quantised) shaded on the deformed
+//!   mesh (vertex irradiance);
 //! - `traced`: the paper's uncached path, the pre-pass run on the deformed mesh, then the frame;
 //! - `cached-paper` / `traced-paper`: the same with the paper's method, its sampler (3.1.0) and
 //!   the plain sum (no ratio estimator), plus K = 200;
@@ -17,7 +18,8 @@
 //! and the time of a frame within a sequence (a second frame on the same renderer, so the uv
 //! resolution is already done) are recorded beside the whole job's time.
 //!
-//! The reference for a frame is the mis pre-pass on that frame's own mesh at `--reference-k`
+//! The reference for a frame is the default sampler's pre-pass on that frame's own mesh at
+//! `--reference-k`
 //! (default 4096), full precision, shaded with exact irradiance: exact irradiance is the
 //! estimator's definition of E at a sample, so every mode is measured against the truth, and the
 //! `cached` (default, vertex-interpolated away from shadow edges and near back hits) against
@@ -130,6 +132,8 @@ struct Phases {
     scatter_ms: f64,
     raster_ms: f64,
     samples_per_s: f64,
+    /// Points the sequence frame scattered (the camera's), of all.
+    points_seen: (usize, usize),
 }
 
 /// A cache held in memory, aligned as a memory map would be.
@@ -190,10 +194,17 @@ fn prepass_paper(mesh: &Mesh, scene: &Scene, k: u32) -> Result<(CacheBuf, f64)> 
     prepass_with(mesh, scene, k, (k / 2).max(1), paper, true, 11, false)
 }
 
-/// The converged reference's pre-pass: mis, `m` back rays, full precision, its own seed, the
+/// The sampler of the methods and the reference: the product's default, so that the report
+/// measures what `skin-prepass` writes (MIS and the paper's sampler have their own rows in the
+/// pre-pass bench and in `cached-paper`).
+fn method_sampler(scene: &Scene) -> FrontSampler {
+    PrepassParams::from_scene(scene).sampler
+}
+
+/// The converged reference's pre-pass: the default sampler, `m` back rays, full precision, its own seed, the
 /// plain estimator (its K is converged; the ratio estimator's masses would cost 16 times that).
 fn reference(mesh: &Mesh, scene: &Scene, k: u32, m: u32) -> Result<CacheBuf> {
-    Ok(prepass_with(mesh, scene, k, m, FrontSampler::Mis, false, 99, false)?.0)
+    Ok(prepass_with(mesh, scene, k, m, method_sampler(scene), false, 99, false)?.0)
 }
 
 struct Shaded {
@@ -243,6 +254,9 @@ fn shade_frames(
     settings: FrameSettings,
     sequence: bool,
 ) -> Result<Shaded> {
+    // Timed: the job as skin-frame runs it for an image (the scatter at the points the camera
+    // sees). Then every point on the same renderer, untimed, for the errors over the points; its
+    // image must be the same bit for bit.
     let t = Instant::now();
     let mut r = Renderer::new(
         cache.view()?,
@@ -250,17 +264,27 @@ fn shade_frames(
         scene.clone(),
         settings,
     )?;
+    let job = r.evaluate(
+        mesh,
+        &GltfExtras::default(),
+        "report",
+        skin_frame::Wants::Image,
+        Default::default(),
+    )?;
+    let secs = t.elapsed().as_secs_f64();
     let f = r.evaluate(
         mesh,
         &GltfExtras::default(),
         "report",
-        true,
+        skin_frame::Wants::PointsAndImage,
         Default::default(),
     )?;
-    let secs = t.elapsed().as_secs_f64();
-    let Some(image) = f.image else {
+    let (Some(image), Some(job_image)) = (f.image, job.image) else {
         bail!("the frame produced no image")
     };
+    if image.pixels != job_image.pixels {
+        bail!("the image alone differs from the image shaded from every point");
+    }
     let phases = if sequence {
         // The next frame of a sequence: the same pose moved a hair, so that the shadow maps are
         // re-rendered as for any moving frame while the resolution is not redone.
@@ -273,11 +297,11 @@ fn shade_frames(
             &next,
             &GltfExtras::default(),
             "report",
-            true,
+            skin_frame::Wants::Image,
             Default::default(),
         )?;
         let seq_s = t.elapsed().as_secs_f64();
-        let (first, again) = (&f.report.timings, &g.report.timings);
+        let (first, again) = (&job.report.timings, &g.report.timings);
         Some(Phases {
             seq_s,
             resolve_ms: first.resolve,
@@ -285,6 +309,7 @@ fn shade_frames(
             scatter_ms: again.scatter,
             raster_ms: again.raster,
             samples_per_s: g.report.samples_per_s,
+            points_seen: (g.report.points_shaded, g.report.points),
         })
     } else {
         None
@@ -420,14 +445,17 @@ fn run() -> Result<()> {
     for case in &cases {
         let scene = &case.scene;
         println!("skin-report: {}: rest caches", case.name);
-        let mut rest_mis = Vec::new();
+        let mut rest_cached = Vec::new();
         let mut rest_full = Vec::new();
         let mut rest_paper = Vec::new();
         for &k in &args.ks {
-            rest_mis.push((k, prepass(&case.rest, scene, k, FrontSampler::Mis, true)?.0));
+            rest_cached.push((
+                k,
+                prepass(&case.rest, scene, k, method_sampler(scene), true)?.0,
+            ));
             rest_full.push((
                 k,
-                prepass(&case.rest, scene, k, FrontSampler::Mis, false)?.0,
+                prepass(&case.rest, scene, k, method_sampler(scene), false)?.0,
             ));
         }
         for &k in &paper_ks {
@@ -475,7 +503,7 @@ fn run() -> Result<()> {
                         phases: if method == "cached" { s.phases } else { None },
                     });
                 };
-            for (k, c) in &rest_mis {
+            for (k, c) in &rest_cached {
                 // Median of three: frame times are short and the machine is shared.
                 let mut runs = Vec::new();
                 for _ in 0..3 {
@@ -500,9 +528,9 @@ fn run() -> Result<()> {
                 push("cached-paper", *k, &s, s.secs, None);
             }
             for &k in &args.ks {
-                let (cb, tp) = prepass(&frame_b, scene, k, FrontSampler::Mis, true)?;
+                let (cb, tp) = prepass(&frame_b, scene, k, method_sampler(scene), true)?;
                 let s = shade(&cb, scene, &frame_b, IrradianceMode::Vertex)?;
-                let (ca, _) = prepass(&frame_a, scene, k, FrontSampler::Mis, true)?;
+                let (ca, _) = prepass(&frame_a, scene, k, method_sampler(scene), true)?;
                 let a = shade(&ca, scene, &frame_a, IrradianceMode::Vertex)?;
                 let temporal = mean_abs_diff(&s.front, &a.front) - ref_temporal;
                 push("traced", k, &s, tp + s.secs, Some(temporal));
@@ -513,7 +541,15 @@ fn run() -> Result<()> {
                 push("traced-paper", k, &s, tp + s.secs, None);
             }
             if case.name == "demo-bust" {
-                retessellated(&mut rows, case, &dname, &frame_b, &rest_mis, &args, ref_m)?;
+                retessellated(
+                    &mut rows,
+                    case,
+                    &dname,
+                    &frame_b,
+                    &rest_cached,
+                    &args,
+                    ref_m,
+                )?;
             }
             println!("skin-report: {} {dname} done", case.name);
         }
@@ -587,7 +623,7 @@ fn retessellated(
         push("cached-retess", *k, &s.front, &s.back, &s, s.secs);
     }
     for &k in &args.ks {
-        let (c, tp) = prepass(&fine, scene, k, FrontSampler::Mis, true)?;
+        let (c, tp) = prepass(&fine, scene, k, method_sampler(scene), true)?;
         let s = shade(&c, scene, &fine, IrradianceMode::Vertex)?;
         push(
             "traced-retess",
