@@ -129,10 +129,10 @@ pub fn run_points(
         mass_time: std::time::Duration,
     }
     let t1 = Instant::now();
-    let chunks: Vec<Chunk> = points
+    let order = spatial_order(&points);
+    let chunks: Vec<Chunk> = order
         .par_chunks(CHUNK)
-        .enumerate()
-        .map(|(ci, pts)| {
+        .map(|pts| {
             let mut c = Chunk {
                 front: Vec::with_capacity(pts.len() * k as usize),
                 back: Vec::with_capacity(pts.len() * m as usize),
@@ -151,8 +151,9 @@ pub fn run_points(
             let mut mass_time = std::time::Duration::ZERO;
             let mut norm_cnt = Counters::default();
             let mut proposal = AreaProposal::default();
-            for (j, sp) in pts.iter().enumerate() {
-                let idx = (ci * CHUNK + j) as u32;
+            for &idx in pts {
+                let sp = &points[idx as usize];
+                // Seeded by the point's own index, whatever order the points are taken in.
                 let seed = sampler::point_seed(params.seed, idx);
                 let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
                 let exact = if quadrature || area {
@@ -271,18 +272,63 @@ pub fn run_points(
     let nb: usize = chunks.iter().map(|c| c.back.len()).sum();
     out.front.reserve_exact(nf);
     out.back.reserve_exact(nb);
-    for c in chunks {
-        let (fo, bo) = (out.front.len() as u32, out.back.len() as u32);
-        out.front_ranges
-            .extend(c.fr.iter().map(|&(a, n)| (a + fo, n)));
-        out.back_ranges
-            .extend(c.br.iter().map(|&(a, n)| (a + bo, n)));
-        out.front.extend(c.front);
-        out.back.extend(c.back);
-        out.norm.extend(c.norm);
+    out.front_ranges.reserve_exact(out.points.len());
+    out.back_ranges.reserve_exact(out.points.len());
+    // Back into the points' own order: point `order[n]` is the `n % CHUNK`-th of chunk
+    // `n / CHUNK`.
+    let mut at = vec![0u32; out.points.len()];
+    for (n, &i) in order.iter().enumerate() {
+        at[i as usize] = n as u32;
+    }
+    for &n in &at {
+        let c = &chunks[n as usize / CHUNK];
+        let j = n as usize % CHUNK;
+        let ((f0, fc), (b0, bc)) = (c.fr[j], c.br[j]);
+        out.front_ranges.push((out.front.len() as u32, fc));
+        out.back_ranges.push((out.back.len() as u32, bc));
+        out.front
+            .extend_from_slice(&c.front[f0 as usize..(f0 + fc) as usize]);
+        out.back
+            .extend_from_slice(&c.back[b0 as usize..(b0 + bc) as usize]);
+        if let Some(r) = c.norm.get(j) {
+            out.norm.push(*r);
+        }
+    }
+    for c in &chunks {
         out.counters.add(&c.cnt);
     }
     out
+}
+
+/// The order the pass takes the points in: along a Morton curve through their positions (10 bits
+/// an axis over the points' bounds). A thread takes consecutive points, whose r_max balls then
+/// overlap nearly whole, so the triangles the front mass quadrature reads for one are still in
+/// the core's cache for the next: a scan's vertex order jumps across the head.
+fn spatial_order(points: &[ShadingPoint]) -> Vec<u32> {
+    let (lo, hi) = points.iter().fold(
+        (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+        |(lo, hi), sp| (lo.min(sp.p), hi.max(sp.p)),
+    );
+    let scale = 1023.0 / (hi - lo).max_element().max(f32::MIN_POSITIVE);
+    // Spread the low 10 bits of `v` to every third bit.
+    let spread = |v: u32| -> u64 {
+        let mut x = u64::from(v & 0x3ff);
+        x = (x | (x << 16)) & 0x0300_00ff;
+        x = (x | (x << 8)) & 0x0300_f00f;
+        x = (x | (x << 4)) & 0x030c_30c3;
+        (x | (x << 2)) & 0x0924_9249
+    };
+    let mut keyed: Vec<(u64, u32)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, sp)| {
+            let q = ((sp.p - lo) * scale).clamp(Vec3::ZERO, Vec3::splat(1023.0));
+            let key = spread(q.x as u32) | spread(q.y as u32) << 1 | spread(q.z as u32) << 2;
+            (key, i as u32)
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
 }
 
 /// The front kernel's mass over `hits`: `sum R(|P-x|) Ca / pdf_area` with E = 1, the sum the
