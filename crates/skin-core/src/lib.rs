@@ -12,6 +12,7 @@
 //! - [`uv`]: the UV layout: charts, overlaps, fingerprint.
 //! - [`cache`]: the `.skc` UV sample cache, byte for byte as `cache-format.md` specifies.
 //! - [`frames`]: frame lists and `####` frame-number patterns.
+//! - [`spatial`]: Morton orders, for memory locality in both passes.
 //! - [`atomic`]: atomic file replacement, for every file the tools write.
 //! - [`cli`]: the tools' exit statuses (bad input, usage, I/O, signalled) and their signal exit.
 //!
@@ -30,6 +31,7 @@ pub mod limits;
 pub mod mesh;
 pub mod model;
 pub mod scene;
+pub mod spatial;
 pub mod uv;
 
 pub use error::SkinError;

@@ -5,9 +5,10 @@
 //! its barycentrics, its triangle and `1 / pdf_uv`, in the cache's point order, with unresolved
 //! samples dropped; and a renumbering of the frame mesh's vertices in order of first use by those
 //! samples, so the corners of a point's samples sit near each other in memory. A single frame
-//! ([`PackedSamples::lazy`]) keeps only the renumbering and decodes each point's records into a
-//! small buffer as the scatter reaches it: LeePerrySmith's frame job at K = 128, M = 64 takes
-//! 83 ms instead of 106 (in-process, medians of 9, alternating), the same sums bit for bit.
+//! ([`PackedSamples::lazy`]) keeps only a renumbering (a Morton order of the vertices) and decodes
+//! each point's records into a small buffer as the scatter reaches it: LeePerrySmith's frame job
+//! at K = 128, M = 64 took 83 ms instead of 106 that way (in-process, medians of 9,
+//! alternating), the same sums bit for bit.
 //!
 //! Per frame ([`PackedVertex`]): position, shading normal and vertex irradiance of every vertex
 //! side by side in that order (48 bytes, three SIMD registers), so one sample's corner costs one
@@ -85,7 +86,8 @@ pub struct PackedSamples {
     pub packed: bool,
     /// Frame mesh vertex -> packed vertex (the inverse of `order`).
     rank: Vec<u32>,
-    /// Per cached point, its samples: `front[front_range[i][0]..front_range[i][1]]`.
+    /// Per cached point, its samples: `front[front_range[i][0]..front_range[i][1]]` (empty for
+    /// [`PackedSamples::lazy`]).
     pub front_range: Vec<[u32; 2]>,
     pub back_range: Vec<[u32; 2]>,
     /// Packed vertex -> frame mesh vertex.
@@ -97,16 +99,37 @@ impl PackedSamples {
     /// order) touches only the corners; the 32-byte records are then written in parallel, point
     /// by point, in the same order.
     pub fn new(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
-        Self::build(cache, res, mesh, true)
+        Self::build(cache, res, mesh)
     }
 
-    /// The renumbering only, no records: for a single frame. Writing every sample's record
-    /// costs a fresh 32 bytes a sample (62 MB on LeePerrySmith at K = 128, M = 64), most of it in
-    /// page faults, to be read once; decoding each point's samples into a small reused buffer
-    /// as the scatter reaches them reads the cache directly. A sequence packs once and reads the
-    /// records every frame ([`crate::FrameSettings::pack_samples`]).
-    pub fn lazy(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
-        Self::build(cache, res, mesh, false)
+    /// No records, and the vertices in Morton order of their positions: for a single frame.
+    /// Writing every sample's record costs a fresh 32 bytes a sample (62 MB on LeePerrySmith at
+    /// K = 128, M = 64), most of it in page faults, to be read once; decoding each point's
+    /// samples into a small reused buffer as the scatter reaches them reads the cache directly. A
+    /// sequence packs once and reads the records every frame
+    /// ([`crate::FrameSettings::pack_samples`]).
+    ///
+    /// Why not the sequence's renumbering by first use: finding it walks every sample's corners,
+    /// 16 to 33 ms of a LeePerrySmith frame job at K = 512, M = 64 (1.3 ms this way), and the
+    /// image alone reads under half of them. A Morton order keeps a point's neighbourhood near
+    /// in memory as well for one frame, whatever order the file lists its vertices in: that
+    /// job's scatter took a median 61 ms so against 64 (five alternating runs), the same sums
+    /// bit for bit.
+    pub fn lazy(_cache: &CacheView, _res: &Resolution, mesh: &Mesh) -> PackedSamples {
+        let order = skin_core::spatial::morton_order(&mesh.positions);
+        let mut rank = vec![0u32; order.len()];
+        for (r, &v) in order.iter().enumerate() {
+            rank[v as usize] = r as u32;
+        }
+        PackedSamples {
+            front: Vec::new(),
+            back: Vec::new(),
+            packed: false,
+            rank,
+            front_range: Vec::new(),
+            back_range: Vec::new(),
+            order,
+        }
     }
 
     /// Point `i`'s resolved front (or back) samples: a slice of the records, or, lazy, decoded
@@ -143,7 +166,7 @@ impl PackedSamples {
         buf
     }
 
-    fn build(cache: &CacheView, res: &Resolution, mesh: &Mesh, records: bool) -> PackedSamples {
+    fn build(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
         let (front_src, back_src) = sources(cache, res);
         let nv = mesh.positions.len();
         // Pass 1: ranges of resolved samples per point, and the renumbering by first use. The
@@ -224,17 +247,6 @@ impl PackedSamples {
             number(v);
         }
         // Pass 2: the records, in parallel, in point order.
-        if !records {
-            return PackedSamples {
-                front: Vec::new(),
-                back: Vec::new(),
-                packed: false,
-                rank,
-                front_range,
-                back_range,
-                order,
-            };
-        }
         let rank_ref = &rank;
         // The output cut into blocks of points (each block's records are contiguous), filled in
         // parallel.

@@ -239,7 +239,7 @@ fn lazily_decoded_samples_match_the_packed_records() {
     );
 }
 
-/// The vertex renumbering is built block by block in parallel and joined in order: it is the
+/// A sequence's vertex renumbering is built block by block in parallel and joined in order: it is the
 /// first-use order of one sequential walk over every point's front then back samples, on one
 /// thread as on several (so a frame's memory layout, and its timings, do not depend on them).
 #[test]
@@ -292,9 +292,14 @@ fn the_vertex_renumbering_is_the_sequential_first_use_order() {
             .num_threads(threads)
             .build()
             .unwrap();
-        let packed = pool.install(|| PackedSamples::lazy(&cache, &res, &rest));
+        let packed = pool.install(|| PackedSamples::new(&cache, &res, &rest));
         assert!(packed.order == want, "{threads} threads: another order");
     }
+    // A single frame's renumbering (a Morton order, no walk over the samples) numbers every
+    // vertex once.
+    let mut lazy = PackedSamples::lazy(&cache, &res, &rest).order;
+    lazy.sort_unstable();
+    assert!(lazy == (0..rest.positions.len() as u32).collect::<Vec<_>>());
 }
 
 /// Vertex irradiance (the default) against irradiance evaluated at every sample, on the same

@@ -300,35 +300,13 @@ pub fn run_points(
     out
 }
 
-/// The order the pass takes the points in: along a Morton curve through their positions (10 bits
-/// an axis over the points' bounds). A thread takes consecutive points, whose r_max balls then
-/// overlap nearly whole, so the triangles the front mass quadrature reads for one are still in
-/// the core's cache for the next: a scan's vertex order jumps across the head.
+/// The order the pass takes the points in: along a Morton curve through their positions
+/// ([`skin_core::spatial::morton_order`]). A thread takes consecutive points, whose r_max balls
+/// then overlap nearly whole, so the triangles the front mass quadrature reads for one are still
+/// in the core's cache for the next: a scan's vertex order jumps across the head.
 fn spatial_order(points: &[ShadingPoint]) -> Vec<u32> {
-    let (lo, hi) = points.iter().fold(
-        (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
-        |(lo, hi), sp| (lo.min(sp.p), hi.max(sp.p)),
-    );
-    let scale = 1023.0 / (hi - lo).max_element().max(f32::MIN_POSITIVE);
-    // Spread the low 10 bits of `v` to every third bit.
-    let spread = |v: u32| -> u64 {
-        let mut x = u64::from(v & 0x3ff);
-        x = (x | (x << 16)) & 0x0300_00ff;
-        x = (x | (x << 8)) & 0x0300_f00f;
-        x = (x | (x << 4)) & 0x030c_30c3;
-        (x | (x << 2)) & 0x0924_9249
-    };
-    let mut keyed: Vec<(u64, u32)> = points
-        .iter()
-        .enumerate()
-        .map(|(i, sp)| {
-            let q = ((sp.p - lo) * scale).clamp(Vec3::ZERO, Vec3::splat(1023.0));
-            let key = spread(q.x as u32) | spread(q.y as u32) << 1 | spread(q.z as u32) << 2;
-            (key, i as u32)
-        })
-        .collect();
-    keyed.sort_unstable();
-    keyed.into_iter().map(|(_, i)| i).collect()
+    let p: Vec<Vec3> = points.iter().map(|sp| sp.p).collect();
+    skin_core::spatial::morton_order(&p)
 }
 
 /// The front kernel's mass over `hits`: `sum R(|P-x|) Ca / pdf_area` with E = 1, the sum the
