@@ -403,8 +403,8 @@ impl<'a> Renderer<'a> {
         // The visible surface first, when the image is wanted: with the image alone, it says
         // which points the scatter must reach. Its time counts as the raster's.
         let t0 = Instant::now();
-        let front_on_or_back = front_on || back_on;
-        let lookup = if !front_on_or_back {
+        let scatter_on = front_on || back_on;
+        let lookup = if !scatter_on {
             None
         } else if self.cache.points_kind() == PointsKind::Vertices {
             match (&res.addressing, &res.corners) {
