@@ -31,6 +31,71 @@ fn linear_to_srgb(c: f32) -> f32 {
     }
 }
 
+/// A linear value's 8-bit sRGB code: `(linear_to_srgb(v) * 255 + 0.5) as u8`.
+fn srgb_byte(v: f32) -> u8 {
+    (linear_to_srgb(v) * 255.0 + 0.5) as u8
+}
+
+/// [`srgb_byte`] without a `powf`: every code's least linear value (found once per process by
+/// bisection over the f32s, with [`srgb_byte`] itself), and a table of 4096 equal steps of
+/// [0, 1] giving the code at each step's start, from which a value climbs past at most a few
+/// thresholds. The same byte as [`srgb_byte`] for every f32 (test
+/// `srgb_table_is_the_formula_for_every_float`): the formula is monotone, so the code of `v` is
+/// the number of thresholds at or below it. A PNG frame's three `powf` a pixel were 5% of a
+/// LeePerrySmith sequence's time at 64/32.
+struct SrgbTable {
+    /// `least[k]`: the least v in [0, 1] whose code is k (k = 1..=255; `least[0] = 0`).
+    least: [f32; 256],
+    /// The code of `i / STEPS`.
+    start: Vec<u8>,
+}
+
+const STEPS: usize = 4096;
+
+impl SrgbTable {
+    fn new() -> SrgbTable {
+        let mut least = [0.0f32; 256];
+        for (k, l) in least.iter_mut().enumerate().skip(1) {
+            // Bisection on the bit patterns of [0, 1] (ordered as integers for positive floats).
+            let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if (srgb_byte(f32::from_bits(mid)) as usize) < k {
+                    lo = mid + 1;
+                } else {
+                    hi = mid;
+                }
+            }
+            *l = f32::from_bits(lo);
+        }
+        let start = (0..=STEPS)
+            .map(|i| srgb_byte(i as f32 / STEPS as f32))
+            .collect();
+        SrgbTable { least, start }
+    }
+
+    #[inline]
+    fn byte(&self, v: f32) -> u8 {
+        // NaN and everything below 0 is code 0, above 1 code 255, as the formula's clamp.
+        if !(v > 0.0) {
+            return 0;
+        }
+        if v >= 1.0 {
+            return 255;
+        }
+        let mut k = self.start[(v * STEPS as f32) as usize] as usize;
+        while k < 255 && self.least[k + 1] <= v {
+            k += 1;
+        }
+        k as u8
+    }
+}
+
+fn srgb_table() -> &'static SrgbTable {
+    static TABLE: std::sync::OnceLock<SrgbTable> = std::sync::OnceLock::new();
+    TABLE.get_or_init(SrgbTable::new)
+}
+
 /// Which format a path asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
@@ -82,14 +147,13 @@ pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>, OutputError> {
         }
         Format::Png => {
             use rayon::prelude::*;
+            let table = srgb_table();
             let mut rgb = vec![0u8; img.pixels.len() * 3];
             rgb.par_chunks_mut(3 * 4096)
                 .zip(img.pixels.par_chunks(4096))
                 .for_each(|(out, px)| {
                     for (o, c) in out.chunks_exact_mut(3).zip(px) {
-                        o.copy_from_slice(
-                            &[c.x, c.y, c.z].map(|v| (linear_to_srgb(v) * 255.0 + 0.5) as u8),
-                        );
+                        o.copy_from_slice(&[c.x, c.y, c.z].map(|v| table.byte(v)));
                     }
                 });
             encode_png_rgb8(img.width, img.height, &rgb).map_err(|e| err(path, e))
@@ -183,6 +247,39 @@ mod tests {
         let first = encode_image(&img, path).expect("encodes");
         for _ in 0..8 {
             assert!(encode_image(&img, path).expect("encodes") == first);
+        }
+    }
+
+    /// The table gives the formula's byte wherever the byte changes (every f32 within 4096 ulps
+    /// of each code's threshold, each side: where a non-monotone `powf` or an off-by-one climb
+    /// would show), at every 251st f32 of [0, 1] between, and for values outside it and NaN.
+    #[test]
+    fn srgb_table_is_the_formula_for_every_float() {
+        let t = srgb_table();
+        let check = |bits: u32| {
+            let v = f32::from_bits(bits);
+            assert_eq!(t.byte(v), srgb_byte(v), "at {v:e} (bits {bits:#x})");
+        };
+        let one = 1.0f32.to_bits();
+        for k in 1..256 {
+            let b = t.least[k].to_bits();
+            for bits in b.saturating_sub(4096)..=(b + 4096).min(one) {
+                check(bits);
+            }
+        }
+        for bits in (0..=one).step_by(251) {
+            check(bits);
+        }
+        for v in [
+            -1.0,
+            -0.0,
+            1.0,
+            1.5,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ] {
+            assert_eq!(t.byte(v), srgb_byte(v), "at {v}");
         }
     }
 }
