@@ -77,7 +77,7 @@ impl SrgbTable {
     #[inline]
     fn byte(&self, v: f32) -> u8 {
         // NaN and everything below 0 is code 0, above 1 code 255, as the formula's clamp.
-        if !(v > 0.0) {
+        if v.is_nan() || v <= 0.0 {
             return 0;
         }
         if v >= 1.0 {
