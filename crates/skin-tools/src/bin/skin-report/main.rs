@@ -15,8 +15,9 @@
 //!   on the subdivided mesh, at the subdivided vertices that are the original ones.
 //!
 //! For `cached`, the frame phases (resolve, lighting, scatter, raster), the scatter's samples/s
-//! and the time of a frame within a sequence (a second frame on the same renderer, so the uv
-//! resolution is already done) are recorded beside the whole job's time.
+//! and the time of a frame within a sequence (a second frame on a renderer that packed the
+//! samples on its first, so the uv resolution and the packing are done) are recorded beside the
+//! whole job's time (a single frame's: samples decoded point by point, as `skin-frame` does).
 //!
 //! The reference for a frame is the default sampler's pre-pass on that frame's own mesh at
 //! `--reference-k`
@@ -254,15 +255,20 @@ fn shade_frames(
     settings: FrameSettings,
     sequence: bool,
 ) -> Result<Shaded> {
-    // Timed: the job as skin-frame runs it for an image (the scatter at the points the camera
-    // sees). Then every point on the same renderer, untimed, for the errors over the points; its
-    // image must be the same bit for bit.
+    // Timed: the job as skin-frame runs one frame for an image: a fresh renderer that decodes
+    // each point's samples as it shades it (no packed records), the scatter at the points the
+    // camera sees. Then every point on the same renderer, untimed, for the errors over the
+    // points; its image must be the same bit for bit.
     let t = Instant::now();
+    let single = FrameSettings {
+        pack_samples: false,
+        ..settings.clone()
+    };
     let mut r = Renderer::new(
         cache.view()?,
         Path::new("report.skc"),
         scene.clone(),
-        settings,
+        single,
     )?;
     let job = r.evaluate(
         mesh,
@@ -286,8 +292,23 @@ fn shade_frames(
         bail!("the image alone differs from the image shaded from every point");
     }
     let phases = if sequence {
-        // The next frame of a sequence: the same pose moved a hair, so that the shadow maps are
-        // re-rendered as for any moving frame while the resolution is not redone.
+        // A sequence as skin-frame runs several frames: a renderer that packs the samples once,
+        // on its first frame (untimed); then the next frame, the same pose moved a hair, so that
+        // the shadow maps are re-rendered as for any moving frame while the resolution and the
+        // packing are not redone.
+        let mut r = Renderer::new(
+            cache.view()?,
+            Path::new("report.skc"),
+            scene.clone(),
+            settings,
+        )?;
+        r.evaluate(
+            mesh,
+            &GltfExtras::default(),
+            "report",
+            skin_frame::Wants::Image,
+            Default::default(),
+        )?;
         let mut next = mesh.clone();
         for p in &mut next.positions {
             *p += Vec3::splat(1e-4);

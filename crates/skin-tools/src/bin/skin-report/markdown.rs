@@ -209,7 +209,7 @@ fn phases(s: &mut String, rows: &[Row], mesh: &str, d: &str) {
     }
     let _ = writeln!(
         s,
-        "\nCached frame phases (job = a fresh process's work for an image, resolution included; sequence frame = the next frame on the same renderer; both scatter only at the points the camera sees, as skin-frame does when the image is its only output; phases of the sequence frame, resolve of the job, ms):\n"
+        "\nCached frame phases (job = a fresh process's work for one image, resolution included, each point's samples decoded as it is shaded; sequence frame = the next frame on a renderer that packed the samples on its first; both scatter only at the points the camera sees, as skin-frame does when the image is its only output; phases of the sequence frame, resolve of the job, ms):\n"
     );
     let _ = writeln!(
         s,
