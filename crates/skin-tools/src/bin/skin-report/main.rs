@@ -248,6 +248,30 @@ fn shade_sequence(
     shade_frames(cache, scene, mesh, settings(mode), true)
 }
 
+/// A renderer of the cache with these settings, and one frame of it for `wants`.
+fn renderer<'a>(
+    cache: &'a CacheBuf,
+    scene: &Scene,
+    settings: FrameSettings,
+) -> Result<Renderer<'a>> {
+    Ok(Renderer::new(
+        cache.view()?,
+        Path::new("report.skc"),
+        scene.clone(),
+        settings,
+    )?)
+}
+
+fn frame(r: &mut Renderer, mesh: &Mesh, wants: skin_frame::Wants) -> Result<skin_frame::Frame> {
+    Ok(r.evaluate(
+        mesh,
+        &GltfExtras::default(),
+        "report",
+        wants,
+        Default::default(),
+    )?)
+}
+
 fn shade_frames(
     cache: &CacheBuf,
     scene: &Scene,
@@ -255,6 +279,7 @@ fn shade_frames(
     settings: FrameSettings,
     sequence: bool,
 ) -> Result<Shaded> {
+    use skin_frame::Wants;
     // Timed: the job as skin-frame runs one frame for an image: a fresh renderer that decodes
     // each point's samples as it shades it (no packed records), the scatter at the points the
     // camera sees. Then every point on the same renderer, untimed, for the errors over the
@@ -264,27 +289,10 @@ fn shade_frames(
         pack_samples: false,
         ..settings.clone()
     };
-    let mut r = Renderer::new(
-        cache.view()?,
-        Path::new("report.skc"),
-        scene.clone(),
-        single,
-    )?;
-    let job = r.evaluate(
-        mesh,
-        &GltfExtras::default(),
-        "report",
-        skin_frame::Wants::Image,
-        Default::default(),
-    )?;
+    let mut r = renderer(cache, scene, single)?;
+    let job = frame(&mut r, mesh, Wants::Image)?;
     let secs = t.elapsed().as_secs_f64();
-    let f = r.evaluate(
-        mesh,
-        &GltfExtras::default(),
-        "report",
-        skin_frame::Wants::PointsAndImage,
-        Default::default(),
-    )?;
+    let f = frame(&mut r, mesh, Wants::PointsAndImage)?;
     let (Some(image), Some(job_image)) = (f.image, job.image) else {
         bail!("the frame produced no image")
     };
@@ -296,31 +304,14 @@ fn shade_frames(
         // on its first frame (untimed); then the next frame, the same pose moved a hair, so that
         // the shadow maps are re-rendered as for any moving frame while the resolution and the
         // packing are not redone.
-        let mut r = Renderer::new(
-            cache.view()?,
-            Path::new("report.skc"),
-            scene.clone(),
-            settings,
-        )?;
-        r.evaluate(
-            mesh,
-            &GltfExtras::default(),
-            "report",
-            skin_frame::Wants::Image,
-            Default::default(),
-        )?;
+        let mut r = renderer(cache, scene, settings)?;
+        frame(&mut r, mesh, Wants::Image)?;
         let mut next = mesh.clone();
         for p in &mut next.positions {
             *p += Vec3::splat(1e-4);
         }
         let t = Instant::now();
-        let g = r.evaluate(
-            &next,
-            &GltfExtras::default(),
-            "report",
-            skin_frame::Wants::Image,
-            Default::default(),
-        )?;
+        let g = frame(&mut r, &next, Wants::Image)?;
         let seq_s = t.elapsed().as_secs_f64();
         let (first, again) = (&job.report.timings, &g.report.timings);
         Some(Phases {
