@@ -239,9 +239,10 @@ fn lazily_decoded_samples_match_the_packed_records() {
     );
 }
 
-/// A sequence's vertex renumbering is built block by block in parallel and joined in order: it is the
-/// first-use order of one sequential walk over every point's front then back samples, on one
-/// thread as on several (so a frame's memory layout, and its timings, do not depend on them).
+/// A sequence's vertex renumbering is built block by block in parallel and joined in order: it
+/// is the first-use order of one sequential walk over every point's front then back samples, on
+/// one thread as on several (so a frame's memory layout, and its timings, do not depend on
+/// them).
 #[test]
 fn the_vertex_renumbering_is_the_sequential_first_use_order() {
     let rest = shapes::bust();

@@ -202,8 +202,9 @@ fn method_sampler(scene: &Scene) -> FrontSampler {
     PrepassParams::from_scene(scene).sampler
 }
 
-/// The converged reference's pre-pass: the default sampler, `m` back rays, full precision, its own seed, the
-/// plain estimator (its K is converged; the ratio estimator's masses would cost 16 times that).
+/// The converged reference's pre-pass: the default sampler, `m` back rays, full precision, its
+/// own seed, the plain estimator (its K is converged; the ratio estimator's masses would cost 16
+/// times that).
 fn reference(mesh: &Mesh, scene: &Scene, k: u32, m: u32) -> Result<CacheBuf> {
     Ok(prepass_with(mesh, scene, k, m, method_sampler(scene), false, 99, false)?.0)
 }
