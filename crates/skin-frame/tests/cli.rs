@@ -124,6 +124,52 @@ fn a_sequence_maps_the_cache_once_and_resolves_once() {
     }
 }
 
+/// The outputs decide what a frame computes: an image alone scatters only the points the
+/// camera sees (the log says how many), an image with a point dump scatters every point, and
+/// the two images are the same bytes.
+#[test]
+fn an_image_alone_scatters_only_what_it_shows() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, cache) = setup(dir.path(), skin_core::cache::PointsKind::Vertices);
+    let d = dir.path().to_str().unwrap();
+    let shaded = |log: &str| -> (u64, u64) {
+        let text = std::fs::read_to_string(dir.path().join(log)).unwrap();
+        let v: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+        (
+            v["points_shaded"].as_u64().unwrap(),
+            v["points"].as_u64().unwrap(),
+        )
+    };
+    let common = |out: &str, log: &str| {
+        vec![
+            "--cache".to_string(),
+            cache.to_str().unwrap().to_string(),
+            "--mesh".into(),
+            format!("{d}/f.0002.glb"),
+            "--scene".into(),
+            format!("{d}/scene.toml"),
+            "-o".into(),
+            format!("{d}/{out}"),
+            "--log-json".into(),
+            format!("{d}/{log}"),
+        ]
+    };
+    let alone = common("alone.png", "alone.jsonl");
+    run_ok(&alone.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut with_dump = common("dumped.png", "dumped.jsonl");
+    with_dump.extend(["--dump-points".to_string(), format!("{d}/pts.csv")]);
+    run_ok(&with_dump.iter().map(String::as_str).collect::<Vec<_>>());
+    let (seen, all) = shaded("alone.jsonl");
+    // The framing camera sees one side of the sphere: about half its points, never all.
+    assert!(seen > all / 5 && seen < all * 4 / 5, "{seen} of {all}");
+    assert_eq!(shaded("dumped.jsonl"), (all, all));
+    let bytes = |f: &str| std::fs::read(dir.path().join(f)).unwrap();
+    assert!(
+        bytes("alone.png") == bytes("dumped.png"),
+        "the images differ"
+    );
+}
+
 #[test]
 fn texel_points_give_a_scatter_map() {
     let dir = tempfile::tempdir().unwrap();
