@@ -115,7 +115,7 @@ impl PackedSamples {
     /// in memory as well for one frame, whatever order the file lists its vertices in: that
     /// job's scatter took a median 61 ms so against 64 (five alternating runs), the same sums
     /// bit for bit.
-    pub fn lazy(_cache: &CacheView, _res: &Resolution, mesh: &Mesh) -> PackedSamples {
+    pub fn lazy(mesh: &Mesh) -> PackedSamples {
         let order = skin_core::spatial::morton_order(&mesh.positions);
         let mut rank = vec![0u32; order.len()];
         for (r, &v) in order.iter().enumerate() {
