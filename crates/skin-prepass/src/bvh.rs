@@ -38,6 +38,15 @@ struct Node4 {
 /// checks it anyway.
 const STACK: usize = 128;
 
+/// What [`Bvh4::for_each_in_ball`] reports.
+#[derive(Clone, Copy, Debug)]
+pub enum BallItem {
+    /// A child subtree (`4 node + lane`), offered whole.
+    Subtree(usize),
+    /// A leaf (index, triangle count), not taken whole.
+    Leaf(usize, usize),
+}
+
 pub struct Bvh4 {
     nodes: Vec<Node4>,
     /// Four slots per leaf -> the caller's primitive index ([`NO_PRIMITIVE`] in a leaf's unused
@@ -322,6 +331,76 @@ impl Bvh4 {
         self.walk(overlaps, || {}, leaf);
     }
 
+    /// The BVH slots under every child of every node, `first..end`, indexed `4 node + lane`
+    /// (`(0, 0)` for an unused lane): the build numbers a subtree's leaves consecutively (depth
+    /// first), so a subtree's triangles are one run of slots. What [`Self::for_each_in_ball`]'s
+    /// subtrees refer to.
+    pub fn subtree_slots(&self) -> Vec<(u32, u32)> {
+        let mut out = vec![(0u32, 0u32); self.nodes.len() * 4];
+        // Children come after their parents in `nodes`, so a reverse sweep sees them first.
+        for (i, n) in self.nodes.iter().enumerate().rev() {
+            for lane in 0..4 {
+                let empty = n.lo[0][lane] > n.hi[0][lane];
+                out[4 * i + lane] = if empty {
+                    (0, 0)
+                } else if n.count[lane] > 0 {
+                    let first = n.child[lane] * LEAF_SIZE as u32;
+                    (first, first + LEAF_SIZE as u32)
+                } else {
+                    let c = n.child[lane] as usize;
+                    let kids = out[4 * c..4 * c + 4].iter().filter(|r| r.1 > r.0);
+                    let first = kids.clone().map(|r| r.0).min().unwrap_or(0);
+                    let end = kids.map(|r| r.1).max().unwrap_or(0);
+                    (first, end)
+                };
+            }
+        }
+        out
+    }
+
+    /// [`Self::for_each_leaf_in_ball`] with whole subtrees taken at once: for every child box
+    /// that overlaps the ball, `visit(BallItem::Subtree(4 node + lane))` is asked first, and
+    /// where it returns true (it took the subtree as one piece, see [`Self::subtree_slots`]) the
+    /// child is not entered; otherwise a leaf is reported as `BallItem::Leaf(index, count)` and
+    /// an inner node is entered.
+    pub fn for_each_in_ball(&self, center: Vec3A, r: f32, mut visit: impl FnMut(BallItem) -> bool) {
+        if self.nodes.is_empty() {
+            return;
+        }
+        let c = [
+            Vec4::splat(center.x),
+            Vec4::splat(center.y),
+            Vec4::splat(center.z),
+        ];
+        let r2 = Vec4::splat(r * r);
+        let mut stack = [0u32; STACK];
+        let mut sp = 1;
+        while sp > 0 {
+            sp -= 1;
+            let at = stack[sp] as usize;
+            let n = &self.nodes[at];
+            let mut d2 = Vec4::ZERO;
+            for (a, ca) in c.iter().enumerate() {
+                let g = (n.lo[a] - *ca).max(Vec4::ZERO) + (*ca - n.hi[a]).max(Vec4::ZERO);
+                d2 += g * g;
+            }
+            let mut mask = d2.cmple(r2).bitmask();
+            while mask != 0 {
+                let i = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                if visit(BallItem::Subtree(4 * at + i)) {
+                    continue;
+                }
+                if n.count[i] == 0 {
+                    stack[sp] = n.child[i];
+                    sp += 1;
+                } else {
+                    visit(BallItem::Leaf(n.child[i] as usize, n.count[i] as usize));
+                }
+            }
+        }
+    }
+
     /// Nodes visited and triangles tested by an all-hits query of the segment: the profile the
     /// benchmarks report (the traversal of [`Bvh4::for_each_leaf`], counted).
     pub fn visit_counts(&self, org: Vec3A, dir: Vec3A, tmin: f32, tmax: f32) -> (u32, u32) {
@@ -534,6 +613,91 @@ mod tests {
             seen.iter().filter(|&&s| s > 0).count() > 50,
             "the queries touched too few boxes to prove anything"
         );
+    }
+
+    /// A subtree's slots are one run (what the far-field rule's subtree ranges rely on), and a
+    /// ball walk that takes some subtrees whole covers each slot of the plain ball walk exactly
+    /// once: every child's leaves, found by descending it, tile its `subtree_slots` range; and
+    /// over 200 balls, taking every third subtree offered, the taken ranges and the reported
+    /// leaves hold every slot `for_each_leaf_in_ball` reports, none twice.
+    #[test]
+    fn subtrees_are_runs_of_slots_and_the_ball_walk_takes_them_whole() {
+        let n = 700;
+        let tris: Vec<[Vec3; 3]> = (0..n)
+            .map(|i| {
+                let c = Vec3::new(pseudo(i * 7), pseudo(i * 7 + 1), pseudo(i * 7 + 2)) * 10.0;
+                let e = |k: u32| Vec3::new(pseudo(k), pseudo(k + 1), pseudo(k + 2)) * 0.6;
+                [c, c + e(i * 7 + 3), c + e(i * 7 + 4)]
+            })
+            .collect();
+        let bvh = Bvh4::build(&tris);
+        let ranges = bvh.subtree_slots();
+        // The leaves under child `lane` of node `at`, by descent.
+        fn leaves(bvh: &Bvh4, at: usize, lane: usize, out: &mut Vec<u32>) {
+            let n = &bvh.nodes[at];
+            if n.count[lane] > 0 {
+                out.push(n.child[lane]);
+            } else {
+                let c = n.child[lane] as usize;
+                for l in 0..4 {
+                    if bvh.nodes[c].lo[0][l] <= bvh.nodes[c].hi[0][l] {
+                        leaves(bvh, c, l, out);
+                    }
+                }
+            }
+        }
+        let mut checked = 0;
+        for at in 0..bvh.nodes.len() {
+            for lane in 0..4 {
+                if bvh.nodes[at].lo[0][lane] > bvh.nodes[at].hi[0][lane] {
+                    continue;
+                }
+                let mut l = Vec::new();
+                leaves(&bvh, at, lane, &mut l);
+                l.sort_unstable();
+                let (first, end) = ranges[4 * at + lane];
+                assert_eq!(first, l[0] * LEAF_SIZE as u32, "node {at} lane {lane}");
+                assert_eq!(end, (l[l.len() - 1] + 1) * LEAF_SIZE as u32);
+                assert!(l.windows(2).all(|w| w[1] == w[0] + 1), "node {at}: {l:?}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 200, "{checked} subtrees");
+        let mut taken_any = 0;
+        for q in 0..200u32 {
+            let c = Vec3::new(
+                pseudo(q * 3 + 5000),
+                pseudo(q * 3 + 5001),
+                pseudo(q * 3 + 5002),
+            );
+            let (c, r) = (Vec3A::from(c * 10.0), 1.0 + 3.0 * pseudo(q + 7000));
+            let mut want = Vec::new();
+            bvh.for_each_leaf_in_ball(c, r, |leaf, count| {
+                want.extend(leaf * LEAF_SIZE..leaf * LEAF_SIZE + count);
+            });
+            let mut cover = vec![0u32; bvh.nodes.len() * 4 * LEAF_SIZE];
+            let mut offered = 0;
+            bvh.for_each_in_ball(c, r, |item| match item {
+                BallItem::Subtree(i) => {
+                    offered += 1;
+                    let take = offered % 3 == 0;
+                    if take {
+                        let (first, end) = ranges[i];
+                        (first..end).for_each(|k| cover[k as usize] += 1);
+                        taken_any += 1;
+                    }
+                    take
+                }
+                BallItem::Leaf(leaf, count) => {
+                    (leaf * LEAF_SIZE..leaf * LEAF_SIZE + count).for_each(|k| cover[k] += 1);
+                    false
+                }
+            });
+            for &k in &want {
+                assert_eq!(cover[k], 1, "ball {q}: slot {k} covered {} times", cover[k]);
+            }
+        }
+        assert!(taken_any > 100, "{taken_any} subtrees taken");
     }
 
     /// Reference slab test in f64.

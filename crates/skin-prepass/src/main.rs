@@ -305,8 +305,9 @@ fn run() -> Result<()> {
         c.front_kept as f64 / result.trace_seconds.max(1e-9) / 1e6,
         if c.mass_triangles > 0 {
             format!(
-                " front masses by quadrature over {:.0} triangles a point ({:.0} evaluations{}), {:.2} s;",
+                " front masses by quadrature over {:.0} triangles and {:.0} far subtrees a point ({:.0} evaluations{}), {:.2} s;",
                 c.mass_triangles as f64 / result.points.len().max(1) as f64,
+                c.mass_subtrees as f64 / result.points.len().max(1) as f64,
                 c.mass_evaluations as f64 / result.points.len().max(1) as f64,
                 if c.mass_unresolved > 0 {
                     format!(

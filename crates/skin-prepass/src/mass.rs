@@ -8,8 +8,9 @@
 //! multiplies its K-sample sum by `m / m_K`). The mass probes estimated it with N = 8 K more rays
 //! a point, 82% of the pre-pass's rays and still noisy (1.8% per point on LeePerrySmith at
 //! K = 128); the integrand is a smooth kernel over flat triangles, so an adaptive rule gets it
-//! to about 1e-4 with no rays at all: some 13 000 evaluations a point on that head, whose
-//! slowest kernel reaches a third of it (about 4 000 triangles facing P).
+//! to about 1e-3 with no rays at all. On that head the slowest kernel reaches a third of it
+//! (about 4 000 triangles facing P); beyond two mean free paths the rule takes whole BVH
+//! subtrees at once ([`FarField`]).
 //!
 //! The rule: each triangle the point's ball reaches (a BVH ball query) is integrated with the
 //! degree-2 rule `A (3/4 f(centroid) + 1/4 mean f(corners))` (exact for quadratics: there the
@@ -25,6 +26,9 @@
 //! A sliver of a triangle inside the ball whose corners and centroid all lie outside it is
 //! missed: it lies at `r_max`, where the slowest kernel is 1e-4 of its peak.
 //!
+//! Such a subtree gets a fixed rule of degree 2 over each of its triangles, swept eight lanes
+//! at a time from a table of edge midpoints, with no splits and one leaf for the whole subtree.
+//!
 //! The same partition is the area sampler's proposal ([`crate::sampler::FrontSampler::Area`]):
 //! asked for [`Leaf`]s, the quadrature also integrates over each final sub-triangle a proposal
 //! `g_c`, the integrand with the domain widened to the facing margin (see [`proposal`]), and
@@ -32,7 +36,8 @@
 //! varies, so a density constant on each leaf follows the kernel closely.
 
 use crate::sampler::FACING_MARGIN;
-use crate::trace::Tracer;
+pub use crate::trace::SUBTREE;
+use crate::trace::{Tracer, Whole};
 use glam::{DVec3, Vec3, Vec3A};
 use skin_core::kernel::{KernelProfile, KERNEL_Y_MAX};
 use skin_core::mesh::Mesh;
@@ -42,24 +47,83 @@ mod lanes;
 
 /// A sub-triangle is split while its estimated error exceeds this fraction of `R_c(0)` times its
 /// area. The estimate is the centroid rule's error, while the value kept is the degree-2 rule's,
-/// far closer; and the sub-triangles' errors have both signs. Measured on LeePerrySmith (47
-/// points, against this rule at 1e-5 and 9 splits): rms relative error of the mass 3e-5 red,
-/// 3e-5 green, 8e-5 blue. Tests: `front_mass_on_a_plane_is_the_planar_kernel_mass`,
+/// far closer; and the sub-triangles' errors have both signs. Measured on LeePerrySmith (251
+/// points) against this rule at 1e-5 and 7 splits with the same treatment of the domain's edge:
+/// rms relative error of the mass 3e-5 red, 3e-5 green, 5e-5 blue. Against a reference that
+/// also splits every triangle the edge crosses 6 deep, it is 1.2e-3 red (worst 0.8%), 2e-4
+/// green, 1.3e-4 blue: the jump along the edge, not this tolerance, bounds the rule's accuracy
+/// (see [`CROSSING_LEVEL`]). Tests: `front_mass_on_a_plane_is_the_planar_kernel_mass`,
 /// `front_mass_on_a_sphere_matches_the_one_dimensional_quadrature` (1e-3 and 2e-3).
 pub const TOLERANCE: f32 = 1e-3;
 
-/// The rule's two settings: [`MassRule::DEFAULT`] is [`TOLERANCE`] and [`MAX_DEPTH`]; a tighter
-/// one converges a reference (how the default's error above was measured).
+/// The rule's settings: [`MassRule::DEFAULT`] is [`TOLERANCE`], [`MAX_DEPTH`] and
+/// [`FarField::DEFAULT`]; a tighter one, with no far field, converges a reference (how the
+/// default's error was measured).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MassRule {
     pub tolerance: f32,
     pub max_depth: u32,
+    /// Where the domain's edge crosses a sub-triangle: split it only where the integrand
+    /// reaches this fraction of `R_c(0)` ([`CROSSING_LEVEL`]), at most this deep
+    /// ([`CROSSING_DEPTH`]).
+    pub crossing_level: f32,
+    pub crossing_depth: u32,
+    /// Take far, small BVH subtrees that face P whole ([`FarField`]); `None`: every triangle by
+    /// the adaptive rule.
+    pub far_field: Option<FarField>,
 }
 
 impl MassRule {
     pub const DEFAULT: MassRule = MassRule {
         tolerance: TOLERANCE,
         max_depth: MAX_DEPTH,
+        crossing_level: CROSSING_LEVEL,
+        crossing_depth: CROSSING_DEPTH,
+        far_field: Some(FarField::DEFAULT),
+    };
+}
+
+/// The far-field rule. A BVH subtree that the ball holds whole, whose nearest point is at least
+/// `near` mean free paths of the slowest channel from P, that is at most `rho` of them from its
+/// centre to any corner, and all of whose vertex normals face P (`N . n > 0`, so the domain's
+/// edge does not cross it), is integrated in one sweep with no splits: each of its triangles by
+/// the edge-midpoint rule `A/3 (f(m01) + f(m12) + f(m20))`, exact for quadratics, from a table
+/// of midpoints made once per pass. The sweep is eight lanes at a time over contiguous memory,
+/// with no decisions, pieces or leaves per triangle. The subtree is one leaf of the area
+/// sampler's proposal, drawn by area over its triangles.
+///
+/// Why: the slowest channel's ball reaches 9.2 mean free paths (99.9% of its mass), so most of
+/// its area, and of the triangles the adaptive rule visits, lies far out, where little mass is:
+/// beyond 2 mean free paths, 95% of the area and 41% of the mass. Each triangle there cost the
+/// adaptive rule a table entry, a centroid, a decision and a leaf, and it split almost none:
+/// beyond 2 mean free paths the kernel is smooth over a triangle (no cusp at P), so its error
+/// estimate passes at once. A fixed rule of the same degree does the same work in a sweep.
+/// Where the domain's edge crosses a subtree both rules carry the same kind of error (the jump,
+/// see [`CROSSING_LEVEL`]). The widest triangle `h` bounds the rule to meshes fine enough for
+/// it, and `rho` the proposal's spread.
+///
+/// Measured (2026-12-18): on LeePerrySmith the adaptive rule's triangles a point go from 3 953
+/// to 1 079 (275 subtrees), the quadrature from 3.7 to 2.7 s; on that head subdivided once
+/// (70 736 triangles) from 14 814 to 2 127 triangles and 57.9 to 25.6 s. The masses against the
+/// resolved reference of [`CROSSING_LEVEL`]: red rms 1.160e-3 with the rule, 1.173e-3 without.
+/// On the bust (test `far_field_rule_is_as_accurate_as_the_adaptive_rule`), 3.5e-4 against
+/// 2.7e-4.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FarField {
+    /// The nearest a subtree may come to P, in mean free paths of the slowest channel.
+    pub near: f32,
+    /// The widest subtree, centre to farthest corner, in the same units: the proposal is
+    /// uniform over it, so wider subtrees are fewer leaves but more variance per draw.
+    pub rho: f32,
+    /// The longest triangle edge in a subtree, in the same units.
+    pub h: f32,
+}
+
+impl FarField {
+    pub const DEFAULT: FarField = FarField {
+        near: 2.0,
+        rho: 1.0,
+        h: 1.0,
     };
 }
 
@@ -72,6 +136,8 @@ pub const MAX_DEPTH: u32 = 5;
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct MassStats {
     pub triangles: u64,
+    /// Subtrees taken whole by the far-field rule ([`FarField`]).
+    pub subtrees: u64,
     pub evaluations: u64,
     /// Points whose mass the quadrature could not resolve (`None`).
     pub unresolved: u64,
@@ -96,9 +162,10 @@ pub struct MassScratch {
 /// of proposal (module comment).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Leaf {
-    /// The mesh triangle it lies in.
+    /// The mesh triangle it lies in; or [`SUBTREE`] with the index of a subtree the far-field
+    /// rule took whole ([`MassMesh::subtree`]), drawn by area over its triangles.
     pub tri: u32,
-    /// Its corners, as barycentrics of `tri`.
+    /// Its corners, as barycentrics of `tri` (unused for a subtree).
     pub bary: [Vec3; 3],
     /// Its area at rest.
     pub area: f32,
@@ -136,8 +203,9 @@ struct Integrand<'a> {
     /// Per channel `tolerance * R_c(0)`.
     tol: Vec3A,
     max_depth: u32,
-    /// Per channel `CROSSING_LEVEL * R_c(0)`.
+    /// Per channel `crossing_level * R_c(0)`, and the crossing depth ([`MassRule`]).
     crossing_level: Vec3A,
+    crossing_depth: u32,
     evaluations: u64,
     /// A sub-triangle at the deepest split was still too coarse for a channel it reaches.
     unresolved: bool,
@@ -145,6 +213,11 @@ struct Integrand<'a> {
     /// integrated (by the recursive rule).
     leaves: Option<&'a mut Vec<Leaf>>,
     tri: u32,
+    /// The far-field rule in this kernel's units (over the slowest channel's s): the nearest a
+    /// subtree may come and its widest ([`FarField`]); `near` is infinite without the rule.
+    far_near: f32,
+    far_rho: f32,
+    far_h: f32,
 }
 
 /// What the rule decides for a sub-triangle, given its corners and centroid value.
@@ -209,6 +282,61 @@ impl Integrand<'_> {
         Corner { x, n, b, f, g }
     }
 
+    /// What the far-field rule does with subtree `i` ([`FarField`]): take it whole, skip it
+    /// (nothing of the integrand or the proposal reaches it), or leave it to the walk.
+    #[inline(always)]
+    fn whole(&self, mm: &MassMesh, i: usize) -> Whole {
+        let st = &mm.subtrees[i];
+        if st.area <= 0.0 {
+            return Whole::Skip;
+        }
+        // N's angle to the subtree's normal cone: the greatest and the least `N . n` over it,
+        // cos(angle -+ cone) (1 inside the cone, -1 past its opposite).
+        let (ca, cc) = (self.n.dot(st.axis), st.cos_cone);
+        let (sa, sc) = (
+            (1.0 - ca * ca).max(0.0).sqrt(),
+            (1.0 - cc * cc).max(0.0).sqrt(),
+        );
+        let most = if ca >= cc { 1.0 } else { ca * cc + sa * sc };
+        // Every vertex faces away (by the margin, when the proposal is recorded): so does every
+        // point of its triangles ([`MassTriangle::reached`]).
+        let lo = if self.leaves.is_some() {
+            -FACING_MARGIN
+        } else {
+            0.0
+        };
+        if most <= lo {
+            return Whole::Skip;
+        }
+        if st.rho > self.far_rho || st.h > self.far_h {
+            return Whole::Enter;
+        }
+        let near = self.far_near + st.rho;
+        if (st.c - self.p).length_squared() < near * near {
+            return Whole::Enter;
+        }
+        Whole::Take
+    }
+
+    /// Record subtree `i`, which the far-field rule took, as a leaf with proposal mass `g`;
+    /// whether it was recorded.
+    #[inline(always)]
+    fn subtree_leaf(&mut self, i: u32, st: &Subtree, g: Vec3A) -> bool {
+        let Some(leaves) = self.leaves.as_deref_mut() else {
+            return false;
+        };
+        if g.max_element() <= 0.0 {
+            return false;
+        }
+        leaves.push(Leaf {
+            tri: SUBTREE | i,
+            bary: [Vec3::ZERO; 3],
+            area: st.area,
+            g: g.into(),
+        });
+        true
+    }
+
     /// Leaves recorded so far (0 when none are asked for).
     #[inline(always)]
     fn leaf_count(&self) -> usize {
@@ -269,7 +397,7 @@ impl Integrand<'_> {
             // The error estimate never settles across the jump; what bounds the error is the
             // integrand's size there (see CROSSING_LEVEL).
             let fmax = c[0].f.max(c[1].f).max(c[2].f).max(fc);
-            depth >= CROSSING_DEPTH || fmax.cmple(self.crossing_level).all()
+            depth >= self.crossing_depth || fmax.cmple(self.crossing_level).all()
         } else {
             let coarse = self.too_coarse(c, h);
             if depth >= self.max_depth && coarse {
@@ -333,6 +461,13 @@ pub const CROSSING_DEPTH: u32 = 3;
 /// -0.060% at 0.1, -0.061% at 0.3 and -0.059% with no crossing split at all. 0.1 keeps the split anyway where
 /// a fold brings the edge near P, whose triangles carry the most mass: the few thousand
 /// evaluations it costs bound an error no measured mesh has shown.
+///
+/// That reference shared this treatment of the edge, so it could not see the edge's own error.
+/// Against one that splits every crossed triangle 6 deep, the red mass on LeePerrySmith is off
+/// by 1.2e-3 rms, 0.8% at worst (2026-12-18): a scanned head's noisy normals make some 700
+/// crossed triangles a point. Cutting each crossed sub-triangle at the edge (`N . n` is linear
+/// over it) and integrating the facing part alone brought that to 3e-5, but one scalar
+/// evaluation at a time it cost a second of the head's 3.7 s quadrature; left for the lanes.
 pub const CROSSING_LEVEL: f32 = 0.1;
 
 /// A sub-triangle wider than this many mean free paths of a channel it reaches is split whatever
@@ -344,6 +479,90 @@ const COARSE: f32 = 4.0;
 /// area 0 for a triangle outside the domain (not skin, no uv chart, or degenerate).
 pub struct MassMesh {
     tris: Vec<MassTriangle>,
+    /// Every BVH subtree, indexed as [`Tracer::subtree_slots`].
+    subtrees: Vec<Subtree>,
+    /// The far-field rule's midpoints, three per slot.
+    mids: Midpoints,
+    /// `prefix[i]`: the area of slots `0..i` in the domain (where a subtree leaf's draws pick
+    /// their triangle).
+    prefix: Vec<f64>,
+}
+
+/// A BVH subtree as the far-field rule sees it ([`FarField`]), over its triangles in the domain
+/// (area > 0 in the table).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Subtree {
+    /// The centre of its corners' bounding box.
+    c: Vec3A,
+    /// Greatest distance of a corner from `c`.
+    rho: f32,
+    /// Its longest triangle edge.
+    h: f32,
+    /// The axis of its vertex normals' cone, and the least cosine between it and a normal.
+    axis: Vec3A,
+    cos_cone: f32,
+    /// Its triangles' area; 0: none in the domain.
+    pub area: f32,
+    /// Its slots in the table.
+    pub first: u32,
+    pub end: u32,
+}
+
+impl Subtree {
+    fn of(tris: &[MassTriangle], first: u32, end: u32) -> Subtree {
+        let run = &tris[first as usize..end as usize];
+        let inside = || run.iter().filter(|t| t.area > 0.0);
+        let area: f64 = inside().map(|t| t.area as f64).sum();
+        // Also catches a NaN area.
+        if area.is_nan() || area <= 0.0 {
+            return Subtree::default();
+        }
+        let (lo, hi) = inside()
+            .flat_map(|t| t.x)
+            .fold((Vec3A::INFINITY, Vec3A::NEG_INFINITY), |(lo, hi), x| {
+                (lo.min(x), hi.max(x))
+            });
+        let c = (lo + hi) * 0.5;
+        let rho = inside()
+            .flat_map(|t| t.x)
+            .fold(0.0f32, |r, x| r.max(x.distance(c)));
+        // The cone's axis: the mean of the unit vertex normals (a bound, not the tightest).
+        let unit = |n: Vec3A| n.normalize_or_zero();
+        let axis = unit(inside().flat_map(|t| t.n).map(unit).sum::<Vec3A>());
+        let cos_cone = inside()
+            .flat_map(|t| t.n)
+            .map(|n| axis.dot(unit(n)))
+            .fold(1.0f32, f32::min);
+        Subtree {
+            c,
+            // Rounding: the corners lie within it.
+            rho: rho * (1.0 + 1e-6),
+            h: inside().fold(0.0f32, |h, t| h.max(t.h)),
+            axis,
+            cos_cone: if axis == Vec3A::ZERO {
+                -1.0
+            } else {
+                cos_cone - 1e-6
+            },
+            area: area as f32,
+            first,
+            end,
+        }
+    }
+}
+
+/// The far-field rule's evaluation points ([`FarField`]): three edge midpoints per BVH slot in
+/// the domain, in slot order (a subtree's are one run), struct of arrays for the lanes. Each
+/// carries its position, its interpolated normal (the mean of its edge's two, or the geometric
+/// normal where that vanishes) and its weight, a third of its triangle's area.
+#[derive(Default)]
+pub struct Midpoints {
+    pub x: [Vec<f32>; 3],
+    pub n: [Vec<f32>; 3],
+    pub w: Vec<f32>,
+    /// `start[i]`: the first midpoint of slot `i` (`slots + 1` entries; a slot outside the
+    /// domain has none).
+    pub start: Vec<u32>,
 }
 
 #[derive(Clone, Copy)]
@@ -395,8 +614,82 @@ impl MassMesh {
                     n: v.map(|v| mesh.normals[v as usize].into()),
                 }
             })
+            .collect::<Vec<_>>();
+        let subtrees = tracer
+            .subtree_slots()
+            .iter()
+            .map(|&(first, end)| {
+                let end = end.min(tris.len() as u32);
+                if end > first {
+                    Subtree::of(&tris, first, end)
+                } else {
+                    Subtree::default()
+                }
+            })
             .collect();
-        MassMesh { tris }
+        let mut mids = Midpoints::default();
+        let len = 3 * tris.len();
+        mids.x
+            .iter_mut()
+            .chain(&mut mids.n)
+            .for_each(|v| v.reserve(len));
+        mids.w.reserve(len);
+        let mut prefix = Vec::with_capacity(tris.len() + 1);
+        let mut acc = 0.0f64;
+        prefix.push(acc);
+        for t in &tris {
+            mids.start.push(mids.w.len() as u32);
+            for (a, b) in [(0, 1), (1, 2), (2, 0)]
+                .into_iter()
+                .filter(|_| t.area > 0.0)
+            {
+                let x = (t.x[a] + t.x[b]) * 0.5;
+                let n = (t.n[a] + t.n[b]) * 0.5;
+                let n = if n.try_normalize().is_some() { n } else { t.ng };
+                for k in 0..3 {
+                    mids.x[k].push(x[k]);
+                    mids.n[k].push(n[k]);
+                }
+                mids.w.push(t.area / 3.0);
+            }
+            acc += t.area as f64;
+            prefix.push(acc);
+        }
+        mids.start.push(mids.w.len() as u32);
+        MassMesh {
+            tris,
+            subtrees,
+            mids,
+            prefix,
+        }
+    }
+
+    /// How many subtrees there are (every child of every BVH node, [`Tracer::subtree_slots`]).
+    pub fn subtree_count(&self) -> usize {
+        self.subtrees.len()
+    }
+
+    /// Subtree `i` ([`Tracer::subtree_slots`]).
+    pub fn subtree(&self, i: u32) -> &Subtree {
+        &self.subtrees[i as usize]
+    }
+
+    /// The mesh triangle holding `u` of a subtree's area (`0 <= u < 1`): how the area sampler
+    /// draws on a subtree leaf, uniform in area over the subtree with the point then uniform in
+    /// the triangle.
+    pub fn triangle_in(&self, st: &Subtree, u: f32) -> u32 {
+        let (first, end) = (st.first as usize, st.end as usize);
+        let (lo, hi) = (self.prefix[first], self.prefix[end]);
+        let target = lo + u as f64 * (hi - lo);
+        // The first slot whose running area passes the target; slots outside the domain add
+        // nothing, so they are never it (but at the top, where rounding may land).
+        let k = self.prefix[first + 1..=end].partition_point(|&v| v <= target);
+        let k = (first + k).min(end - 1);
+        let k = (first..=k)
+            .rev()
+            .find(|&k| self.tris[k].area > 0.0)
+            .unwrap_or(k);
+        self.tris[k].tri
     }
 }
 
@@ -424,8 +717,8 @@ pub fn front_mass_quadrature(
 ) -> Option<Vec3> {
     let mut slots = std::mem::take(&mut scratch.slots);
     slots.clear();
-    tracer.slots_in_ball(p, kernel.r_max, &mut slots);
     let f = Integrand::new(kernel, p, n, rule, leaves);
+    tracer.ball_items(p, kernel.r_max, |i| f.whole(mm, i), &mut slots);
     let r = lanes::quadrature(f, mm, mesh.positions.len(), &slots, scratch, stats);
     scratch.slots = slots;
     r
@@ -455,14 +748,24 @@ pub fn front_mass_quadrature_plain(
         ..
     } = scratch;
     slots.clear();
-    tracer.slots_in_ball(p, kernel.r_max, slots);
     new_stamp(stamp, at_vertex, current, mesh.positions.len());
     let record = leaves.is_some();
     let mut f = Integrand::new(kernel, p, n, rule, leaves);
+    tracer.ball_items(p, kernel.r_max, |i| f.whole(mm, i), slots);
     let n = f.n;
+    let k = lanes::Consts::new(&f);
     // In double: some 4 000 triangles' values, whose f32 sum would depend on its order to 1e-5.
     let mut sum = DVec3::ZERO;
     for &slot in slots.iter() {
+        if slot & SUBTREE != 0 {
+            let i = slot & !SUBTREE;
+            let st = &mm.subtrees[i as usize];
+            let (q, g) = lanes::subtree(&mut f, &k, mm, st);
+            sum += Vec3::from(q).as_dvec3();
+            f.subtree_leaf(i, st, g);
+            stats.subtrees += 1;
+            continue;
+        }
         let tri = &mm.tris[slot as usize];
         let Some(away) = tri.reached(n, record) else {
             continue;
@@ -577,11 +880,19 @@ impl<'a> Integrand<'a> {
             r_max2: kernel.r_max * kernel.r_max * (1.0 + 1e-5),
             tol: kernel.eval_a(0.0) * rule.tolerance,
             max_depth: rule.max_depth,
-            crossing_level: kernel.eval_a(0.0) * CROSSING_LEVEL,
+            crossing_level: kernel.eval_a(0.0) * rule.crossing_level,
+            crossing_depth: rule.crossing_depth,
             evaluations: 0,
             unresolved: false,
             leaves,
             tri: 0,
+            far_near: rule
+                .far_field
+                .map_or(f32::INFINITY, |r| r.near / kernel.s.min_element()),
+            far_rho: rule
+                .far_field
+                .map_or(0.0, |r| r.rho / kernel.s.min_element()),
+            far_h: rule.far_field.map_or(0.0, |r| r.h / kernel.s.min_element()),
         }
     }
 }
@@ -641,10 +952,14 @@ mod tests {
             tol: Vec3A::ZERO,
             max_depth: 0,
             crossing_level: Vec3A::ZERO,
+            crossing_depth: 0,
             evaluations: 0,
             unresolved: false,
             leaves: None,
             tri: 0,
+            far_near: f32::INFINITY,
+            far_rho: 0.0,
+            far_h: 0.0,
         };
         let mut state = 0x2545_f491_u32;
         let mut u = || {

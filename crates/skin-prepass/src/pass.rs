@@ -12,7 +12,7 @@
 //! E m exactly. Its bias is O(1/K) (the ratio of two correlated means).
 //!
 //! Where `m` comes from ([`FrontNorm`]): by default it is integrated ([`crate::mass`]: adaptive
-//! quadrature over the rest mesh, to ~1e-4, no rays, a cost independent of K). With
+//! quadrature over the rest mesh, to ~1e-3, no rays, a cost independent of K). With
 //! `--norm-front F` it is estimated instead, as `m_N` from N = F K probes continuing the point's
 //! Sobol sequence (`K..N`, geometry only, nothing kept; the K stored samples included).
 //!
@@ -102,12 +102,6 @@ pub fn run_points(
     let tracer = Tracer::new(mesh);
     let bvh_seconds = t0.elapsed().as_secs_f64();
     let normals = face_normals(mesh);
-    let surf = Surface {
-        mesh,
-        layout,
-        tracer: &tracer,
-        face_normals: &normals,
-    };
     let kernel = params.kernel();
     let cone = skin_core::model::BackCone::new(params.back_cone_deg);
     let (k, m) = (params.effective_front(), params.effective_back());
@@ -118,6 +112,13 @@ pub fn run_points(
     // whatever the mass comes from.
     let area = params.sampler == FrontSampler::Area && k > 0;
     let mass_mesh = (quadrature || area).then(|| MassMesh::new(mesh, layout, &normals, &tracer));
+    let surf = Surface {
+        mesh,
+        layout,
+        tracer: &tracer,
+        face_normals: &normals,
+        mass: mass_mesh.as_ref(),
+    };
 
     struct Chunk {
         front: Vec<FrontHit>,
@@ -250,6 +251,7 @@ pub fn run_points(
             }
             c.cnt.norm_rays += norm_cnt.rays;
             c.cnt.mass_triangles += mass_stats.triangles;
+            c.cnt.mass_subtrees += mass_stats.subtrees;
             c.cnt.mass_evaluations += mass_stats.evaluations;
             c.cnt.mass_unresolved += mass_stats.unresolved;
             c.mass_time = mass_time;

@@ -104,6 +104,9 @@ pub struct Counters {
     pub rays: u64,
     pub front_probes: u64,
     pub front_kept: u64,
+    /// Of the area sampler's draws, those placed on a subtree the quadrature's far-field rule
+    /// took whole ([`crate::mass::FarField`]).
+    pub far_draws: u64,
     pub back_rays: u64,
     pub back_kept: u64,
     /// Probes or back rays that hit nothing (back misses still count in the back mean as zero).
@@ -136,6 +139,8 @@ pub struct Counters {
     /// Triangles the front mass's quadrature integrated over, and its integrand evaluations
     /// ([`crate::mass`]), summed over points.
     pub mass_triangles: u64,
+    /// Subtrees the quadrature's far-field rule took whole ([`crate::mass::FarField`]).
+    pub mass_subtrees: u64,
     pub mass_evaluations: u64,
     /// Points whose mass the quadrature could not resolve, estimated with
     /// [`crate::QUADRATURE_FALLBACK_F`] times K probes instead.
@@ -147,6 +152,7 @@ impl Counters {
         self.rays += o.rays;
         self.front_probes += o.front_probes;
         self.front_kept += o.front_kept;
+        self.far_draws += o.far_draws;
         self.back_rays += o.back_rays;
         self.back_kept += o.back_kept;
         self.miss += o.miss;
@@ -159,6 +165,7 @@ impl Counters {
         self.reprobes += o.reprobes;
         self.norm_rays += o.norm_rays;
         self.mass_triangles += o.mass_triangles;
+        self.mass_subtrees += o.mass_subtrees;
         self.mass_evaluations += o.mass_evaluations;
         self.mass_unresolved += o.mass_unresolved;
         for a in 0..3 {
@@ -175,6 +182,8 @@ pub struct Surface<'a> {
     pub tracer: &'a Tracer,
     /// Geometric normal per triangle.
     pub face_normals: &'a [Vec3],
+    /// The quadrature's triangle table, where the area sampler draws on its subtree leaves.
+    pub mass: Option<&'a crate::mass::MassMesh>,
 }
 
 /// Low-discrepancy numbers: Owen-scrambled Sobol (Burley 2020), one scramble per shading point.
@@ -416,18 +425,33 @@ impl AreaProposal {
 
     /// The leaf holding `u` of channel `c`'s mass: `cdf[j] <= u G_c < cdf[j + 1]`, so a leaf
     /// with no mass in `c` is never picked for it.
+    #[cfg(test)]
     fn pick(&self, c: usize, u: f32) -> usize {
+        self.pick_with_rest(c, u).0
+    }
+
+    /// [`Self::pick`], and where `u` fell within the leaf's share, a fresh uniform in [0, 1)
+    /// (what places a draw among a subtree leaf's triangles, keeping the stratification).
+    fn pick_with_rest(&self, c: usize, u: f32) -> (usize, f32) {
         let cdf = &self.cdf[c];
         let target = u as f64 * self.total(c);
         let j = cdf[1..].partition_point(|&v| v <= target);
         // u < 1 keeps j in range; rounding at the top falls back to the last leaf with mass.
-        if j < self.leaves.len() {
-            return j;
-        }
-        (0..self.leaves.len())
-            .rev()
-            .find(|&j| cdf[j + 1] > cdf[j])
-            .unwrap_or(0)
+        let j = if j < self.leaves.len() {
+            j
+        } else {
+            (0..self.leaves.len())
+                .rev()
+                .find(|&j| cdf[j + 1] > cdf[j])
+                .unwrap_or(0)
+        };
+        let width = cdf.get(j + 1).copied().unwrap_or(0.0) - cdf.get(j).copied().unwrap_or(0.0);
+        let rest = if width > 0.0 {
+            ((target - cdf[j]) / width).clamp(0.0, 1.0 - f64::EPSILON) as f32
+        } else {
+            0.5
+        };
+        (j, rest.min(1.0 - f32::EPSILON / 2.0))
     }
 
     /// The mixture's density on leaf `j`, in area measure (the type comment).
@@ -446,9 +470,16 @@ impl AreaProposal {
 /// area over the leaf (the square-root warp; the leaf is an affine image of its triangle).
 #[inline]
 fn point_in_leaf(leaf: &Leaf, u0: f32, u1: f32) -> Vec3 {
+    point_in_corners(&leaf.bary, u0, u1)
+}
+
+/// The point of the triangle with corners `bary` (barycentrics) that two uniforms map to,
+/// uniform in area ([`point_in_leaf`]).
+#[inline]
+fn point_in_corners(bary: &[Vec3; 3], u0: f32, u1: f32) -> Vec3 {
     let su = u0.sqrt();
     let (a, b) = (1.0 - su, u1 * su);
-    let w = leaf.bary[0] * a + leaf.bary[1] * b + leaf.bary[2] * (1.0 - a - b);
+    let w = bary[0] * a + bary[1] * b + bary[2] * (1.0 - a - b);
     // Rounding can leave a weight at -1e-8 on the triangle's edge, which the cache rejects
     // (its records must lie in their triangle): clamp and renormalise.
     let w = w.max(Vec3::ZERO);
@@ -490,12 +521,23 @@ pub fn front_area(
                 }
             }
         }
-        let j = proposal.pick(ch, rng(i, 1, seed));
+        let (j, rest) = proposal.pick_with_rest(ch, rng(i, 1, seed));
         let leaf = &proposal.leaves[j];
-        let (tri, bary) = (
-            leaf.tri,
-            point_in_leaf(leaf, rng(i, 0, seed), rng(i, 2, seed)),
-        );
+        let (u0, u2) = (rng(i, 0, seed), rng(i, 2, seed));
+        let (tri, bary) = if leaf.tri & crate::mass::SUBTREE != 0 {
+            // A subtree the far-field rule took whole: a triangle by area, a point uniform in
+            // it; the density is the leaf's, uniform over the subtree's area.
+            // (Only the quadrature makes leaves, and it runs on the surface's table.)
+            let Some(mm) = surf.mass else {
+                cnt.out_of_range += 1;
+                continue;
+            };
+            cnt.far_draws += 1;
+            let t = mm.triangle_in(mm.subtree(leaf.tri & !crate::mass::SUBTREE), rest);
+            (t, point_in_corners(&[Vec3::X, Vec3::Y, Vec3::Z], u0, u2))
+        } else {
+            (leaf.tri, point_in_leaf(leaf, u0, u2))
+        };
         if surf.point_on(tri, bary).distance_squared(fr.p) > r_max2 {
             cnt.out_of_range += 1;
             continue;

@@ -6,7 +6,7 @@
 //! Rays are two-sided. Triangles are stored in BVH leaf order, a leaf's (up to four) as one
 //! struct-of-arrays packet, so one leaf costs one 4-wide test.
 
-use crate::bvh::{Bvh4, LEAF_SIZE, NO_PRIMITIVE};
+use crate::bvh::{BallItem, Bvh4, LEAF_SIZE, NO_PRIMITIVE};
 use glam::{Vec3, Vec3A, Vec4};
 use skin_core::mesh::Mesh;
 
@@ -17,6 +17,20 @@ pub struct Hit {
     pub tri: u32,
     /// Barycentric weights of the triangle's three vertices.
     pub bary: Vec3,
+}
+
+/// The flag of a whole subtree among [`Tracer::ball_items`]' items.
+pub const SUBTREE: u32 = 1 << 31;
+
+/// What [`Tracer::ball_items`] does with a subtree the ball reaches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Whole {
+    /// Report it as one item.
+    Take,
+    /// Leave it out: nothing in it is wanted.
+    Skip,
+    /// Walk into it.
+    Enter,
 }
 
 pub struct Tracer {
@@ -322,6 +336,40 @@ impl Tracer {
                 let first = (leaf * LEAF_SIZE) as u32;
                 out.extend(first..first + count as u32);
             });
+    }
+
+    /// [`Self::slots_in_ball`] with whole subtrees decided at once: `subtree(index)` (index into
+    /// [`Self::subtree_slots`]) takes one, appended as `SUBTREE | index`, skips one (nothing of
+    /// it appended) or enters it. The other slots are appended as they are, in the walk's order
+    /// (neighbours near each other).
+    pub fn ball_items(
+        &self,
+        center: Vec3,
+        r: f32,
+        mut subtree: impl FnMut(usize) -> Whole,
+        out: &mut Vec<u32>,
+    ) {
+        self.bvh
+            .for_each_in_ball(Vec3A::from(center), r, |item| match item {
+                BallItem::Subtree(i) => match subtree(i) {
+                    Whole::Take => {
+                        out.push(SUBTREE | i as u32);
+                        true
+                    }
+                    Whole::Skip => true,
+                    Whole::Enter => false,
+                },
+                BallItem::Leaf(leaf, count) => {
+                    let first = (leaf * LEAF_SIZE) as u32;
+                    out.extend(first..first + count as u32);
+                    false
+                }
+            });
+    }
+
+    /// The BVH slots under every subtree ([`Bvh4::subtree_slots`]).
+    pub fn subtree_slots(&self) -> Vec<(u32, u32)> {
+        self.bvh.subtree_slots()
     }
 
     /// The mesh triangle in each BVH slot ([`NO_PRIMITIVE`] in a leaf's unused slots).

@@ -331,3 +331,52 @@ fn cylinder_exercises_the_tangent_axes_and_matches_quadrature() {
         assert!(rel.abs() < 0.02, "channel {ch}: {} vs {want}", mean[ch]);
     }
 }
+
+/// The area sampler's far-field leaves (whole subtrees, drawn uniformly by area) keep the front
+/// estimator unbiased: on a plane fine enough for the far-field rule (triangles a third of the
+/// slowest mean free path), under uniform light, with the plain estimator (no ratio, which
+/// would hide a wrong density), the mean over 49 points at K = 256 is the kernel's planar mass
+/// within 3 sigma of the mean (sigma per probe at most 1, as in the plane test above, over
+/// sqrt(K points)). Subtrees take a real share of the draws (more than a fifth: 41% of the
+/// kernel's mass lies beyond two mean free paths; measured 27%). Halving a subtree leaf's density
+/// in the pdf (a mutation) moves the red mean by 36% and fails it; the measured error is 0.1%.
+#[test]
+fn area_sampler_far_field_leaves_are_unbiased_on_a_fine_plane() {
+    let s = Vec3::new(1.0, 2.0, 3.0);
+    let r_max = kernel_radius(s);
+    let mesh = shapes::plane(15.0, 120);
+    let layout = UvLayout::analyse(&mesh, 1024);
+    let points: Vec<ShadingPoint> = shading_points(&mesh, &layout, PointsKind::Vertices)
+        .into_iter()
+        .filter(|p| p.p.x.abs() <= 3.0 && p.p.y.abs() <= 3.0)
+        .step_by(13)
+        .take(49)
+        .collect();
+    assert!(points.len() >= 40, "{}", points.len());
+    let want = Vec3::from_array(std::array::from_fn(|c| {
+        kernel_mass_within(r_max, s[c]) as f32
+    }));
+    let k = 256;
+    let res = run_points(
+        &mesh,
+        &layout,
+        points.clone(),
+        &params(s, k, FrontSampler::Area),
+        &|_| {},
+    );
+    let mut mean = Vec3::ZERO;
+    for (i, sp) in res.points.iter().enumerate() {
+        mean += rest_front(&mesh, sp, res.front_of(i), k, s, uniform) / res.points.len() as f32;
+    }
+    let err = ((mean - want) / want).abs();
+    let bound = 3.0 / ((k as usize * res.points.len()) as f32).sqrt();
+    let share = res.counters.far_draws as f64 / res.counters.front_probes as f64;
+    println!(
+        "fine plane, area sampler: mean error {err:.4} (bound {bound:.4}), far draws {share:.3}"
+    );
+    assert!(
+        err.cmple(Vec3::splat(bound)).all(),
+        "mean error {err}, bound {bound}"
+    );
+    assert!(share > 0.2, "far draws {share}");
+}

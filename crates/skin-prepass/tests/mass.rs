@@ -199,3 +199,151 @@ fn breadth_first_quadrature_is_the_plain_rule() {
     }
     assert!(compared >= 100, "{compared}");
 }
+
+/// The far-field rule ([`skin_prepass::mass::FarField`]) is as accurate as the adaptive rule
+/// triangle by triangle: on the bust under a skin-like kernel, at 200 vertex points spread over
+/// it, both against a reference that resolves everything (tolerance 1e-5, 7 splits, triangles
+/// the domain's edge crosses split 6 deep wherever they are, no far field). The rule only
+/// changes triangles at least 2 mean free paths from P, where the adaptive rule does not split
+/// either; what both get wrong is mostly the jump along the domain's edge. Measured: rms 3.5e-4
+/// against the adaptive rule's 2.7e-4, worst 1.3e-3 against 1.0e-3, both below the kernel's own
+/// truncation (1e-3 of its mass). Held: the rule's rms error at most half again the adaptive
+/// rule's and below 5e-4, its worst below 2e-3. It takes a real share:
+/// at least a third of the triangles the ball reaches go in subtrees. Taking subtrees whatever
+/// their distance (a mutation, `near` 0) fails the first check: rms 2.5e-3, worst 2.8%.
+#[test]
+fn far_field_rule_is_as_accurate_as_the_adaptive_rule() {
+    use skin_prepass::mass::{front_mass_quadrature, MassMesh, MassRule, MassScratch, MassStats};
+    use skin_prepass::trace::Tracer;
+    let mesh = shapes::bust();
+    let layout = UvLayout::analyse(&mesh, 512);
+    let kernel = KernelProfile::new(Vec3::new(4.0, 9.0, 17.0));
+    let tracer = Tracer::new(&mesh);
+    let mm = MassMesh::new(&mesh, &layout, &skin_prepass::face_normals(&mesh), &tracer);
+    let all = shading_points(&mesh, &layout, PointsKind::Vertices);
+    let off = MassRule {
+        far_field: None,
+        ..MassRule::DEFAULT
+    };
+    let reference = MassRule {
+        tolerance: 1e-5,
+        max_depth: 7,
+        crossing_level: 0.0,
+        crossing_depth: 6,
+        far_field: None,
+    };
+    let mut s = MassScratch::default();
+    let (mut on, mut adaptive, mut tight) = (
+        MassStats::default(),
+        MassStats::default(),
+        MassStats::default(),
+    );
+    let (mut se_on, mut se_off, mut worst_on, mut worst_off, mut n) = (0.0, 0.0, 0.0f32, 0.0f32, 0);
+    for sp in all.iter().step_by((all.len() / 200).max(1)) {
+        let mut mass = |rule, t: &mut MassStats| {
+            front_mass_quadrature(
+                &mm, &mesh, &tracer, &kernel, sp.p, sp.n, rule, &mut s, t, None,
+            )
+        };
+        let (Some(a), Some(b), Some(r)) = (
+            mass(MassRule::DEFAULT, &mut on),
+            mass(off, &mut adaptive),
+            mass(reference, &mut tight),
+        ) else {
+            continue;
+        };
+        let err = |m: Vec3| ((m - r) / r.max(Vec3::splat(1e-12))).abs().max_element();
+        let (ea, eb) = (err(a), err(b));
+        (se_on, se_off) = (se_on + (ea * ea) as f64, se_off + (eb * eb) as f64);
+        (worst_on, worst_off) = (worst_on.max(ea), worst_off.max(eb));
+        n += 1;
+    }
+    let (rms_on, rms_off) = ((se_on / n as f64).sqrt(), (se_off / n as f64).sqrt());
+    println!(
+        "far field on the bust, {n} points against the reference: rms {rms_on:.2e} (adaptive \
+         rule {rms_off:.2e}), worst {worst_on:.2e} ({worst_off:.2e}); triangles a point {} \
+         (adaptive {}), subtrees {}",
+        on.triangles / n,
+        adaptive.triangles / n,
+        on.subtrees / n
+    );
+    assert!(n >= 150, "{n} points resolved");
+    assert!(
+        rms_on <= 1.5 * rms_off && rms_on <= 5e-4,
+        "rms {rms_on} against {rms_off}"
+    );
+    assert!(worst_on <= 2e-3, "worst {worst_on}");
+    assert!(
+        on.subtrees > 0 && on.triangles * 3 <= adaptive.triangles * 2,
+        "the rule took {} subtrees, {} of {} triangles left",
+        on.subtrees,
+        on.triangles,
+        adaptive.triangles
+    );
+}
+
+/// A draw on a subtree leaf picks its triangle in proportion to area (the density the area
+/// sampler gives it, uniform over the subtree): on the bust, for every subtree of 2 to 64
+/// triangles, 4 096 evenly spaced uniforms land on each triangle within one draw of its area
+/// share (inverting a running sum at evenly spaced points can be off by one per triangle), and
+/// never on a slot outside the domain. Picking by `sqrt(u)` instead (a mutation) fails it.
+#[test]
+fn subtree_draws_pick_triangles_by_area() {
+    use skin_prepass::mass::MassMesh;
+    use skin_prepass::trace::Tracer;
+    let mesh = shapes::bust();
+    let layout = UvLayout::analyse(&mesh, 512);
+    let tracer = Tracer::new(&mesh);
+    let mm = MassMesh::new(&mesh, &layout, &skin_prepass::face_normals(&mesh), &tracer);
+    let slots = tracer.slot_triangles();
+    let n = 4096;
+    let mut checked = 0;
+    for i in 0..mm.subtree_count() as u32 {
+        let st = *mm.subtree(i);
+        let tris: Vec<u32> = slots[st.first as usize..st.end as usize]
+            .iter()
+            .copied()
+            .filter(|&t| (t as usize) < mesh.triangles.len())
+            .collect();
+        if st.area <= 0.0 || !(2..=64).contains(&tris.len()) {
+            continue;
+        }
+        let area = |t: u32| {
+            let [a, b, c] = mesh.triangle_positions(t as usize);
+            0.5 * (b - a).cross(c - a).length()
+        };
+        let mut count = std::collections::HashMap::new();
+        for k in 0..n {
+            let t = mm.triangle_in(&st, (k as f32 + 0.5) / n as f32);
+            assert!(tris.contains(&t), "subtree {i}: triangle {t} is not in it");
+            *count.entry(t).or_insert(0u32) += 1;
+        }
+        // The triangles the subtree's area counts: skin with a uv chart (the quadrature's
+        // domain).
+        let eligible: Vec<u32> = tris
+            .iter()
+            .copied()
+            .filter(|&t| {
+                mesh.is_skin_triangle(t as usize)
+                    && layout.tri_chart[t as usize] != skin_core::uv::NO_CHART
+                    && area(t) > 0.0
+            })
+            .collect();
+        let total: f32 = eligible.iter().map(|&t| area(t)).sum();
+        assert!((total - st.area).abs() <= 1e-4 * st.area, "subtree {i}");
+        for &t in &tris {
+            let c = count.get(&t).copied().unwrap_or(0) as f32;
+            let want = if eligible.contains(&t) {
+                area(t) / st.area * n as f32
+            } else {
+                0.0
+            };
+            assert!(
+                (c - want).abs() <= 1.5,
+                "subtree {i}: triangle {t} drawn {c} times, its area share {want}"
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked >= 50, "{checked} subtrees checked");
+}

@@ -12,12 +12,13 @@
 //! level by level within a block) differs.
 
 use super::{
-    midpoints, new_stamp, Corner, Integrand, Leaf, MassMesh, MassScratch, MassStats, Step,
-    PROPOSAL_CA_FLOOR, UNIT_BARY,
+    midpoints, new_stamp, Corner, Integrand, Leaf, MassMesh, MassScratch, MassStats, Midpoints,
+    Step, Subtree, PROPOSAL_CA_FLOOR, SUBTREE, UNIT_BARY,
 };
 use crate::sampler::FACING_MARGIN;
 use glam::{DVec3, Vec3, Vec3A};
 use skin_core::fastmath::exp1;
+use std::ops::Range;
 
 /// Lanes of one batch of evaluations.
 pub const W: usize = 8;
@@ -69,7 +70,7 @@ pub struct Scratch {
 }
 
 /// The integrand's constants, by channel, for the lanes.
-struct Consts {
+pub(super) struct Consts {
     p: [f32; 3],
     n: [f32; 3],
     r_max2: f32,
@@ -82,7 +83,7 @@ struct Consts {
 }
 
 impl Consts {
-    fn new(f: &Integrand) -> Consts {
+    pub(super) fn new(f: &Integrand) -> Consts {
         let record = f.leaves.is_some();
         Consts {
             p: f.p.to_array(),
@@ -126,7 +127,25 @@ pub(super) fn quadrature(
         s.pts.clear();
         s.verts.clear();
         s.cur.clear();
+        s.leaf_root.clear();
+        let first_leaf = f.leaf_count();
+        // The block's items in order: its triangles' pieces and the subtrees taken whole, whose
+        // leaves the block's are put back in the order of.
+        let mut roots = 0u32;
         for &slot in block {
+            if slot & SUBTREE != 0 {
+                // The far-field rule: the whole subtree at once (super::FarField).
+                let i = slot & !SUBTREE;
+                let st = mm.subtree(i);
+                let (q, g) = subtree(&mut f, &k, mm, st);
+                sum += Vec3::from(q).as_dvec3();
+                if f.subtree_leaf(i, st, g) {
+                    s.leaf_root.push(roots);
+                }
+                roots += 1;
+                stats.subtrees += 1;
+                continue;
+            }
             let tri = &mm.tris[slot as usize];
             let Some(away) = tri.reached(n, record) else {
                 continue;
@@ -151,9 +170,10 @@ pub(super) fn quadrature(
                 area: tri.area,
                 h: tri.h,
                 slot,
-                root: s.cur.len() as u32,
+                root: roots,
                 away,
             });
+            roots += 1;
             s.pool.extend((0..3).map(|_| Corner::ZERO));
         }
         evaluate(&k, &s.pts, &mut s.vals);
@@ -174,11 +194,9 @@ pub(super) fn quadrature(
                 };
             }
         }
-        let (roots, first_leaf) = (s.cur.len(), f.leaf_count());
-        s.leaf_root.clear();
         sum += levels(&mut f, &k, mm, s);
         if let Some(leaves) = f.leaves.as_deref_mut() {
-            by_root(&mut leaves[first_leaf..], roots, s);
+            by_root(&mut leaves[first_leaf..], roots as usize, s);
         }
     }
     stats.evaluations += f.evaluations;
@@ -299,6 +317,65 @@ fn by_root(leaves: &mut [Leaf], roots: usize, s: &mut Scratch) {
         leaves[*at as usize] = *leaf;
         *at += 1;
     }
+}
+
+/// The integrand's and the proposal's integrals over a subtree the far-field rule takes whole
+/// ([`super::FarField`]): its slots' edge midpoints, weighted, eight lanes at a time.
+pub(super) fn subtree(
+    f: &mut Integrand,
+    k: &Consts,
+    mm: &MassMesh,
+    st: &Subtree,
+) -> (Vec3A, Vec3A) {
+    let m = &mm.mids;
+    let range = m.start[st.first as usize] as usize..m.start[st.end as usize] as usize;
+    f.evaluations += range.len() as u64;
+    #[cfg(target_arch = "x86_64")]
+    {
+        if skin_core::fastmath::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { midpoint_sums_avx2(k, m, range) };
+        }
+    }
+    midpoint_sums(k, m, range)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn midpoint_sums_avx2(k: &Consts, m: &Midpoints, range: Range<usize>) -> (Vec3A, Vec3A) {
+    midpoint_sums(k, m, range)
+}
+
+/// `sum w f` and `sum w g` over the midpoints `range` (the baseline copy, and inlined into the
+/// AVX2 one). A short last chunk pads with weight 0.
+#[inline(always)]
+fn midpoint_sums(k: &Consts, m: &Midpoints, range: Range<usize>) -> (Vec3A, Vec3A) {
+    let (mut sf, mut sg) = ([[0.0f32; W]; 3], [[0.0f32; W]; 3]);
+    let mut at = range.start;
+    while at < range.end {
+        let len = (range.end - at).min(W);
+        let mut x = [[0.0f32; W]; 3];
+        let mut n = [[0.0f32; W]; 3];
+        let mut w = [0.0f32; W];
+        for a in 0..3 {
+            x[a][..len].copy_from_slice(&m.x[a][at..at + len]);
+            n[a][..len].copy_from_slice(&m.n[a][at..at + len]);
+        }
+        w[..len].copy_from_slice(&m.w[at..at + len]);
+        // Padding lanes: a unit normal and weight 0 (their values are dropped by the weight).
+        n[2][len..].fill(1.0);
+        let (fl, gl) = at_lanes(k, &x, &n, &n);
+        for c in 0..3 {
+            for l in 0..W {
+                sf[c][l] += w[l] * fl[c][l];
+                sg[c][l] += w[l] * gl[c][l];
+            }
+        }
+        at += len;
+    }
+    let total =
+        |s: &[[f32; W]; 3]| Vec3A::from(std::array::from_fn::<f32, 3, _>(|c| s[c].iter().sum()));
+    (total(&sf), total(&sg))
 }
 
 /// The integrand and the proposal at every point of `pts`, into `out` (cleared first).
