@@ -8,7 +8,7 @@
 //! multiplies its K-sample sum by `m / m_K`). The mass probes estimated it with N = 8 K more rays
 //! a point, 82% of the pre-pass's rays and still noisy (1.8% per point on LeePerrySmith at
 //! K = 128); the integrand is a smooth kernel over flat triangles, so an adaptive rule gets it
-//! to about 1e-3 with no rays at all. On that head the slowest kernel reaches a third of it
+//! to about 1e-4 with no rays at all. On that head the slowest kernel reaches a third of it
 //! (about 4 000 triangles facing P); beyond two mean free paths the rule takes whole BVH
 //! subtrees at once ([`FarField`]).
 //!
@@ -48,11 +48,9 @@ mod lanes;
 /// A sub-triangle is split while its estimated error exceeds this fraction of `R_c(0)` times its
 /// area. The estimate is the centroid rule's error, while the value kept is the degree-2 rule's,
 /// far closer; and the sub-triangles' errors have both signs. Measured on LeePerrySmith (251
-/// points) against this rule at 1e-5 and 7 splits with the same treatment of the domain's edge:
-/// rms relative error of the mass 3e-5 red, 3e-5 green, 5e-5 blue. Against a reference that
-/// also splits every triangle the edge crosses 6 deep, it is 1.2e-3 red (worst 0.8%), 2e-4
-/// green, 1.3e-4 blue: the jump along the edge, not this tolerance, bounds the rule's accuracy
-/// (see [`CROSSING_LEVEL`]). Tests: `front_mass_on_a_plane_is_the_planar_kernel_mass`,
+/// points, against a reference at tolerance 1e-5, 7 splits, every triangle the domain's edge
+/// crosses split 6 deep): rms relative error of the mass 3.1e-5 red, 3.4e-5 green, 5.2e-5 blue
+/// (worst 1.7e-4). Tests: `front_mass_on_a_plane_is_the_planar_kernel_mass`,
 /// `front_mass_on_a_sphere_matches_the_one_dimensional_quadrature` (1e-3 and 2e-3).
 pub const TOLERANCE: f32 = 1e-3;
 
@@ -98,16 +96,16 @@ impl MassRule {
 /// adaptive rule a table entry, a centroid, a decision and a leaf, and it split almost none:
 /// beyond 2 mean free paths the kernel is smooth over a triangle (no cusp at P), so its error
 /// estimate passes at once. A fixed rule of the same degree does the same work in a sweep.
-/// Where the domain's edge crosses a subtree both rules carry the same kind of error (the jump,
-/// see [`CROSSING_LEVEL`]). The widest triangle `h` bounds the rule to meshes fine enough for
-/// it, and `rho` the proposal's spread.
+/// A triangle of the subtree that the domain's edge crosses is left out of the sweep and cut at
+/// the edge, as the adaptive rule does ([`Cut`]). The widest triangle `h` bounds the rule to
+/// meshes fine enough for it, and `rho` the proposal's spread.
 ///
-/// Measured (2026-12-18): on LeePerrySmith the adaptive rule's triangles a point go from 3 953
-/// to 1 079 (275 subtrees), the quadrature from 3.7 to 2.7 s; on that head subdivided once
-/// (70 736 triangles) from 14 814 to 2 127 triangles and 57.9 to 25.6 s. The masses against the
-/// resolved reference of [`CROSSING_LEVEL`]: red rms 1.160e-3 with the rule, 1.173e-3 without.
-/// On the bust (test `far_field_rule_is_as_accurate_as_the_adaptive_rule`), 3.5e-4 against
-/// 2.7e-4.
+/// Measured (2026-12-18, one run each, a busy machine): on LeePerrySmith the adaptive rule's
+/// triangles a point go from 3 953 to 1 079 (275 subtrees), the quadrature from 3.7 to 2.7 s;
+/// on that head subdivided once (70 736 triangles) from 14 814 to 2 127 triangles and 57.9 to
+/// 25.6 s without cutting the crossed triangles, about 35 s with. The masses against the
+/// reference of [`CROSSING_LEVEL`], red rms: 3.06e-5 with the rule, 3.04e-5 without; on the
+/// bust (test `far_field_rule_is_as_accurate_as_the_adaptive_rule`), 3.73e-5 against 3.71e-5.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FarField {
     /// The nearest a subtree may come to P, in mean free paths of the slowest channel.
@@ -224,9 +222,15 @@ struct Integrand<'a> {
 enum Step {
     /// Keep the degree-2 value.
     Done(Vec3A),
+    /// Done, but the domain's edge crosses it: keep the degree-2 value over its facing part
+    /// ([`Cut`]).
+    Cut,
     /// Split at the edge midpoints.
     Split,
 }
+
+/// A sub-triangle's corners, borrowed (from the breadth-first rule's pool, say).
+type Corners<'a> = [&'a Corner; 3];
 
 /// A corner of a sub-triangle: position, un-normalised interpolated normal, barycentrics in its
 /// mesh triangle, and the integrand and proposal there.
@@ -280,6 +284,23 @@ impl Integrand<'_> {
     fn corner(&mut self, x: Vec3A, n: Vec3A, b: Vec3A, ng: Vec3A) -> Corner {
         let (f, g) = self.at(x, n, ng);
         Corner { x, n, b, f, g }
+    }
+
+    /// The integrand on the facing part of a crossed sub-triangle ([`Cut`]), as the limit from
+    /// inside: [`Self::at`] with `N . Nx` floored at 0 rather than the point dropped (on the edge
+    /// itself it is 0).
+    fn facing_limit(&mut self, x: Vec3A, n_raw: Vec3A, ng: Vec3A) -> Vec3A {
+        self.evaluations += 1;
+        let d = x - self.p;
+        let d2 = d.length_squared();
+        if d2 > self.r_max2 {
+            return Vec3A::ZERO;
+        }
+        let facing = self.n.dot(n_raw.try_normalize().unwrap_or(ng)).max(0.0);
+        let r = d2.sqrt();
+        let n_l = if r > 0.0 { -self.n.dot(d) / r } else { 0.0 };
+        let ca = (1.0 - (1.0 - facing) * (1.0 - n_l) * 0.5).clamp(0.0, 1.0);
+        self.kernel.eval_a(r) * ca
     }
 
     /// What the far-field rule does with subtree `i` ([`FarField`]): take it whole, skip it
@@ -346,7 +367,7 @@ impl Integrand<'_> {
     /// Record a finished sub-triangle of mesh triangle `tri` as a leaf, with its proposal by the
     /// degree-2 rule; whether it was recorded (leaves asked for, and some proposal mass).
     #[inline(always)]
-    fn leaf(&mut self, tri: u32, c: &[Corner; 3], gc: Vec3A, area: f32) -> bool {
+    fn leaf(&mut self, tri: u32, c: Corners, gc: Vec3A, area: f32) -> bool {
         let Some(leaves) = self.leaves.as_deref_mut() else {
             return false;
         };
@@ -368,7 +389,7 @@ impl Integrand<'_> {
     /// values can miss the peak of a kernel much narrower than the triangle (P inside a coarse
     /// mesh's triangle, a fast blue channel); below that width the kernel is smooth over it.
     #[inline(always)]
-    fn too_coarse(&self, c: &[Corner; 3], h: f32) -> bool {
+    fn too_coarse(&self, c: Corners, h: f32) -> bool {
         let s = Vec3A::from(self.kernel.s);
         if (s * h).cmple(Vec3A::splat(COARSE)).all() {
             return false;
@@ -382,7 +403,7 @@ impl Integrand<'_> {
     /// depth `depth`, whose centroid value is `fc` (module comment); shared by the recursive rule
     /// and the breadth-first one ([`lanes`]).
     #[inline(always)]
-    fn decide(&mut self, c: &[Corner; 3], fc: Vec3A, area: f32, h: f32, depth: u32) -> Step {
+    fn decide(&mut self, c: Corners, fc: Vec3A, area: f32, h: f32, depth: u32) -> Step {
         let fv = (c[0].f + c[1].f + c[2].f) * (1.0 / 3.0);
         // Degree 2: the centroid rule's error is a quarter of (vertex rule - centroid rule) on a
         // quadratic, so this combination is exact for quadratics; that quarter estimates the
@@ -391,7 +412,7 @@ impl Integrand<'_> {
         let err = (fv - fc).abs() * (0.25 * area);
         let crossing = {
             let side = |k: &Corner| self.n.dot(k.n) > 0.0;
-            side(&c[0]) != side(&c[1]) || side(&c[1]) != side(&c[2])
+            side(c[0]) != side(c[1]) || side(c[1]) != side(c[2])
         };
         let done = if crossing {
             // The error estimate never settles across the jump; what bounds the error is the
@@ -407,10 +428,12 @@ impl Integrand<'_> {
             }
             depth >= self.max_depth || (err.cmple(self.tol * area).all() && !coarse)
         };
-        if done {
-            Step::Done(q)
-        } else {
+        if !done {
             Step::Split
+        } else if crossing {
+            Step::Cut
+        } else {
+            Step::Done(q)
         }
     }
 
@@ -422,11 +445,21 @@ impl Integrand<'_> {
             c[0].n + c[1].n + c[2].n,
             ng,
         );
-        if let Step::Done(q) = self.decide(&c, fc, area, h, depth) {
-            self.leaf(self.tri, &c, gc, area);
-            return q;
+        let r = c.each_ref();
+        match self.decide(r, fc, area, h, depth) {
+            Step::Done(q) => {
+                self.leaf(self.tri, r, gc, area);
+                return q;
+            }
+            Step::Cut => {
+                self.leaf(self.tri, r, gc, area);
+                let cut = Cut::new(self.n, r, area);
+                let at = cut.points.map(|(x, n)| self.facing_limit(x, n, ng));
+                return cut.value(r, &at);
+            }
+            Step::Split => {}
         }
-        let [m01, m12, m20] = midpoints(&c).map(|(x, n, b)| self.corner(x, n, b, ng));
+        let [m01, m12, m20] = midpoints(r).map(|(x, n, b)| self.corner(x, n, b, ng));
         // Splitting at the midpoints halves every edge.
         let (quarter, half) = (area * 0.25, h * 0.5);
         let d = depth + 1;
@@ -437,38 +470,111 @@ impl Integrand<'_> {
     }
 }
 
+/// The facing part of a sub-triangle the domain's edge crosses, as one or two triangles, for
+/// the degree-2 rule over it alone ([`CROSSING_LEVEL`]). `N . n` is linear over the
+/// sub-triangle before normalising, so the edge is a straight line through it, cutting the two
+/// sides it crosses where `N . n` is 0: the facing part is the triangle of the corner alone on
+/// the facing side, or the quadrilateral of the two there (split along a diagonal). The
+/// integrand is smooth over it, with its limit from inside on the edge.
+///
+/// `points` are where the rule needs new values: the two cuts, and the centroid of each
+/// triangle (the second unused for a triangle alone, but evaluated so the count is fixed).
+struct Cut {
+    points: [(Vec3A, Vec3A); 4],
+    /// The corner alone on its side, and whether it is the facing one.
+    lone: usize,
+    facing_lone: bool,
+    /// The areas of the two triangles (the second 0 for a triangle alone).
+    areas: [f32; 2],
+}
+
+impl Cut {
+    fn new(n: Vec3A, c: Corners, area: f32) -> Cut {
+        let d = c.map(|k| n.dot(k.n));
+        let inside = d.map(|v| v > 0.0);
+        let count = inside.iter().filter(|&&i| i).count();
+        let lone = (0..3).find(|&i| inside[i] == (count == 1)).unwrap_or(0);
+        let (j, k) = ((lone + 1) % 3, (lone + 2) % 3);
+        // Side lone -> m meets the edge at fraction t of its length from the lone corner.
+        let cut = |m: usize| {
+            let t = (d[lone] / (d[lone] - d[m])).clamp(0.0, 1.0);
+            let t = if t.is_finite() { t } else { 0.5 };
+            (
+                c[lone].x + (c[m].x - c[lone].x) * t,
+                c[lone].n + (c[m].n - c[lone].n) * t,
+                t,
+            )
+        };
+        let (xj, nj, tj) = cut(j);
+        let (xk, nk, tk) = cut(k);
+        let third = 1.0 / 3.0;
+        if count == 1 {
+            // The lone corner's triangle (lone, cut j, cut k): a fraction tj tk of the area.
+            let centroid = ((c[lone].x + xj + xk) * third, c[lone].n + nj + nk);
+            Cut {
+                points: [(xj, nj), (xk, nk), centroid, centroid],
+                lone,
+                facing_lone: true,
+                areas: [area * tj * tk, 0.0],
+            }
+        } else {
+            // The quadrilateral j, k, cut k, cut j: triangle (j, k, cut k) holds 1 - tk of the
+            // area, (j, cut k, cut j) tk (1 - tj).
+            let a = ((c[j].x + c[k].x + xk) * third, c[j].n + c[k].n + nk);
+            let b = ((c[j].x + xk + xj) * third, c[j].n + nk + nj);
+            Cut {
+                points: [(xj, nj), (xk, nk), a, b],
+                lone,
+                facing_lone: false,
+                areas: [area * (1.0 - tk), area * tk * (1.0 - tj)],
+            }
+        }
+    }
+
+    /// The rule's value from the integrand at `points` (`at`, in their order; the limit from
+    /// inside) and at the facing corners (`c[..].f`).
+    fn value(&self, c: Corners, at: &[Vec3A; 4]) -> Vec3A {
+        let (j, k) = ((self.lone + 1) % 3, (self.lone + 2) % 3);
+        let rule = |centroid: Vec3A, corners: Vec3A, area: f32| {
+            (centroid * 0.75 + corners * (0.25 / 3.0)) * area
+        };
+        let [fj, fk, fa, fb] = *at;
+        if self.facing_lone {
+            rule(fa, c[self.lone].f + fj + fk, self.areas[0])
+        } else {
+            rule(fa, c[j].f + c[k].f + fk, self.areas[0])
+                + rule(fb, c[j].f + fk + fj, self.areas[1])
+        }
+    }
+}
+
 /// The edge midpoints 01, 12, 20 of a sub-triangle: position, un-normalised normal and
 /// barycentrics, each the mean of its edge's ends (all three are linear over the triangle).
 #[inline(always)]
-fn midpoints(c: &[Corner; 3]) -> [(Vec3A, Vec3A, Vec3A); 3] {
+fn midpoints(c: Corners) -> [(Vec3A, Vec3A, Vec3A); 3] {
     let mid = |a: &Corner, b: &Corner| ((a.x + b.x) * 0.5, (a.n + b.n) * 0.5, (a.b + b.b) * 0.5);
-    [mid(&c[0], &c[1]), mid(&c[1], &c[2]), mid(&c[2], &c[0])]
+    [mid(c[0], c[1]), mid(c[1], c[2]), mid(c[2], c[0])]
 }
 
-/// The deepest split below a mesh triangle that the domain's edge (`N . Nx = 0`) crosses. The
-/// integrand jumps there, so the error estimate never falls below the tolerance; three levels
-/// leave about 1/50 of such a triangle's share, with either sign.
+/// The deepest split below a mesh triangle that the domain's edge (`N . Nx = 0`) crosses. There
+/// the error estimate does not settle (the integrand jumps); a crossed sub-triangle that is done
+/// is integrated over its facing part alone ([`Cut`]).
 pub const CROSSING_DEPTH: u32 = 3;
 
 /// A sub-triangle the domain's edge crosses is split only where the integrand reaches this
-/// fraction of `R_c(0)`. Left whole, such a triangle misplaces at most its own share of the mass,
-/// with either sign; the edge mostly runs where the kernel is small (about 90 degrees round from
-/// P; on LeePerrySmith, red at 1 unit is 0.7% of its peak) or through the creases the scan's
-/// normals make. Measured on LeePerrySmith (47 points, against a reference at tolerance 1e-5,
-/// depth 9): at 0.02, 0.1 and 0.3 the mass's relative error is the same (rms 3e-5 red, 8e-5
-/// blue) for 18 300, 13 200 and 10 500 evaluations a point, and on the demo bust the MIS
-/// sampler's mean difference from the quadrature (test `mis_front_mass_is_unbiased_...`) is
-/// -0.060% at 0.1, -0.061% at 0.3 and -0.059% with no crossing split at all. 0.1 keeps the split anyway where
-/// a fold brings the edge near P, whose triangles carry the most mass: the few thousand
-/// evaluations it costs bound an error no measured mesh has shown.
+/// fraction of `R_c(0)`; where it is done, the rule cuts it at the edge ([`Cut`]) and integrates
+/// the facing part alone, so what is left is the smooth part's error, which the split near P
+/// bounds.
 ///
-/// That reference shared this treatment of the edge, so it could not see the edge's own error.
-/// Against one that splits every crossed triangle 6 deep, the red mass on LeePerrySmith is off
-/// by 1.2e-3 rms, 0.8% at worst (2026-12-18): a scanned head's noisy normals make some 700
-/// crossed triangles a point. Cutting each crossed sub-triangle at the edge (`N . n` is linear
-/// over it) and integrating the facing part alone brought that to 3e-5, but one scalar
-/// evaluation at a time it cost a second of the head's 3.7 s quadrature; left for the lanes.
-pub const CROSSING_LEVEL: f32 = 0.1;
+/// Why the cut: rules over the whole sub-triangle carry the jump, and a scanned head's noisy
+/// normals make some 700 crossed triangles a point. Measured on LeePerrySmith (251 points,
+/// against a reference at tolerance 1e-5, 7 splits, every crossed triangle split 6 deep): with
+/// the whole sub-triangle's degree-2 value, the red mass was off by 1.2e-3 rms, 0.8% at worst;
+/// cut at the edge, 3.0e-5 rms (worst 1.7e-4), green 3.4e-5, blue 5.2e-5, the same at 0.1 and
+/// 0.3 (20% fewer evaluations at 0.3); with no split at all (1.0), blue worsens to 1.5e-4.
+/// Earlier measurements (against a reference that shared the whole-triangle rule) could not see
+/// the jump's error.
+pub const CROSSING_LEVEL: f32 = 0.3;
 
 /// A sub-triangle wider than this many mean free paths of a channel it reaches is split whatever
 /// its error estimate says ([`Integrand::too_coarse`]).
@@ -561,8 +667,13 @@ pub struct Midpoints {
     pub n: [Vec<f32>; 3],
     pub w: Vec<f32>,
     /// `start[i]`: the first midpoint of slot `i` (`slots + 1` entries; a slot outside the
-    /// domain has none).
+    /// domain has none). Slot `i`'s triangle is entry `start[i] / 3` of the tables below.
     pub start: Vec<u32>,
+    /// Per triangle of the table, its corners' normals, `corner_n[3 corner + axis]`: where the
+    /// domain's edge crosses it, the sweep leaves it to [`Cut`].
+    pub corner_n: [Vec<f32>; 9],
+    /// Per triangle of the table, its slot.
+    pub slot: Vec<u32>,
 }
 
 #[derive(Clone, Copy)]
@@ -637,8 +748,14 @@ impl MassMesh {
         let mut prefix = Vec::with_capacity(tris.len() + 1);
         let mut acc = 0.0f64;
         prefix.push(acc);
-        for t in &tris {
+        for (slot, t) in tris.iter().enumerate() {
             mids.start.push(mids.w.len() as u32);
+            if t.area > 0.0 {
+                mids.slot.push(slot as u32);
+                for (i, v) in mids.corner_n.iter_mut().enumerate() {
+                    v.push(t.n[i / 3][i % 3]);
+                }
+            }
             for (a, b) in [(0, 1), (1, 2), (2, 0)]
                 .into_iter()
                 .filter(|_| t.area > 0.0)
@@ -745,7 +862,7 @@ pub fn front_mass_quadrature_plain(
         at_vertex,
         stamp,
         current,
-        ..
+        bfs,
     } = scratch;
     slots.clear();
     new_stamp(stamp, at_vertex, current, mesh.positions.len());
@@ -754,13 +871,14 @@ pub fn front_mass_quadrature_plain(
     tracer.ball_items(p, kernel.r_max, |i| f.whole(mm, i), slots);
     let n = f.n;
     let k = lanes::Consts::new(&f);
+    let (mut weights, mut crossed) = (Vec::new(), Vec::new());
     // In double: some 4 000 triangles' values, whose f32 sum would depend on its order to 1e-5.
     let mut sum = DVec3::ZERO;
     for &slot in slots.iter() {
         if slot & SUBTREE != 0 {
             let i = slot & !SUBTREE;
             let st = &mm.subtrees[i as usize];
-            let (q, g) = lanes::subtree(&mut f, &k, mm, st);
+            let (q, g) = lanes::subtree(&mut f, &k, mm, st, &mut weights, &mut crossed);
             sum += Vec3::from(q).as_dvec3();
             f.subtree_leaf(i, st, g);
             stats.subtrees += 1;
@@ -796,12 +914,13 @@ pub fn front_mass_quadrature_plain(
                 c[0].n + c[1].n + c[2].n,
                 tri.ng,
             );
-            f.leaf(t, &c, gc, tri.area);
+            f.leaf(t, c.each_ref(), gc, tri.area);
             continue;
         }
         sum += Vec3::from(f.integrate(c, tri.ng, tri.area, tri.h, 0)).as_dvec3();
         stats.triangles += 1;
     }
+    sum += lanes::cut_crossed(&mut f, &k, mm, &crossed, bfs);
     stats.evaluations += f.evaluations;
     if f.unresolved {
         stats.unresolved += 1;

@@ -12,7 +12,7 @@
 //! E m exactly. Its bias is O(1/K) (the ratio of two correlated means).
 //!
 //! Where `m` comes from ([`FrontNorm`]): by default it is integrated ([`crate::mass`]: adaptive
-//! quadrature over the rest mesh, to ~1e-3, no rays, a cost independent of K). With
+//! quadrature over the rest mesh, to ~1e-4, no rays, a cost independent of K). With
 //! `--norm-front F` it is estimated instead, as `m_N` from N = F K probes continuing the point's
 //! Sobol sequence (`K..N`, geometry only, nothing kept; the K stored samples included).
 //!

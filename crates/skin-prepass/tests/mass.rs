@@ -205,10 +205,11 @@ fn breadth_first_quadrature_is_the_plain_rule() {
 /// it, both against a reference that resolves everything (tolerance 1e-5, 7 splits, triangles
 /// the domain's edge crosses split 6 deep wherever they are, no far field). The rule only
 /// changes triangles at least 2 mean free paths from P, where the adaptive rule does not split
-/// either; what both get wrong is mostly the jump along the domain's edge. Measured: rms 3.5e-4
-/// against the adaptive rule's 2.7e-4, worst 1.3e-3 against 1.0e-3, both below the kernel's own
-/// truncation (1e-3 of its mass). Held: the rule's rms error at most half again the adaptive
-/// rule's and below 5e-4, its worst below 2e-3. It takes a real share:
+/// either, and the triangles the domain's edge crosses are cut there in both. Measured: rms
+/// 3.73e-5 against the adaptive rule's 3.71e-5, worst 1.05e-4 for both. Held: the rule's rms
+/// error within a fifth of the adaptive rule's and below 1e-4, its worst below 5e-4. Sweeping
+/// the crossed triangles of a subtree whole instead of cutting them (a mutation) gives 3.0e-4
+/// rms; leaving out the second triangle of a cut quadrilateral, 2.6e-3. It takes a real share:
 /// at least a third of the triangles the ball reaches go in subtrees. Taking subtrees whatever
 /// their distance (a mutation, `near` 0) fails the first check: rms 2.5e-3, worst 2.8%.
 #[test]
@@ -269,10 +270,10 @@ fn far_field_rule_is_as_accurate_as_the_adaptive_rule() {
     );
     assert!(n >= 150, "{n} points resolved");
     assert!(
-        rms_on <= 1.5 * rms_off && rms_on <= 5e-4,
+        rms_on <= 1.2 * rms_off && rms_on <= 1e-4,
         "rms {rms_on} against {rms_off}"
     );
-    assert!(worst_on <= 2e-3, "worst {worst_on}");
+    assert!(worst_on <= 5e-4, "worst {worst_on}");
     assert!(
         on.subtrees > 0 && on.triangles * 3 <= adaptive.triangles * 2,
         "the rule took {} subtrees, {} of {} triangles left",

@@ -12,8 +12,8 @@
 //! level by level within a block) differs.
 
 use super::{
-    midpoints, new_stamp, Corner, Integrand, Leaf, MassMesh, MassScratch, MassStats, Midpoints,
-    Step, Subtree, PROPOSAL_CA_FLOOR, SUBTREE, UNIT_BARY,
+    midpoints, new_stamp, Corner, Cut, Integrand, Leaf, MassMesh, MassScratch, MassStats,
+    Midpoints, Step, Subtree, PROPOSAL_CA_FLOOR, SUBTREE, UNIT_BARY,
 };
 use crate::sampler::FACING_MARGIN;
 use glam::{DVec3, Vec3, Vec3A};
@@ -63,6 +63,14 @@ pub struct Scratch {
     pts: Vec<EvalPoint>,
     vals: Vec<(Vec3A, Vec3A)>,
     split: Vec<u32>,
+    /// The level's crossed sub-triangles done ([`Cut`], with their corners in the pool) and
+    /// the points their facing parts need.
+    cuts: Vec<(Cut, [u32; 3])>,
+    cut_pts: Vec<EvalPoint>,
+    /// The far-field sweep's weights for the integrand, and the crossed triangles it leaves to
+    /// [`cut_crossed`].
+    weights: Vec<f32>,
+    pub(super) crossed: Vec<u32>,
     /// The block's leaves' roots, and a buffer to reorder them by it.
     leaf_root: Vec<u32>,
     leaf_buf: Vec<Leaf>,
@@ -117,6 +125,7 @@ pub(super) fn quadrature(
     } = scratch;
     new_stamp(stamp, at_vertex, current, vertices);
     s.pool.clear();
+    s.crossed.clear();
     let record = f.leaves.is_some();
     let k = Consts::new(&f);
     let n = f.n;
@@ -137,7 +146,7 @@ pub(super) fn quadrature(
                 // The far-field rule: the whole subtree at once (super::FarField).
                 let i = slot & !SUBTREE;
                 let st = mm.subtree(i);
-                let (q, g) = subtree(&mut f, &k, mm, st);
+                let (q, g) = subtree(&mut f, &k, mm, st, &mut s.weights, &mut s.crossed);
                 sum += Vec3::from(q).as_dvec3();
                 if f.subtree_leaf(i, st, g) {
                     s.leaf_root.push(roots);
@@ -176,7 +185,7 @@ pub(super) fn quadrature(
             roots += 1;
             s.pool.extend((0..3).map(|_| Corner::ZERO));
         }
-        evaluate(&k, &s.pts, &mut s.vals);
+        evaluate::<false>(&k, &s.pts, &mut s.vals);
         f.evaluations += s.pts.len() as u64;
         for (&v, &val) in s.verts.iter().zip(&s.vals) {
             at_vertex[v as usize] = val;
@@ -199,6 +208,9 @@ pub(super) fn quadrature(
             by_root(&mut leaves[first_leaf..], roots as usize, s);
         }
     }
+    let crossed = std::mem::take(&mut s.crossed);
+    sum += cut_crossed(&mut f, &k, mm, &crossed, s);
+    s.crossed = crossed;
     stats.evaluations += f.evaluations;
     if f.unresolved {
         stats.unresolved += 1;
@@ -222,7 +234,7 @@ fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec
                 ng: mm.tris[p.slot as usize].ng,
             }
         }));
-        evaluate(k, &s.pts, &mut s.vals);
+        evaluate::<false>(k, &s.pts, &mut s.vals);
         f.evaluations += s.pts.len() as u64;
         // The decisions; a split's three midpoints are pooled now and evaluated together after.
         s.pts.clear();
@@ -231,10 +243,10 @@ fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec
         let first_mid = s.pool.len();
         for (i, p) in s.cur.iter().enumerate() {
             let (fc, gc) = s.vals[i];
-            let c = p.c.map(|i| s.pool[i as usize]);
+            let c = p.c.map(|i| &s.pool[i as usize]);
             let tri = &mm.tris[p.slot as usize];
             let leaf = |f: &mut Integrand, root: &mut Vec<u32>| {
-                if f.leaf(tri.tri, &c, gc, p.area) {
+                if f.leaf(tri.tri, c, gc, p.area) {
                     root.push(p.root);
                 }
             };
@@ -242,15 +254,24 @@ fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec
                 leaf(f, &mut s.leaf_root);
                 continue;
             }
-            match f.decide(&c, fc, p.area, p.h, depth) {
+            match f.decide(c, fc, p.area, p.h, depth) {
                 Step::Done(q) => {
                     sum += Vec3::from(q).as_dvec3();
                     leaf(f, &mut s.leaf_root);
                 }
+                Step::Cut => {
+                    leaf(f, &mut s.leaf_root);
+                    // Its facing part's new points are evaluated with the level's other cuts.
+                    let cut = Cut::new(f.n, c, p.area);
+                    let ng = tri.ng;
+                    s.cut_pts
+                        .extend(cut.points.iter().map(|&(x, n)| EvalPoint { x, n, ng }));
+                    s.cuts.push((cut, p.c));
+                }
                 Step::Split => {
                     s.split.push(i as u32);
                     let ng = tri.ng;
-                    for (x, n, b) in midpoints(&c) {
+                    for (x, n, b) in midpoints(c) {
                         s.pts.push(EvalPoint { x, n, ng });
                         s.pool.push(Corner {
                             x,
@@ -262,7 +283,16 @@ fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec
                 }
             }
         }
-        evaluate(k, &s.pts, &mut s.vals);
+        evaluate::<true>(k, &s.cut_pts, &mut s.vals);
+        f.evaluations += s.cut_pts.len() as u64;
+        for ((cut, corners), at) in s.cuts.iter().zip(s.vals.chunks_exact(4)) {
+            let c = corners.map(|i| &s.pool[i as usize]);
+            let at = [at[0].0, at[1].0, at[2].0, at[3].0];
+            sum += Vec3::from(cut.value(c, &at)).as_dvec3();
+        }
+        s.cuts.clear();
+        s.cut_pts.clear();
+        evaluate::<false>(k, &s.pts, &mut s.vals);
         f.evaluations += s.pts.len() as u64;
         for (corner, &(fm, gm)) in s.pool[first_mid..].iter_mut().zip(&s.vals) {
             corner.f = fm;
@@ -320,12 +350,16 @@ fn by_root(leaves: &mut [Leaf], roots: usize, s: &mut Scratch) {
 }
 
 /// The integrand's and the proposal's integrals over a subtree the far-field rule takes whole
-/// ([`super::FarField`]): its slots' edge midpoints, weighted, eight lanes at a time.
+/// ([`super::FarField`]): its slots' edge midpoints, weighted, eight lanes at a time. A triangle
+/// the domain's edge crosses adds only its proposal here: its slot is appended to `crossed`,
+/// for the caller to cut ([`Cut`], [`cut_crossed`]).
 pub(super) fn subtree(
     f: &mut Integrand,
     k: &Consts,
     mm: &MassMesh,
     st: &Subtree,
+    weights: &mut Vec<f32>,
+    crossed: &mut Vec<u32>,
 ) -> (Vec3A, Vec3A) {
     let m = &mm.mids;
     let range = m.start[st.first as usize] as usize..m.start[st.end as usize] as usize;
@@ -334,41 +368,113 @@ pub(super) fn subtree(
     {
         if skin_core::fastmath::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { midpoint_sums_avx2(k, m, range) };
+            return unsafe { midpoint_sums_avx2(k, m, range, weights, crossed) };
         }
     }
-    midpoint_sums(k, m, range)
+    midpoint_sums(k, m, range, weights, crossed)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn midpoint_sums_avx2(k: &Consts, m: &Midpoints, range: Range<usize>) -> (Vec3A, Vec3A) {
-    midpoint_sums(k, m, range)
+unsafe fn midpoint_sums_avx2(
+    k: &Consts,
+    m: &Midpoints,
+    range: Range<usize>,
+    weights: &mut Vec<f32>,
+    crossed: &mut Vec<u32>,
+) -> (Vec3A, Vec3A) {
+    midpoint_sums(k, m, range, weights, crossed)
 }
 
 /// `sum w f` and `sum w g` over the midpoints `range` (the baseline copy, and inlined into the
-/// AVX2 one). A short last chunk pads with weight 0.
+/// AVX2 one), `f` without the triangles the domain's edge crosses (appended to `crossed`; their
+/// midpoints' weights for `f` zeroed in `weights`). A short last chunk pads with weight 0.
 #[inline(always)]
-fn midpoint_sums(k: &Consts, m: &Midpoints, range: Range<usize>) -> (Vec3A, Vec3A) {
+fn midpoint_sums(
+    k: &Consts,
+    m: &Midpoints,
+    range: Range<usize>,
+    weights: &mut Vec<f32>,
+    crossed: &mut Vec<u32>,
+) -> (Vec3A, Vec3A) {
+    let (first, end) = (range.start / 3, range.end / 3);
+    // Each triangle's sides of the edge, at its corners: first a mask the lanes can compute,
+    // then the weights for the integrand, 0 on the crossed triangles, which go to `crossed`.
+    weights.clear();
+    weights.resize(range.len(), 0.0);
+    let cn = &m.corner_n;
+    let mut keep = [0.0f32; W];
+    let mut t0 = first;
+    while t0 < end {
+        let len = (end - t0).min(W);
+        // The three corners' `N . n` signs, eight triangles at a time.
+        let mut inside = [0u32; W];
+        for c in 0..3 {
+            let axis = |a: usize| -> [f32; W] {
+                let v = &cn[3 * c + a];
+                v[t0..t0 + W.min(v.len() - t0)]
+                    .try_into()
+                    .unwrap_or_else(|_| {
+                        std::array::from_fn(|l| if l < len { v[t0 + l] } else { 0.0 })
+                    })
+            };
+            let (ax, ay, az) = (axis(0), axis(1), axis(2));
+            for l in 0..W {
+                inside[l] += (k.n[0] * ax[l] + k.n[1] * ay[l] + k.n[2] * az[l] > 0.0) as u32;
+            }
+        }
+        for l in 0..W {
+            keep[l] = if inside[l] == 0 || inside[l] == 3 {
+                1.0
+            } else {
+                0.0
+            };
+        }
+        for (l, &kl) in keep.iter().enumerate().take(len) {
+            let (i, t) = (t0 - first + l, t0 + l);
+            for j in 0..3 {
+                weights[3 * i + j] = m.w[3 * t + j] * kl;
+            }
+        }
+        t0 += len;
+    }
+    for (i, t) in (first..end).enumerate() {
+        if weights[3 * i] == 0.0 && m.w[3 * t] > 0.0 {
+            crossed.push(m.slot[t]);
+        }
+    }
     let (mut sf, mut sg) = ([[0.0f32; W]; 3], [[0.0f32; W]; 3]);
     let mut at = range.start;
     while at < range.end {
         let len = (range.end - at).min(W);
         let mut x = [[0.0f32; W]; 3];
         let mut n = [[0.0f32; W]; 3];
-        let mut w = [0.0f32; W];
-        for a in 0..3 {
-            x[a][..len].copy_from_slice(&m.x[a][at..at + len]);
-            n[a][..len].copy_from_slice(&m.n[a][at..at + len]);
+        let (mut wf, mut wg) = ([0.0f32; W], [0.0f32; W]);
+        let o = at - range.start;
+        // A full chunk as fixed-size copies (one of a variable length is a call).
+        let full = |v: &[f32], i: usize| -> [f32; W] { v[i..i + W].try_into().unwrap_or([0.0; W]) };
+        if len == W {
+            for a in 0..3 {
+                x[a] = full(&m.x[a], at);
+                n[a] = full(&m.n[a], at);
+            }
+            wf = full(weights, o);
+            wg = full(&m.w, at);
+        } else {
+            for a in 0..3 {
+                x[a][..len].copy_from_slice(&m.x[a][at..at + len]);
+                n[a][..len].copy_from_slice(&m.n[a][at..at + len]);
+            }
+            wf[..len].copy_from_slice(&weights[o..o + len]);
+            wg[..len].copy_from_slice(&m.w[at..at + len]);
         }
-        w[..len].copy_from_slice(&m.w[at..at + len]);
         // Padding lanes: a unit normal and weight 0 (their values are dropped by the weight).
         n[2][len..].fill(1.0);
-        let (fl, gl) = at_lanes(k, &x, &n, &n);
+        let (fl, gl) = at_lanes::<false>(k, &x, &n, &n);
         for c in 0..3 {
             for l in 0..W {
-                sf[c][l] += w[l] * fl[c][l];
-                sg[c][l] += w[l] * gl[c][l];
+                sf[c][l] += wf[l] * fl[c][l];
+                sg[c][l] += wg[l] * gl[c][l];
             }
         }
         at += len;
@@ -378,32 +484,96 @@ fn midpoint_sums(k: &Consts, m: &Midpoints, range: Range<usize>) -> (Vec3A, Vec3
     (total(&sf), total(&sg))
 }
 
-/// The integrand and the proposal at every point of `pts`, into `out` (cleared first).
-fn evaluate(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
+/// The mass of whole triangles (slots `crossed`) the domain's edge crosses in subtrees the
+/// far-field rule took: each cut at the edge and its facing part integrated ([`Cut`]), as the
+/// adaptive rule does a crossed triangle it does not split (the far field's integrand is below
+/// [`super::CROSSING_LEVEL`]). Mass only: their proposal is their subtree's leaf.
+pub(super) fn cut_crossed(
+    f: &mut Integrand,
+    k: &Consts,
+    mm: &MassMesh,
+    crossed: &[u32],
+    s: &mut Scratch,
+) -> DVec3 {
+    s.pts.clear();
+    for &slot in crossed {
+        let t = &mm.tris[slot as usize];
+        s.pts.extend((0..3).map(|c| EvalPoint {
+            x: t.x[c],
+            n: t.n[c],
+            ng: t.ng,
+        }));
+    }
+    evaluate::<false>(k, &s.pts, &mut s.vals);
+    f.evaluations += s.pts.len() as u64;
+    s.cut_pts.clear();
+    s.cuts.clear();
+    s.pool.clear();
+    for (j, &slot) in crossed.iter().enumerate() {
+        let t = &mm.tris[slot as usize];
+        let first = s.pool.len() as u32;
+        for (c, &b) in UNIT_BARY.iter().enumerate() {
+            s.pool.push(Corner {
+                x: t.x[c],
+                n: t.n[c],
+                b,
+                f: s.vals[3 * j + c].0,
+                g: Vec3A::ZERO,
+            });
+        }
+        let corners = [first, first + 1, first + 2];
+        let cut = Cut::new(f.n, corners.map(|i| &s.pool[i as usize]), t.area);
+        s.cut_pts.extend(
+            cut.points
+                .iter()
+                .map(|&(x, n)| EvalPoint { x, n, ng: t.ng }),
+        );
+        s.cuts.push((cut, corners));
+    }
+    evaluate::<true>(k, &s.cut_pts, &mut s.vals);
+    f.evaluations += s.cut_pts.len() as u64;
+    let mut sum = DVec3::ZERO;
+    for ((cut, corners), at) in s.cuts.iter().zip(s.vals.chunks_exact(4)) {
+        let c = corners.map(|i| &s.pool[i as usize]);
+        sum += Vec3::from(cut.value(c, &[at[0].0, at[1].0, at[2].0, at[3].0])).as_dvec3();
+    }
+    s.cuts.clear();
+    s.cut_pts.clear();
+    sum
+}
+
+/// The integrand and the proposal at every point of `pts`, into `out` (cleared first); with
+/// `LIMIT`, the integrand alone as its limit from inside the facing side
+/// ([`Integrand::facing_limit`], for [`Cut`]s; the proposal is then 0).
+fn evaluate<const LIMIT: bool>(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
     out.clear();
     out.reserve(pts.len());
     #[cfg(target_arch = "x86_64")]
     {
         if skin_core::fastmath::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            unsafe { evaluate_avx2(k, pts, out) };
+            unsafe { evaluate_avx2::<LIMIT>(k, pts, out) };
             return;
         }
     }
-    evaluate_lanes(k, pts, out)
+    evaluate_lanes::<LIMIT>(k, pts, out)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn evaluate_avx2(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
-    evaluate_lanes(k, pts, out)
+unsafe fn evaluate_avx2<const LIMIT: bool>(
+    k: &Consts,
+    pts: &[EvalPoint],
+    out: &mut Vec<(Vec3A, Vec3A)>,
+) {
+    evaluate_lanes::<LIMIT>(k, pts, out)
 }
 
 /// The baseline copy (and, inlined into [`evaluate_avx2`], the AVX2 one): points transposed
 /// into lanes, evaluated, transposed back. A short last chunk evaluates zeros in its unused
 /// lanes and drops them.
 #[inline(always)]
-fn evaluate_lanes(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
+fn evaluate_lanes<const LIMIT: bool>(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
     for chunk in pts.chunks(W) {
         let mut x = [[0.0f32; W]; 3];
         let mut n = [[0.0f32; W]; 3];
@@ -415,7 +585,7 @@ fn evaluate_lanes(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) 
                 ng[a][l] = p.ng[a];
             }
         }
-        let (fl, gl) = at_lanes(k, &x, &n, &ng);
+        let (fl, gl) = at_lanes::<LIMIT>(k, &x, &n, &ng);
         for l in 0..chunk.len() {
             out.push((
                 Vec3A::new(fl[0][l], fl[1][l], fl[2][l]),
@@ -426,10 +596,10 @@ fn evaluate_lanes(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) 
 }
 
 /// `Integrand::at` on eight lanes, branch-free: the same formula (its comments say why), with
-/// selects for its early returns.
+/// selects for its early returns; with `LIMIT`, `Integrand::facing_limit` (and no proposal).
 #[inline(always)]
 #[allow(clippy::type_complexity)]
-fn at_lanes(
+fn at_lanes<const LIMIT: bool>(
     k: &Consts,
     x: &[[f32; W]; 3],
     nr: &[[f32; W]; 3],
@@ -447,18 +617,19 @@ fn at_lanes(
         let ok = inv.is_finite() & (inv > 0.0);
         let nx: [f32; 3] = std::array::from_fn(|a| if ok { nr[a][l] * inv } else { ng[a][l] });
         let facing = k.n[0] * nx[0] + k.n[1] * nx[1] + k.n[2] * nx[2];
-        let valid = (d2 <= k.r_max2) & (facing > k.lo);
+        let facing = if LIMIT { facing.max(0.0) } else { facing };
+        let valid = (d2 <= k.r_max2) & (LIMIT || facing > k.lo);
         let r = d2.sqrt();
         let along = k.n[0] * d[0] + k.n[1] * d[1] + k.n[2] * d[2];
         let n_l = if r > 0.0 { -along / r } else { 0.0 };
         #[allow(clippy::manual_clamp)]
         let ca = (1.0 - (1.0 - facing) * (1.0 - n_l) * 0.5).max(0.0).min(1.0);
-        let in_f = valid & (facing > 0.0);
+        let in_f = valid & (LIMIT || facing > 0.0);
         let ca_g = ca.max(PROPOSAL_CA_FLOOR);
         for c in 0..3 {
             let kc = k.norm[c] * exp1(-k.s[c] * r);
             f[c][l] = if in_f { kc * ca } else { 0.0 };
-            g[c][l] = if k.record & valid & (r <= k.r_max_c[c]) {
+            g[c][l] = if !LIMIT & k.record & valid & (r <= k.r_max_c[c]) {
                 kc * ca_g
             } else {
                 0.0
