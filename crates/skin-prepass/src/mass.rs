@@ -97,7 +97,7 @@ impl MassRule {
 /// beyond 2 mean free paths the kernel is smooth over a triangle (no cusp at P), so its error
 /// estimate passes at once. A fixed rule of the same degree does the same work in a sweep.
 /// A triangle of the subtree that the domain's edge crosses is left out of the sweep and cut at
-/// the edge, as the adaptive rule does ([`Cut`]). The widest triangle `h` bounds the rule to
+/// the edge, as the adaptive rule does ([`CROSSING_LEVEL`]). The widest triangle `h` bounds the rule to
 /// meshes fine enough for it, and `rho` the proposal's spread.
 ///
 /// Measured (2026-12-18, one run each, a busy machine): on LeePerrySmith the adaptive rule's
@@ -558,11 +558,11 @@ fn midpoints(c: Corners) -> [(Vec3A, Vec3A, Vec3A); 3] {
 
 /// The deepest split below a mesh triangle that the domain's edge (`N . Nx = 0`) crosses. There
 /// the error estimate does not settle (the integrand jumps); a crossed sub-triangle that is done
-/// is integrated over its facing part alone ([`Cut`]).
+/// is integrated over its facing part alone ([`CROSSING_LEVEL`]).
 pub const CROSSING_DEPTH: u32 = 3;
 
 /// A sub-triangle the domain's edge crosses is split only where the integrand reaches this
-/// fraction of `R_c(0)`; where it is done, the rule cuts it at the edge ([`Cut`]) and integrates
+/// fraction of `R_c(0)`; where it is done, the rule cuts it at the edge (`Cut`) and integrates
 /// the facing part alone, so what is left is the smooth part's error, which the split near P
 /// bounds.
 ///
@@ -670,7 +670,7 @@ pub struct Midpoints {
     /// domain has none). Slot `i`'s triangle is entry `start[i] / 3` of the tables below.
     pub start: Vec<u32>,
     /// Per triangle of the table, its corners' normals, `corner_n[3 corner + axis]`: where the
-    /// domain's edge crosses it, the sweep leaves it to [`Cut`].
+    /// domain's edge crosses it, the sweep leaves it to be cut there ([`CROSSING_LEVEL`]).
     pub corner_n: [Vec<f32>; 9],
     /// Per triangle of the table, its slot.
     pub slot: Vec<u32>,
