@@ -192,6 +192,13 @@ fn rng(index: u32, dim: u32, seed: u32) -> f32 {
     sobol_burley::sample(index, dim, seed)
 }
 
+/// Dimensions 0 to 3 of [`rng`] at once: the same numbers (the crate's four lanes compute
+/// `sample(index, 0..4, seed)`), for a quarter of the scrambling's cost.
+#[inline]
+fn rng4(index: u32, seed: u32) -> [f32; 4] {
+    sobol_burley::sample_4d(index, 0, seed)
+}
+
 /// Seed of one shading point: a hash of the run's seed and the point's index (never of the thread).
 pub fn point_seed(seed: u64, point: u32) -> u32 {
     let mut x = seed ^ ((point as u64) << 32 | point as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
@@ -280,10 +287,7 @@ pub struct MisProbe {
 #[inline]
 pub fn mis_probe(fr: &ShadingBasis, kernel: &KernelProfile, i: u32, seed: u32) -> MisProbe {
     let axes = fr.axes();
-    let u_axis = rng(i, 0, seed);
-    let u_r = rng(i, 1, seed);
-    let u_phi = rng(i, 2, seed);
-    let u_ch = rng(i, 3, seed);
+    let [u_axis, u_r, u_phi, u_ch] = rng4(i, seed);
     let axis = if u_axis < AXIS_PROB[0] {
         0
     } else if u_axis < AXIS_PROB[0] + AXIS_PROB[1] {
@@ -510,7 +514,7 @@ pub fn front_area(
         }
         // The first channel with mass whose share holds u (the last one if rounding leaves u
         // above their sum).
-        let u_ch = rng(i, 3, seed);
+        let [u0, u1, u2, u_ch] = rng4(i, seed);
         let (mut ch, mut acc) = (0, 0.0);
         for (c, &q) in proposal.q.iter().enumerate() {
             if q > 0.0 {
@@ -521,9 +525,8 @@ pub fn front_area(
                 }
             }
         }
-        let (j, rest) = proposal.pick_with_rest(ch, rng(i, 1, seed));
+        let (j, rest) = proposal.pick_with_rest(ch, u1);
         let leaf = &proposal.leaves[j];
-        let (u0, u2) = (rng(i, 0, seed), rng(i, 2, seed));
         let (tri, bary) = if leaf.tri & crate::mass::SUBTREE != 0 {
             // A subtree the far-field rule took whole: a triangle by area, a point uniform in
             // it; the density is the leaf's, uniform over the subtree's area.
