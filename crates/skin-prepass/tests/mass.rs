@@ -136,15 +136,9 @@ fn mis_front_mass_is_unbiased_against_the_quadrature_on_the_bust() {
 #[test]
 fn breadth_first_quadrature_is_the_plain_rule() {
     use skin_prepass::mass::{
-        front_mass_quadrature, front_mass_quadrature_plain, MassMesh, MassRule, MassScratch,
-        MassStats,
+        front_mass_quadrature, front_mass_quadrature_plain, MassRule, MassScratch, MassStats,
     };
-    use skin_prepass::trace::Tracer;
-    let mesh = shapes::bust();
-    let layout = UvLayout::analyse(&mesh, 512);
-    let kernel = KernelProfile::new(Vec3::new(4.0, 9.0, 17.0));
-    let tracer = Tracer::new(&mesh);
-    let mm = MassMesh::new(&mesh, &layout, &skin_prepass::face_normals(&mesh), &tracer);
+    let (mesh, layout, kernel, tracer, mm) = bust_quadrature();
     let all = shading_points(&mesh, &layout, PointsKind::Vertices);
     let (mut sa, mut sb) = (MassScratch::default(), MassScratch::default());
     let mut compared = 0;
@@ -214,13 +208,8 @@ fn breadth_first_quadrature_is_the_plain_rule() {
 /// their distance (a mutation, `near` 0) fails the first check: rms 2.5e-3, worst 2.8%.
 #[test]
 fn far_field_rule_is_as_accurate_as_the_adaptive_rule() {
-    use skin_prepass::mass::{front_mass_quadrature, MassMesh, MassRule, MassScratch, MassStats};
-    use skin_prepass::trace::Tracer;
-    let mesh = shapes::bust();
-    let layout = UvLayout::analyse(&mesh, 512);
-    let kernel = KernelProfile::new(Vec3::new(4.0, 9.0, 17.0));
-    let tracer = Tracer::new(&mesh);
-    let mm = MassMesh::new(&mesh, &layout, &skin_prepass::face_normals(&mesh), &tracer);
+    use skin_prepass::mass::{front_mass_quadrature, MassRule, MassScratch, MassStats};
+    let (mesh, layout, kernel, tracer, mm) = bust_quadrature();
     let all = shading_points(&mesh, &layout, PointsKind::Vertices);
     let off = MassRule {
         far_field: None,
@@ -290,12 +279,7 @@ fn far_field_rule_is_as_accurate_as_the_adaptive_rule() {
 /// never on a slot outside the domain. Picking by `sqrt(u)` instead (a mutation) fails it.
 #[test]
 fn subtree_draws_pick_triangles_by_area() {
-    use skin_prepass::mass::MassMesh;
-    use skin_prepass::trace::Tracer;
-    let mesh = shapes::bust();
-    let layout = UvLayout::analyse(&mesh, 512);
-    let tracer = Tracer::new(&mesh);
-    let mm = MassMesh::new(&mesh, &layout, &skin_prepass::face_normals(&mesh), &tracer);
+    let (mesh, layout, _, tracer, mm) = bust_quadrature();
     let slots = tracer.slot_triangles();
     let n = 4096;
     let mut checked = 0;
@@ -347,4 +331,26 @@ fn subtree_draws_pick_triangles_by_area() {
         checked += 1;
     }
     assert!(checked >= 50, "{checked} subtrees checked");
+}
+
+/// The demo bust under a skin-like kernel, with the tracer and triangle table the quadrature
+/// runs on: the set-up the quadrature tests on a real mesh share.
+fn bust_quadrature() -> (
+    skin_core::mesh::Mesh,
+    UvLayout,
+    KernelProfile,
+    skin_prepass::trace::Tracer,
+    skin_prepass::mass::MassMesh,
+) {
+    let mesh = shapes::bust();
+    let layout = UvLayout::analyse(&mesh, 512);
+    let kernel = KernelProfile::new(Vec3::new(4.0, 9.0, 17.0));
+    let tracer = skin_prepass::trace::Tracer::new(&mesh);
+    let mm = skin_prepass::mass::MassMesh::new(
+        &mesh,
+        &layout,
+        &skin_prepass::face_normals(&mesh),
+        &tracer,
+    );
+    (mesh, layout, kernel, tracer, mm)
 }
