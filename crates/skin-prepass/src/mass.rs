@@ -66,8 +66,8 @@ pub struct MassRule {
     /// ([`CROSSING_DEPTH`]).
     pub crossing_level: f32,
     pub crossing_depth: u32,
-    /// Take far, small BVH subtrees that face P whole ([`FarField`]); `None`: every triangle by
-    /// the adaptive rule.
+    /// Take far, small BVH subtrees whole ([`FarField`]); `None`: every triangle by the
+    /// adaptive rule.
     pub far_field: Option<FarField>,
 }
 
@@ -81,12 +81,12 @@ impl MassRule {
     };
 }
 
-/// The far-field rule. A BVH subtree that the ball holds whole, whose nearest point is at least
-/// `near` mean free paths of the slowest channel from P, that is at most `rho` of them from its
-/// centre to any corner, and all of whose vertex normals face P (`N . n > 0`, so the domain's
-/// edge does not cross it), is integrated in one sweep with no splits: each of its triangles by
-/// the edge-midpoint rule `A/3 (f(m01) + f(m12) + f(m20))`, exact for quadratics, from a table
-/// of midpoints made once per pass. The sweep is eight lanes at a time over contiguous memory,
+/// The far-field rule. A BVH subtree whose nearest point is at least `near` mean free paths of
+/// the slowest channel from P, that is at most `rho` of them from its centre to any corner and
+/// whose triangles are at most `h` of them wide is integrated in one sweep with no splits: each
+/// of its triangles by the edge-midpoint rule `A/3 (f(m01) + f(m12) + f(m20))`, exact for
+/// quadratics, from a table of midpoints made once per pass (beyond `r_max` the integrand is 0,
+/// as for any triangle the ball reaches). The sweep is eight lanes at a time over contiguous memory,
 /// with no decisions, pieces or leaves per triangle. The subtree is one leaf of the area
 /// sampler's proposal, drawn by area over its triangles.
 ///
@@ -495,9 +495,16 @@ impl Cut {
         let count = inside.iter().filter(|&&i| i).count();
         let lone = (0..3).find(|&i| inside[i] == (count == 1)).unwrap_or(0);
         let (j, k) = ((lone + 1) % 3, (lone + 2) % 3);
-        // Side lone -> m meets the edge at fraction t of its length from the lone corner.
+        // Side lone -> m meets the edge at fraction t of its length from the lone corner. A
+        // caller's sign test can disagree with this one by a rounding where a corner's `N . n`
+        // is 0: all three facing is then the whole triangle (t = 1 from corner 0), none of them
+        // nothing.
         let cut = |m: usize| {
-            let t = (d[lone] / (d[lone] - d[m])).clamp(0.0, 1.0);
+            let t = match count {
+                3 => 1.0,
+                0 => 0.0,
+                _ => (d[lone] / (d[lone] - d[m])).clamp(0.0, 1.0),
+            };
             let t = if t.is_finite() { t } else { 0.5 };
             (
                 c[lone].x + (c[m].x - c[lone].x) * t,
@@ -508,7 +515,15 @@ impl Cut {
         let (xj, nj, tj) = cut(j);
         let (xk, nk, tk) = cut(k);
         let third = 1.0 / 3.0;
-        if count == 1 {
+        if count == 0 {
+            return Cut {
+                points: [(c[0].x, c[0].n); 4],
+                lone,
+                facing_lone: true,
+                areas: [0.0; 2],
+            };
+        }
+        if count == 1 || count == 3 {
             // The lone corner's triangle (lone, cut j, cut k): a fraction tj tk of the area.
             let centroid = ((c[lone].x + xj + xk) * third, c[lone].n + nj + nk);
             Cut {

@@ -354,7 +354,11 @@ pub fn front_samples(
 /// [`mis_pdf`] is over axes and channels, constant on a leaf. Where the kernel varies the
 /// partition is fine (that is what the quadrature refines for), so the density follows
 /// `R_c Ca` closely and a sample's weight `f / pdf` barely varies: at rest each draw is almost
-/// the mass itself. No ray is fired and every draw lands on the surface.
+/// the mass itself. No ray is fired and every draw lands on the surface. A leaf can also be a
+/// whole BVH subtree of the far field ([`crate::mass::FarField`], beyond two mean free paths,
+/// where the kernel varies by at most e across one): the draw then picks its triangle by area,
+/// with the residue of the leaf's pick as the uniform, and a point uniform in it; the density
+/// is the same formula with the subtree's area.
 ///
 /// Unbiased over the domain the frame integrates (within `r_max`, facing P within the facing
 /// margin): every leaf reached carries density, and a draw outside the domain (a leaf's corner

@@ -70,7 +70,7 @@ pub struct Scratch {
     /// The far-field sweep's weights for the integrand, and the crossed triangles it leaves to
     /// [`cut_crossed`].
     weights: Vec<f32>,
-    pub(super) crossed: Vec<u32>,
+    crossed: Vec<u32>,
     /// The block's leaves' roots, and a buffer to reorder them by it.
     leaf_root: Vec<u32>,
     leaf_buf: Vec<Leaf>,
