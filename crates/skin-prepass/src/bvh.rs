@@ -38,7 +38,7 @@ struct Node4 {
 /// checks it anyway.
 const STACK: usize = 128;
 
-/// What [`Bvh4::for_each_in_ball`] reports.
+/// What [`Bvh4::for_each_in_ball`] (and the walk under every query) reports.
 #[derive(Clone, Copy, Debug)]
 pub enum BallItem {
     /// A child subtree (`4 node + lane`), offered whole.
@@ -308,29 +308,6 @@ impl Bvh4 {
         self.traverse(org, dir, tmin, tmax, || {}, leaf);
     }
 
-    /// Call `leaf(index, count)` for every leaf whose box overlaps the ball of radius `r` around
-    /// `center`, in no particular order: the triangles near a shading point, for the front
-    /// mass's quadrature ([`crate::mass`]). The box test is four children at once, as the ray's.
-    pub fn for_each_leaf_in_ball(&self, center: Vec3A, r: f32, leaf: impl FnMut(usize, usize)) {
-        let c = [
-            Vec4::splat(center.x),
-            Vec4::splat(center.y),
-            Vec4::splat(center.z),
-        ];
-        let r2 = Vec4::splat(r * r);
-        // Squared distance from the centre to each child's box (0 inside); an empty lane's
-        // inverted box gives +inf, never entered.
-        let overlaps = |n: &Node4| {
-            let mut d2 = Vec4::ZERO;
-            for (a, ca) in c.iter().enumerate() {
-                let g = (n.lo[a] - *ca).max(Vec4::ZERO) + (*ca - n.hi[a]).max(Vec4::ZERO);
-                d2 += g * g;
-            }
-            d2.cmple(r2).bitmask()
-        };
-        self.walk(overlaps, || {}, leaf);
-    }
-
     /// The BVH slots under every child of every node, `first..end`, indexed `4 node + lane`
     /// (`(0, 0)` for an unused lane): the build numbers a subtree's leaves consecutively (depth
     /// first), so a subtree's triangles are one run of slots. What [`Self::for_each_in_ball`]'s
@@ -358,47 +335,31 @@ impl Bvh4 {
         out
     }
 
-    /// [`Self::for_each_leaf_in_ball`] with whole subtrees taken at once: for every child box
-    /// that overlaps the ball, `visit(BallItem::Subtree(4 node + lane))` is asked first, and
-    /// where it returns true (it took the subtree as one piece, see [`Self::subtree_slots`]) the
-    /// child is not entered; otherwise a leaf is reported as `BallItem::Leaf(index, count)` and
-    /// an inner node is entered.
-    pub fn for_each_in_ball(&self, center: Vec3A, r: f32, mut visit: impl FnMut(BallItem) -> bool) {
-        if self.nodes.is_empty() {
-            return;
-        }
+    /// Walk the children whose boxes overlap the ball of radius `r` around `center`, in no
+    /// particular order: the triangles near a shading point, for the front mass's quadrature
+    /// ([`crate::mass`]). The box test is four children at once, as the ray's. For every such
+    /// child, `visit(BallItem::Subtree(4 node + lane))` is asked first, and where it returns
+    /// true (it took the subtree as one piece, see [`Self::subtree_slots`]) the child is not
+    /// entered; otherwise a leaf is reported as `BallItem::Leaf(index, count)` and an inner node
+    /// is entered. A visitor that takes no subtree gets every leaf the ball reaches.
+    pub fn for_each_in_ball(&self, center: Vec3A, r: f32, visit: impl FnMut(BallItem) -> bool) {
         let c = [
             Vec4::splat(center.x),
             Vec4::splat(center.y),
             Vec4::splat(center.z),
         ];
         let r2 = Vec4::splat(r * r);
-        let mut stack = [0u32; STACK];
-        let mut sp = 1;
-        while sp > 0 {
-            sp -= 1;
-            let at = stack[sp] as usize;
-            let n = &self.nodes[at];
+        // Squared distance from the centre to each child's box (0 inside); an empty lane's
+        // inverted box gives +inf, never entered.
+        let overlaps = |n: &Node4| {
             let mut d2 = Vec4::ZERO;
             for (a, ca) in c.iter().enumerate() {
                 let g = (n.lo[a] - *ca).max(Vec4::ZERO) + (*ca - n.hi[a]).max(Vec4::ZERO);
                 d2 += g * g;
             }
-            let mut mask = d2.cmple(r2).bitmask();
-            while mask != 0 {
-                let i = mask.trailing_zeros() as usize;
-                mask &= mask - 1;
-                if visit(BallItem::Subtree(4 * at + i)) {
-                    continue;
-                }
-                if n.count[i] == 0 {
-                    stack[sp] = n.child[i];
-                    sp += 1;
-                } else {
-                    visit(BallItem::Leaf(n.child[i] as usize, n.count[i] as usize));
-                }
-            }
-        }
+            d2.cmple(r2).bitmask()
+        };
+        self.walk(overlaps, || {}, visit);
     }
 
     /// Nodes visited and triangles tested by an all-hits query of the segment: the profile the
@@ -426,20 +387,28 @@ impl Bvh4 {
         tmin: f32,
         tmax: f32,
         node: impl FnMut(),
-        leaf: impl FnMut(usize, usize),
+        mut leaf: impl FnMut(usize, usize),
     ) {
         let r = BoxRay::new(org, dir);
-        self.walk(|n| self.overlap(n, &r, tmin, tmax).0.bitmask(), node, leaf);
+        let overlaps = |n: &Node4| self.overlap(n, &r, tmin, tmax).0.bitmask();
+        self.walk(overlaps, node, |item| {
+            if let BallItem::Leaf(index, count) = item {
+                leaf(index, count);
+            }
+            false
+        });
     }
 
-    /// Depth-first walk in no particular order: at every node visited, `node()`, then the
-    /// children whose lanes `overlaps` sets (a 4-bit mask) are entered, or reported to `leaf`.
+    /// Depth-first walk in no particular order: at every node visited, `node()`, then for each
+    /// child whose lane `overlaps` sets (a 4-bit mask), `visit(BallItem::Subtree(4 node +
+    /// lane))`; where that returns false, an inner child is entered and a leaf reported as
+    /// `visit(BallItem::Leaf(index, count))` (whose return is ignored).
     #[inline(always)]
     fn walk(
         &self,
         mut overlaps: impl FnMut(&Node4) -> u32,
         mut node: impl FnMut(),
-        mut leaf: impl FnMut(usize, usize),
+        mut visit: impl FnMut(BallItem) -> bool,
     ) {
         if self.nodes.is_empty() {
             return;
@@ -448,17 +417,21 @@ impl Bvh4 {
         let mut sp = 1;
         while sp > 0 {
             sp -= 1;
-            let n = &self.nodes[stack[sp] as usize];
+            let at = stack[sp] as usize;
+            let n = &self.nodes[at];
             node();
             let mut mask = overlaps(n);
             while mask != 0 {
                 let i = mask.trailing_zeros() as usize;
                 mask &= mask - 1;
+                if visit(BallItem::Subtree(4 * at + i)) {
+                    continue;
+                }
                 if n.count[i] == 0 {
                     stack[sp] = n.child[i];
                     sp += 1;
                 } else {
-                    leaf(n.child[i] as usize, n.count[i] as usize);
+                    visit(BallItem::Leaf(n.child[i] as usize, n.count[i] as usize));
                 }
             }
         }
@@ -619,7 +592,7 @@ mod tests {
     /// ball walk that takes some subtrees whole covers each slot of the plain ball walk exactly
     /// once: every child's leaves, found by descending it, tile its `subtree_slots` range; and
     /// over 200 balls, taking every third subtree offered, the taken ranges and the reported
-    /// leaves hold every slot `for_each_leaf_in_ball` reports, none twice.
+    /// leaves hold every slot the walk reports when it takes none, none twice.
     #[test]
     fn subtrees_are_runs_of_slots_and_the_ball_walk_takes_them_whole() {
         let n = 700;
@@ -672,8 +645,11 @@ mod tests {
             );
             let (c, r) = (Vec3A::from(c * 10.0), 1.0 + 3.0 * pseudo(q + 7000));
             let mut want = Vec::new();
-            bvh.for_each_leaf_in_ball(c, r, |leaf, count| {
-                want.extend(leaf * LEAF_SIZE..leaf * LEAF_SIZE + count);
+            bvh.for_each_in_ball(c, r, |item| {
+                if let BallItem::Leaf(leaf, count) = item {
+                    want.extend(leaf * LEAF_SIZE..leaf * LEAF_SIZE + count);
+                }
+                false
             });
             let mut cover = vec![0u32; bvh.nodes.len() * 4 * LEAF_SIZE];
             let mut offered = 0;

@@ -886,14 +886,14 @@ pub fn front_mass_quadrature_plain(
     tracer.ball_items(p, kernel.r_max, |i| f.whole(mm, i), slots);
     let n = f.n;
     let k = lanes::Consts::new(&f);
-    let (mut weights, mut crossed) = (Vec::new(), Vec::new());
+    bfs.crossed.clear();
     // In double: some 4 000 triangles' values, whose f32 sum would depend on its order to 1e-5.
     let mut sum = DVec3::ZERO;
     for &slot in slots.iter() {
         if slot & SUBTREE != 0 {
             let i = slot & !SUBTREE;
             let st = &mm.subtrees[i as usize];
-            let (q, g) = lanes::subtree(&mut f, &k, mm, st, &mut weights, &mut crossed);
+            let (q, g) = lanes::subtree(&mut f, &k, mm, st, &mut bfs.weights, &mut bfs.crossed);
             sum += Vec3::from(q).as_dvec3();
             f.subtree_leaf(i, st, g);
             stats.subtrees += 1;
@@ -935,7 +935,7 @@ pub fn front_mass_quadrature_plain(
         sum += Vec3::from(f.integrate(c, tri.ng, tri.area, tri.h, 0)).as_dvec3();
         stats.triangles += 1;
     }
-    sum += lanes::cut_crossed(&mut f, &k, mm, &crossed, bfs);
+    sum += lanes::cut_crossed(&mut f, &k, mm, bfs);
     stats.evaluations += f.evaluations;
     if f.unresolved {
         stats.unresolved += 1;

@@ -331,11 +331,7 @@ impl Tracer {
     /// once. [`Tracer::slot_triangles`] maps a slot to its mesh triangle; a table kept in slot
     /// order is read in runs, since a leaf's triangles, and neighbouring leaves, are neighbours.
     pub fn slots_in_ball(&self, center: Vec3, r: f32, out: &mut Vec<u32>) {
-        self.bvh
-            .for_each_leaf_in_ball(Vec3A::from(center), r, |leaf, count| {
-                let first = (leaf * LEAF_SIZE) as u32;
-                out.extend(first..first + count as u32);
-            });
+        self.ball_items(center, r, |_| Whole::Enter, out);
     }
 
     /// [`Self::slots_in_ball`] with whole subtrees decided at once: `subtree(index)` (index into

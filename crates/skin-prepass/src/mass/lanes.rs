@@ -69,8 +69,8 @@ pub struct Scratch {
     cut_pts: Vec<EvalPoint>,
     /// The far-field sweep's weights for the integrand, and the crossed triangles it leaves to
     /// [`cut_crossed`].
-    weights: Vec<f32>,
-    crossed: Vec<u32>,
+    pub(super) weights: Vec<f32>,
+    pub(super) crossed: Vec<u32>,
     /// The block's leaves' roots, and a buffer to reorder them by it.
     leaf_root: Vec<u32>,
     leaf_buf: Vec<Leaf>,
@@ -208,9 +208,7 @@ pub(super) fn quadrature(
             by_root(&mut leaves[first_leaf..], roots as usize, s);
         }
     }
-    let crossed = std::mem::take(&mut s.crossed);
-    sum += cut_crossed(&mut f, &k, mm, &crossed, s);
-    s.crossed = crossed;
+    sum += cut_crossed(&mut f, &k, mm, s);
     stats.evaluations += f.evaluations;
     if f.unresolved {
         stats.unresolved += 1;
@@ -398,76 +396,41 @@ fn midpoint_sums(
     crossed: &mut Vec<u32>,
 ) -> (Vec3A, Vec3A) {
     let (first, end) = (range.start / 3, range.end / 3);
-    // Each triangle's sides of the edge, at its corners: first a mask the lanes can compute,
-    // then the weights for the integrand, 0 on the crossed triangles, which go to `crossed`.
+    // Each triangle's sides of the edge at its corners, eight triangles at a time; the weights
+    // for the integrand are 0 on the crossed triangles, which go to `crossed`.
     weights.clear();
     weights.resize(range.len(), 0.0);
-    let cn = &m.corner_n;
-    let mut keep = [0.0f32; W];
     let mut t0 = first;
     while t0 < end {
         let len = (end - t0).min(W);
-        // The three corners' `N . n` signs, eight triangles at a time.
         let mut inside = [0u32; W];
         for c in 0..3 {
-            let axis = |a: usize| -> [f32; W] {
-                let v = &cn[3 * c + a];
-                v[t0..t0 + W.min(v.len() - t0)]
-                    .try_into()
-                    .unwrap_or_else(|_| {
-                        std::array::from_fn(|l| if l < len { v[t0 + l] } else { 0.0 })
-                    })
-            };
+            let axis = |a: usize| lanes_of(&m.corner_n[3 * c + a], t0, len);
             let (ax, ay, az) = (axis(0), axis(1), axis(2));
             for l in 0..W {
                 inside[l] += (k.n[0] * ax[l] + k.n[1] * ay[l] + k.n[2] * az[l] > 0.0) as u32;
             }
         }
-        for l in 0..W {
-            keep[l] = if inside[l] == 0 || inside[l] == 3 {
-                1.0
-            } else {
-                0.0
-            };
-        }
-        for (l, &kl) in keep.iter().enumerate().take(len) {
+        for (l, &count) in inside.iter().enumerate().take(len) {
             let (i, t) = (t0 - first + l, t0 + l);
-            for j in 0..3 {
-                weights[3 * i + j] = m.w[3 * t + j] * kl;
+            if count == 0 || count == 3 {
+                for j in 0..3 {
+                    weights[3 * i + j] = m.w[3 * t + j];
+                }
+            } else {
+                crossed.push(m.slot[t]);
             }
         }
         t0 += len;
-    }
-    for (i, t) in (first..end).enumerate() {
-        if weights[3 * i] == 0.0 && m.w[3 * t] > 0.0 {
-            crossed.push(m.slot[t]);
-        }
     }
     let (mut sf, mut sg) = ([[0.0f32; W]; 3], [[0.0f32; W]; 3]);
     let mut at = range.start;
     while at < range.end {
         let len = (range.end - at).min(W);
-        let mut x = [[0.0f32; W]; 3];
-        let mut n = [[0.0f32; W]; 3];
-        let (mut wf, mut wg) = ([0.0f32; W], [0.0f32; W]);
-        let o = at - range.start;
-        // A full chunk as fixed-size copies (one of a variable length is a call).
-        let full = |v: &[f32], i: usize| -> [f32; W] { v[i..i + W].try_into().unwrap_or([0.0; W]) };
-        if len == W {
-            for a in 0..3 {
-                x[a] = full(&m.x[a], at);
-                n[a] = full(&m.n[a], at);
-            }
-            wf = full(weights, o);
-            wg = full(&m.w, at);
-        } else {
-            for a in 0..3 {
-                x[a][..len].copy_from_slice(&m.x[a][at..at + len]);
-                n[a][..len].copy_from_slice(&m.n[a][at..at + len]);
-            }
-            wf[..len].copy_from_slice(&weights[o..o + len]);
-            wg[..len].copy_from_slice(&m.w[at..at + len]);
-        }
+        let x: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.x[a], at, len));
+        let mut n: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.n[a], at, len));
+        let wf = lanes_of(weights, at - range.start, len);
+        let wg = lanes_of(&m.w, at, len);
         // Padding lanes: a unit normal and weight 0 (their values are dropped by the weight).
         n[2][len..].fill(1.0);
         let (fl, gl) = at_lanes::<false>(k, &x, &n, &n);
@@ -484,19 +447,27 @@ fn midpoint_sums(
     (total(&sf), total(&sg))
 }
 
-/// The mass of whole triangles (slots `crossed`) the domain's edge crosses in subtrees the
-/// far-field rule took: each cut at the edge and its facing part integrated ([`Cut`]), as the
+/// Lanes `at..at + len` of `v` (`len <= W`), the rest 0: a full chunk as a fixed-size copy (a
+/// slice copy of a variable length is a call to memmove).
+#[inline(always)]
+fn lanes_of(v: &[f32], at: usize, len: usize) -> [f32; W] {
+    let mut out = [0.0; W];
+    if len == W {
+        out.copy_from_slice(&v[at..at + W]);
+    } else {
+        out[..len].copy_from_slice(&v[at..at + len]);
+    }
+    out
+}
+
+/// The mass of whole triangles (slots `s.crossed`, which the sweeps appended) the domain's edge
+/// crosses in subtrees the far-field rule took: each cut at the edge and its facing part integrated ([`Cut`]), as the
 /// adaptive rule does a crossed triangle it does not split (the far field's integrand is below
 /// [`super::CROSSING_LEVEL`]). Mass only: their proposal is their subtree's leaf.
-pub(super) fn cut_crossed(
-    f: &mut Integrand,
-    k: &Consts,
-    mm: &MassMesh,
-    crossed: &[u32],
-    s: &mut Scratch,
-) -> DVec3 {
+pub(super) fn cut_crossed(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec3 {
+    let crossed = std::mem::take(&mut s.crossed);
     s.pts.clear();
-    for &slot in crossed {
+    for &slot in &crossed {
         let t = &mm.tris[slot as usize];
         s.pts.extend((0..3).map(|c| EvalPoint {
             x: t.x[c],
@@ -539,6 +510,9 @@ pub(super) fn cut_crossed(
     }
     s.cuts.clear();
     s.cut_pts.clear();
+    // The buffer goes back emptied, for the next point's sweeps.
+    s.crossed = crossed;
+    s.crossed.clear();
     sum
 }
 
