@@ -88,7 +88,8 @@ impl MassRule {
 /// quadratics, from a table of midpoints made once per pass (beyond `r_max` the integrand is 0,
 /// as for any triangle the ball reaches). The sweep is eight lanes at a time over contiguous memory,
 /// with no decisions, pieces or leaves per triangle. The subtree is one leaf of the area
-/// sampler's proposal, drawn by area over its triangles.
+/// sampler's proposal, whose draws pick its triangles by their own proposal masses, which the
+/// sweep computes at the midpoints ([`FarTriangle`]).
 ///
 /// Why: the slowest channel's ball reaches 9.2 mean free paths (99.9% of its mass), so most of
 /// its area, and of the triangles the adaptive rule visits, lies far out, where little mass is:
@@ -110,8 +111,9 @@ impl MassRule {
 pub struct FarField {
     /// The nearest a subtree may come to P, in mean free paths of the slowest channel.
     pub near: f32,
-    /// The widest subtree, centre to farthest corner, in the same units: the proposal is
-    /// uniform over it, so wider subtrees are fewer leaves but more variance per draw.
+    /// The widest subtree, centre to farthest corner, in the same units: wider subtrees are
+    /// fewer leaves, but the nearest test is on the centre less `rho`, so they start farther
+    /// out.
     pub rho: f32,
     /// The longest triangle edge in a subtree, in the same units.
     pub h: f32,
@@ -161,7 +163,7 @@ pub struct MassScratch {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Leaf {
     /// The mesh triangle it lies in; or [`SUBTREE`] with the index of a subtree the far-field
-    /// rule took whole ([`MassMesh::subtree`]), drawn by area over its triangles.
+    /// rule took whole ([`MassMesh::subtree`]), drawn over its triangles ([`FarTriangle`]).
     pub tri: u32,
     /// Its corners, as barycentrics of `tri` (unused for a subtree).
     pub bary: [Vec3; 3],
@@ -169,6 +171,82 @@ pub struct Leaf {
     pub area: f32,
     /// `∫ g_c dA` over it by the degree-2 rule, per channel ([`proposal`]); some channel's is > 0.
     pub g: Vec3,
+    /// A subtree's triangles: `far_len` entries of [`Partition::far`] from `far_first` (none
+    /// for a sub-triangle).
+    pub far_first: u32,
+    pub far_len: u32,
+}
+
+/// What the quadrature records around one point for the area sampler: the partition's leaves,
+/// and the triangles of its subtree leaves with their shares of a leaf's draws.
+#[derive(Debug, Default, Clone)]
+pub struct Partition {
+    pub leaves: Vec<Leaf>,
+    pub far: Vec<FarTriangle>,
+}
+
+impl Partition {
+    pub fn clear(&mut self) {
+        self.leaves.clear();
+        self.far.clear();
+    }
+
+    /// The triangles of subtree leaf `leaf` (empty for a sub-triangle).
+    #[inline]
+    pub fn far_of(&self, leaf: &Leaf) -> &[FarTriangle] {
+        let first = leaf.far_first as usize;
+        &self.far[first..first + leaf.far_len as usize]
+    }
+}
+
+/// A triangle of a subtree leaf, as the area sampler draws it: a draw of channel c that picks
+/// the leaf picks the triangle with its share of the leaf (`cum[c]` less the previous
+/// triangle's, over the last triangle's), then a point uniform in it.
+///
+/// The share is the triangle's own proposal mass, `(1 - FAR_AREA_SHARE) g_c(t) / G_c(leaf)`,
+/// which the far-field sweep computes at its midpoints anyway, plus `FAR_AREA_SHARE` of the
+/// leaf's draws spread by area. So the density within the subtree follows the kernel triangle by
+/// triangle, as on the adaptive rule's leaves, and no facing sliver whose midpoints all missed
+/// the proposal gets density 0 (which would bias the estimate). Why not by area alone (the
+/// first far field's rule): the kernel varies by up to e across a subtree a mean free path
+/// wide. Under uniform light on LeePerrySmith at K = 64 (1 326 points, three seeds), the plain
+/// estimator's red noise was 0.0386 with no far field, 0.0440 drawing by area, and is 0.0382
+/// drawing by the shares (0.0379 with a 0.02 area part, 0.0387 with 0.3); its draws rejected as
+/// facing away fell from 65 k to 35 k of 4.7 M at K = 512.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FarTriangle {
+    /// Its mesh triangle and its area at rest.
+    pub tri: u32,
+    pub area: f32,
+    /// Per channel, the shares of the leaf's draws of this triangle and those before it in the
+    /// leaf, to a common factor: the last triangle's are within rounding of 1, and the shares
+    /// are over it.
+    pub cum: [f32; 3],
+}
+
+/// The part of a subtree leaf's draws spread by area over its triangles ([`FarTriangle`]).
+pub const FAR_AREA_SHARE: f32 = 0.1;
+
+impl FarTriangle {
+    /// The triangle of a subtree leaf's `run` holding `u` (`0 <= u < 1`) of channel `c`'s
+    /// draws: the first whose `cum[c]` exceeds `u` times the last's (the last at the top, where
+    /// rounding may land).
+    #[inline]
+    pub fn pick(run: &[FarTriangle], c: usize, u: f32) -> usize {
+        let Some(last) = run.last() else {
+            return 0;
+        };
+        let target = u * last.cum[c];
+        run.partition_point(|t| t.cum[c] <= target)
+            .min(run.len() - 1)
+    }
+
+    /// Channel `c`'s share of the leaf's draws that triangle `k` of `run` takes.
+    #[inline]
+    pub fn share(run: &[FarTriangle], k: usize, c: usize) -> f32 {
+        let below = if k > 0 { run[k - 1].cum[c] } else { 0.0 };
+        (run[k].cum[c] - below) / run[run.len() - 1].cum[c]
+    }
 }
 
 /// The floor of the concave attenuation in the area sampler's proposal: where `Ca` is clamped to
@@ -209,7 +287,7 @@ struct Integrand<'a> {
     unresolved: bool,
     /// Where the area sampler's leaves go, when asked for; `tri` is the mesh triangle being
     /// integrated (by the recursive rule).
-    leaves: Option<&'a mut Vec<Leaf>>,
+    leaves: Option<&'a mut Partition>,
     tri: u32,
     /// The far-field rule in this kernel's units (over the slowest channel's s): the nearest a
     /// subtree may come and its widest ([`FarField`]); `near` is infinite without the rule.
@@ -339,21 +417,54 @@ impl Integrand<'_> {
         Whole::Take
     }
 
-    /// Record subtree `i`, which the far-field rule took, as a leaf with proposal mass `g`;
-    /// whether it was recorded.
+    /// Record subtree `i`, which the far-field rule took, as a leaf with proposal mass `g`, and
+    /// its triangles with their shares of its draws ([`FarTriangle`]) from the sweep's proposal
+    /// over each of them (`tri_g`, per channel, for the sweep's `range` of the table's
+    /// triangles); whether it was recorded.
     #[inline(always)]
-    fn subtree_leaf(&mut self, i: u32, st: &Subtree, g: Vec3A) -> bool {
-        let Some(leaves) = self.leaves.as_deref_mut() else {
+    fn subtree_leaf(
+        &mut self,
+        i: u32,
+        st: &Subtree,
+        g: Vec3A,
+        mm: &MassMesh,
+        range: std::ops::Range<usize>,
+        tri_g: &[Vec<f32>; 3],
+    ) -> bool {
+        let Some(part) = self.leaves.as_deref_mut() else {
             return false;
         };
-        if g.max_element() <= 0.0 {
+        if g.max_element() <= 0.0 || range.is_empty() {
             return false;
         }
-        leaves.push(Leaf {
+        let first = part.far.len();
+        // Each triangle's proposal, as a share of the leaf's (`g`, the same sums in another
+        // order), mixed with its share of the area; the running sums in
+        // double. They end within rounding of 1, and the draws scale by the last.
+        let m = &mm.mids;
+        let a = FAR_AREA_SHARE;
+        let by_g = Vec3A::select(g.cmpgt(Vec3A::ZERO), (1.0 - a) / g, Vec3A::ZERO);
+        // A channel with no proposal here (beyond its reach) spreads its share by area alone;
+        // it never picks this leaf, but its shares must still be a distribution.
+        let by_area = Vec3A::select(g.cmpgt(Vec3A::ZERO), Vec3A::splat(a), Vec3A::ONE) / st.area;
+        let mut acc = DVec3::ZERO;
+        let tables = m.tri[range.clone()].iter().zip(&m.area[range]);
+        for (j, (&tri, &area)) in tables.enumerate() {
+            let gt = Vec3A::new(tri_g[0][j], tri_g[1][j], tri_g[2][j]);
+            acc += (gt * by_g + by_area * area).as_dvec3();
+            part.far.push(FarTriangle {
+                tri,
+                area,
+                cum: acc.as_vec3().into(),
+            });
+        }
+        part.leaves.push(Leaf {
             tri: SUBTREE | i,
             bary: [Vec3::ZERO; 3],
             area: st.area,
             g: g.into(),
+            far_first: first as u32,
+            far_len: (part.far.len() - first) as u32,
         });
         true
     }
@@ -361,25 +472,27 @@ impl Integrand<'_> {
     /// Leaves recorded so far (0 when none are asked for).
     #[inline(always)]
     fn leaf_count(&self) -> usize {
-        self.leaves.as_ref().map_or(0, |l| l.len())
+        self.leaves.as_ref().map_or(0, |p| p.leaves.len())
     }
 
     /// Record a finished sub-triangle of mesh triangle `tri` as a leaf, with its proposal by the
     /// degree-2 rule; whether it was recorded (leaves asked for, and some proposal mass).
     #[inline(always)]
     fn leaf(&mut self, tri: u32, c: Corners, gc: Vec3A, area: f32) -> bool {
-        let Some(leaves) = self.leaves.as_deref_mut() else {
+        let Some(part) = self.leaves.as_deref_mut() else {
             return false;
         };
         let g = (gc * 0.75 + (c[0].g + c[1].g + c[2].g) * (0.25 / 3.0)) * area;
         if g.max_element() <= 0.0 {
             return false;
         }
-        leaves.push(Leaf {
+        part.leaves.push(Leaf {
             tri,
             bary: c.map(|k| Vec3::from(k.b)),
             area,
             g: g.into(),
+            far_first: 0,
+            far_len: 0,
         });
         true
     }
@@ -604,9 +717,6 @@ pub struct MassMesh {
     subtrees: Vec<Subtree>,
     /// The far-field rule's midpoints, three per slot.
     mids: Midpoints,
-    /// `prefix[i]`: the area of slots `0..i` in the domain (where a subtree leaf's draws pick
-    /// their triangle).
-    prefix: Vec<f64>,
 }
 
 /// A BVH subtree as the far-field rule sees it ([`FarField`]), over its triangles in the domain
@@ -672,23 +782,29 @@ impl Subtree {
     }
 }
 
-/// The far-field rule's evaluation points ([`FarField`]): three edge midpoints per BVH slot in
-/// the domain, in slot order (a subtree's are one run), struct of arrays for the lanes. Each
-/// carries its position, its interpolated normal (the mean of its edge's two, or the geometric
-/// normal where that vanishes) and its weight, a third of its triangle's area.
+/// The far-field rule's evaluation points ([`FarField`]): the three edge midpoints of each
+/// triangle of the table (the BVH slots in the domain, in slot order, so that a subtree's are one
+/// run), struct of arrays with a triangle a lane: `x[e][axis][t]` is midpoint `e` (01, 12, 20)
+/// of table triangle `t`, whose three evaluations are then three vectors of the same lanes, and
+/// its weight a third of its area. Each midpoint carries its interpolated normal (the mean of
+/// its edge's two, or the geometric normal where that vanishes). Every array has eight entries
+/// of padding at the end, so that a chunk of lanes always loads eight.
 #[derive(Default)]
 pub struct Midpoints {
-    pub x: [Vec<f32>; 3],
-    pub n: [Vec<f32>; 3],
+    pub x: [[Vec<f32>; 3]; 3],
+    pub n: [[Vec<f32>; 3]; 3],
+    /// A third of the triangle's area.
     pub w: Vec<f32>,
-    /// `start[i]`: the first midpoint of slot `i` (`slots + 1` entries; a slot outside the
-    /// domain has none). Slot `i`'s triangle is entry `start[i] / 3` of the tables below.
+    /// `start[i]`: the table triangle of slot `i`, or of the next slot in the domain
+    /// (`slots + 1` entries; a slot outside the domain has none).
     pub start: Vec<u32>,
     /// Per triangle of the table, its corners' normals, `corner_n[3 corner + axis]`: where the
     /// domain's edge crosses it, the sweep leaves it to be cut there ([`CROSSING_LEVEL`]).
     pub corner_n: [Vec<f32>; 9],
-    /// Per triangle of the table, its slot.
+    /// Per triangle of the table, its slot, its mesh triangle and its area.
     pub slot: Vec<u32>,
+    pub tri: Vec<u32>,
+    pub area: Vec<f32>,
 }
 
 #[derive(Clone, Copy)]
@@ -754,45 +870,38 @@ impl MassMesh {
             })
             .collect();
         let mut mids = Midpoints::default();
-        let len = 3 * tris.len();
-        mids.x
-            .iter_mut()
-            .chain(&mut mids.n)
-            .for_each(|v| v.reserve(len));
-        mids.w.reserve(len);
-        let mut prefix = Vec::with_capacity(tris.len() + 1);
-        let mut acc = 0.0f64;
-        prefix.push(acc);
         for (slot, t) in tris.iter().enumerate() {
             mids.start.push(mids.w.len() as u32);
-            if t.area > 0.0 {
-                mids.slot.push(slot as u32);
-                for (i, v) in mids.corner_n.iter_mut().enumerate() {
-                    v.push(t.n[i / 3][i % 3]);
-                }
+            if t.area <= 0.0 {
+                continue;
             }
-            for (a, b) in [(0, 1), (1, 2), (2, 0)]
-                .into_iter()
-                .filter(|_| t.area > 0.0)
-            {
+            mids.slot.push(slot as u32);
+            mids.tri.push(t.tri);
+            mids.area.push(t.area);
+            mids.w.push(t.area / 3.0);
+            for (i, v) in mids.corner_n.iter_mut().enumerate() {
+                v.push(t.n[i / 3][i % 3]);
+            }
+            for (e, (a, b)) in [(0, 1), (1, 2), (2, 0)].into_iter().enumerate() {
                 let x = (t.x[a] + t.x[b]) * 0.5;
                 let n = (t.n[a] + t.n[b]) * 0.5;
                 let n = if n.try_normalize().is_some() { n } else { t.ng };
                 for k in 0..3 {
-                    mids.x[k].push(x[k]);
-                    mids.n[k].push(n[k]);
+                    mids.x[e][k].push(x[k]);
+                    mids.n[e][k].push(n[k]);
                 }
-                mids.w.push(t.area / 3.0);
             }
-            acc += t.area as f64;
-            prefix.push(acc);
         }
         mids.start.push(mids.w.len() as u32);
+        // A chunk of lanes may always load eight from where it starts.
+        let pad = |v: &mut Vec<f32>| v.extend([0.0; lanes::W]);
+        mids.x.iter_mut().chain(&mut mids.n).flatten().for_each(pad);
+        mids.corner_n.iter_mut().for_each(pad);
+        pad(&mut mids.w);
         MassMesh {
             tris,
             subtrees,
             mids,
-            prefix,
         }
     }
 
@@ -804,24 +913,6 @@ impl MassMesh {
     /// Subtree `i` ([`Tracer::subtree_slots`]).
     pub fn subtree(&self, i: u32) -> &Subtree {
         &self.subtrees[i as usize]
-    }
-
-    /// The mesh triangle holding `u` of a subtree's area (`0 <= u < 1`): how the area sampler
-    /// draws on a subtree leaf, uniform in area over the subtree with the point then uniform in
-    /// the triangle.
-    pub fn triangle_in(&self, st: &Subtree, u: f32) -> u32 {
-        let (first, end) = (st.first as usize, st.end as usize);
-        let (lo, hi) = (self.prefix[first], self.prefix[end]);
-        let target = lo + u as f64 * (hi - lo);
-        // The first slot whose running area passes the target; slots outside the domain add
-        // nothing, so they are never it (but at the top, where rounding may land).
-        let k = self.prefix[first + 1..=end].partition_point(|&v| v <= target);
-        let k = (first + k).min(end - 1);
-        let k = (first..=k)
-            .rev()
-            .find(|&k| self.tris[k].area > 0.0)
-            .unwrap_or(k);
-        self.tris[k].tri
     }
 }
 
@@ -845,7 +936,7 @@ pub fn front_mass_quadrature(
     rule: MassRule,
     scratch: &mut MassScratch,
     stats: &mut MassStats,
-    leaves: Option<&mut Vec<Leaf>>,
+    leaves: Option<&mut Partition>,
 ) -> Option<Vec3> {
     let mut slots = std::mem::take(&mut scratch.slots);
     slots.clear();
@@ -870,7 +961,7 @@ pub fn front_mass_quadrature_plain(
     rule: MassRule,
     scratch: &mut MassScratch,
     stats: &mut MassStats,
-    leaves: Option<&mut Vec<Leaf>>,
+    leaves: Option<&mut Partition>,
 ) -> Option<Vec3> {
     let MassScratch {
         slots,
@@ -891,11 +982,8 @@ pub fn front_mass_quadrature_plain(
     let mut sum = DVec3::ZERO;
     for &slot in slots.iter() {
         if slot & SUBTREE != 0 {
-            let i = slot & !SUBTREE;
-            let st = &mm.subtrees[i as usize];
-            let (q, g) = lanes::subtree(&mut f, &k, mm, st, &mut bfs.weights, &mut bfs.crossed);
+            let (q, _) = lanes::subtree(&mut f, &k, mm, slot & !SUBTREE, bfs);
             sum += Vec3::from(q).as_dvec3();
-            f.subtree_leaf(i, st, g);
             stats.subtrees += 1;
             continue;
         }
@@ -1005,7 +1093,7 @@ impl<'a> Integrand<'a> {
         p: Vec3,
         n: Vec3,
         rule: MassRule,
-        leaves: Option<&'a mut Vec<Leaf>>,
+        leaves: Option<&'a mut Partition>,
     ) -> Integrand<'a> {
         Integrand {
             p: p.into(),

@@ -159,7 +159,7 @@ pub fn run_points(
                 let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
                 let exact = if quadrature || area {
                     let t = Instant::now();
-                    proposal.leaves.clear();
+                    proposal.partition.clear();
                     let m = front_mass_quadrature(
                         mass_mesh.as_ref().expect("built when the quadrature is on"),
                         mesh,
@@ -170,7 +170,7 @@ pub fn run_points(
                         MassRule::DEFAULT,
                         &mut scratch,
                         &mut mass_stats,
-                        area.then_some(&mut proposal.leaves),
+                        area.then_some(&mut proposal.partition),
                     );
                     if area {
                         proposal.build(&kernel);

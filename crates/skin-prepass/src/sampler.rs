@@ -7,7 +7,7 @@
 //! that `front(P) = 1/K sum f(x)/pdf_area(x)` over the K probes (a probe may keep several hits, or
 //! none). The cache converts it to UV-area measure.
 
-use crate::mass::Leaf;
+use crate::mass::{FarTriangle, Leaf, Partition};
 use crate::trace::{HitList, Tracer};
 use glam::Vec3;
 use skin_core::kernel::KernelProfile;
@@ -356,9 +356,11 @@ pub fn front_samples(
 /// `R_c Ca` closely and a sample's weight `f / pdf` barely varies: at rest each draw is almost
 /// the mass itself. No ray is fired and every draw lands on the surface. A leaf can also be a
 /// whole BVH subtree of the far field ([`crate::mass::FarField`], beyond two mean free paths,
-/// where the kernel varies by at most e across one): the draw then picks its triangle by area,
-/// with the residue of the leaf's pick as the uniform, and a point uniform in it; the density
-/// is the same formula with the subtree's area.
+/// where the kernel varies by at most e across one): the draw then picks one of its triangles by
+/// the triangle's share of channel c's proposal ([`FarTriangle`]), with the residue of the
+/// leaf's pick as the uniform, and a point uniform in it; the density is the same formula with
+/// `G_c(leaf)` times the triangle's share `s_c(t)` and the triangle's area,
+/// `sum_c q_c G_c(leaf) s_c(t) / (G_c A_t)`: exact by construction, whatever the shares are.
 ///
 /// Unbiased over the domain the frame integrates (within `r_max`, facing P within the facing
 /// margin): every leaf reached carries density, and a draw outside the domain (a leaf's corner
@@ -366,7 +368,8 @@ pub fn front_samples(
 /// quadrature points all miss the domain gets no leaf, as the quadrature misses it.
 #[derive(Debug, Default, Clone)]
 pub struct AreaProposal {
-    pub leaves: Vec<Leaf>,
+    /// The quadrature's leaves, and the triangles of its subtree leaves.
+    pub partition: Partition,
     /// Per channel, `cdf[c][j]` is the sum of `G_c` over leaves `0..j` (`leaves.len() + 1`
     /// entries). In f64: a head's point has ~10 000 leaves, whose small masses f32 would round
     /// away against the total.
@@ -399,13 +402,14 @@ pub const AREA_SHARE_MIN: f32 = 0.1;
 impl AreaProposal {
     /// Prepare the draws from `self.leaves` (filled by the quadrature for this point).
     pub fn build(&mut self, kernel: &KernelProfile) {
+        let leaves = &self.partition.leaves;
         for c in 0..3 {
             let cdf = &mut self.cdf[c];
             cdf.clear();
-            cdf.reserve(self.leaves.len() + 1);
+            cdf.reserve(leaves.len() + 1);
             let mut acc = 0.0f64;
             cdf.push(0.0);
-            for l in &self.leaves {
+            for l in leaves {
                 acc += l.g[c] as f64;
                 cdf.push(acc);
             }
@@ -445,13 +449,11 @@ impl AreaProposal {
         let target = u as f64 * self.total(c);
         let j = cdf[1..].partition_point(|&v| v <= target);
         // u < 1 keeps j in range; rounding at the top falls back to the last leaf with mass.
-        let j = if j < self.leaves.len() {
+        let n = self.partition.leaves.len();
+        let j = if j < n {
             j
         } else {
-            (0..self.leaves.len())
-                .rev()
-                .find(|&j| cdf[j + 1] > cdf[j])
-                .unwrap_or(0)
+            (0..n).rev().find(|&j| cdf[j + 1] > cdf[j]).unwrap_or(0)
         };
         let width = cdf.get(j + 1).copied().unwrap_or(0.0) - cdf.get(j).copied().unwrap_or(0.0);
         let rest = if width > 0.0 {
@@ -464,13 +466,27 @@ impl AreaProposal {
 
     /// The mixture's density on leaf `j`, in area measure (the type comment).
     pub fn pdf(&self, j: usize) -> f32 {
+        (self.mixture(j, |_| 1.0) / self.partition.leaves[j].area as f64) as f32
+    }
+
+    /// The mixture's density on triangle `k` of subtree leaf `j`, whose triangles are `run`
+    /// (the type comment).
+    pub fn far_pdf(&self, j: usize, run: &[FarTriangle], k: usize) -> f32 {
+        let p = self.mixture(j, |c| FarTriangle::share(run, k, c) as f64);
+        (p / run[k].area as f64) as f32
+    }
+
+    /// `sum_c q_c G_c(leaf j) / G_c`, each channel's term times `share(c)`.
+    #[inline]
+    fn mixture(&self, j: usize, share: impl Fn(usize) -> f64) -> f64 {
         let mut p = 0.0f64;
         for c in 0..3 {
             if self.q[c] > 0.0 {
-                p += self.q[c] as f64 * (self.cdf[c][j + 1] - self.cdf[c][j]) / self.total(c);
+                let leaf = (self.cdf[c][j + 1] - self.cdf[c][j]) / self.total(c);
+                p += self.q[c] as f64 * leaf * share(c);
             }
         }
-        (p / self.leaves[j].area as f64) as f32
+        p
     }
 }
 
@@ -530,26 +546,22 @@ pub fn front_area(
             }
         }
         let (j, rest) = proposal.pick_with_rest(ch, u1);
-        let leaf = &proposal.leaves[j];
-        let (tri, bary) = if leaf.tri & crate::mass::SUBTREE != 0 {
-            // A subtree the far-field rule took whole: a triangle by area, a point uniform in
-            // it; the density is the leaf's, uniform over the subtree's area.
-            // (Only the quadrature makes leaves, and it runs on the surface's table.)
-            let Some(mm) = surf.mass else {
-                cnt.out_of_range += 1;
-                continue;
-            };
+        let leaf = &proposal.partition.leaves[j];
+        let (tri, bary, pdf) = if leaf.far_len > 0 {
+            // A subtree the far-field rule took whole: a triangle by its share of the channel's
+            // proposal, a point uniform in it.
             cnt.far_draws += 1;
-            let t = mm.triangle_in(mm.subtree(leaf.tri & !crate::mass::SUBTREE), rest);
-            (t, point_in_corners(&[Vec3::X, Vec3::Y, Vec3::Z], u0, u2))
+            let run = proposal.partition.far_of(leaf);
+            let k = FarTriangle::pick(run, ch, rest);
+            let bary = point_in_corners(&[Vec3::X, Vec3::Y, Vec3::Z], u0, u2);
+            (run[k].tri, bary, proposal.far_pdf(j, run, k))
         } else {
-            (leaf.tri, point_in_leaf(leaf, u0, u2))
+            (leaf.tri, point_in_leaf(leaf, u0, u2), proposal.pdf(j))
         };
         if surf.point_on(tri, bary).distance_squared(fr.p) > r_max2 {
             cnt.out_of_range += 1;
             continue;
         }
-        let pdf = proposal.pdf(j);
         if !(pdf > 0.0 && pdf.is_finite()) {
             cnt.out_of_range += 1;
             continue;
@@ -769,9 +781,11 @@ pub fn back_cone(
 mod tests {
     use super::*;
 
-    /// Three leaves, one with no green mass: the mixture's density integrates to one over the
-    /// leaves, and inverting each channel's running sum at evenly spaced u picks every leaf in
-    /// proportion to its mass in that channel (to one draw in N), never a leaf without any.
+    /// Three leaves, one with no green mass, and a subtree leaf of three triangles whose shares
+    /// differ by channel: the mixture's density integrates to one over the leaves and the
+    /// subtree's triangles, and inverting each channel's running sum at evenly spaced u picks
+    /// every leaf in proportion to its mass in that channel (to one draw in N), never a leaf
+    /// without any; within the subtree, the triangle whose running share passes u.
     #[test]
     fn area_proposal_is_a_normalised_mixture_and_picks_by_mass() {
         let kernel = KernelProfile::new(Vec3::new(1.0, 2.0, 4.0));
@@ -780,26 +794,47 @@ mod tests {
             bary: [Vec3::X, Vec3::Y, Vec3::Z],
             area,
             g,
+            far_first: 0,
+            far_len: 0,
         };
+        // A subtree leaf of three triangles, whose shares differ by channel.
+        let far = |tri: u32, area: f32, cum: [f32; 3]| FarTriangle { tri, area, cum };
         let mut p = AreaProposal {
-            leaves: vec![
-                leaf(0, 0.5, Vec3::new(1.0, 2.0, 0.5)),
-                leaf(1, 2.0, Vec3::new(3.0, 0.0, 0.25)),
-                leaf(2, 0.1, Vec3::new(1e-6, 2.0, 0.25)),
-            ],
+            partition: Partition {
+                leaves: vec![
+                    leaf(0, 0.5, Vec3::new(1.0, 2.0, 0.5)),
+                    leaf(1, 2.0, Vec3::new(3.0, 0.0, 0.25)),
+                    leaf(2, 0.1, Vec3::new(1e-6, 2.0, 0.25)),
+                    Leaf {
+                        far_first: 0,
+                        far_len: 3,
+                        ..leaf(crate::mass::SUBTREE, 3.5, Vec3::new(0.5, 1.0, 0.125))
+                    },
+                ],
+                far: vec![
+                    far(7, 1.0, [0.5, 0.1, 0.3]),
+                    far(8, 2.0, [0.6, 0.7, 0.6]),
+                    far(9, 0.5, [1.0, 1.0, 1.0]),
+                ],
+            },
             ..Default::default()
         };
         p.build(&kernel);
-        let total: f32 = (0..3).map(|j| p.pdf(j) * p.leaves[j].area).sum();
+        let parts = &p.partition;
+        let run = parts.far_of(&parts.leaves[3]);
+        let total: f32 = (0..3).map(|j| p.pdf(j) * parts.leaves[j].area).sum::<f32>()
+            + (0..3)
+                .map(|k| p.far_pdf(3, run, k) * run[k].area)
+                .sum::<f32>();
         assert!((total - 1.0).abs() < 1e-6, "{total}");
         let n = 100_000;
         for c in 0..3 {
-            let mut count = [0u32; 3];
+            let mut count = [0u32; 4];
             for i in 0..n {
                 count[p.pick(c, (i as f32 + 0.5) / n as f32)] += 1;
             }
-            let sum: f32 = p.leaves.iter().map(|l| l.g[c]).sum();
-            for (j, l) in p.leaves.iter().enumerate() {
+            let sum: f32 = parts.leaves.iter().map(|l| l.g[c]).sum();
+            for (j, l) in parts.leaves.iter().enumerate() {
                 let want = l.g[c] / sum * n as f32;
                 assert!(
                     (count[j] as f32 - want).abs() <= 1.0,
@@ -808,10 +843,15 @@ mod tests {
                 );
             }
         }
-        assert_eq!(p.pick(1, 0.999_999), 2);
+        assert_eq!(p.pick(1, 0.999_999), 3);
         assert_eq!(p.pick(1, 0.3), 0);
+        // Within the subtree: the first triangle whose running share passes u.
+        assert_eq!(FarTriangle::pick(run, 0, 0.0), 0);
+        assert_eq!(FarTriangle::pick(run, 0, 0.5), 1);
+        assert_eq!(FarTriangle::pick(run, 1, 0.69), 1);
+        assert_eq!(FarTriangle::pick(run, 2, 0.999_999), 2);
         assert!(!p.is_empty());
-        p.leaves.clear();
+        p.partition.clear();
         p.build(&kernel);
         assert!(p.is_empty());
     }
@@ -850,6 +890,8 @@ mod tests {
             bary: [Vec3::X, Vec3::Y, Vec3::Z],
             area: 1.0,
             g: Vec3::ONE,
+            far_first: 0,
+            far_len: 0,
         };
         let n = 256;
         let (mut m1, mut m2) = (Vec3::ZERO, Vec3::ZERO);

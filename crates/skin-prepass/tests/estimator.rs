@@ -332,14 +332,16 @@ fn cylinder_exercises_the_tangent_axes_and_matches_quadrature() {
     }
 }
 
-/// The area sampler's far-field leaves (whole subtrees, drawn uniformly by area) keep the front
-/// estimator unbiased: on a plane fine enough for the far-field rule (triangles a third of the
-/// slowest mean free path), under uniform light, with the plain estimator (no ratio, which
-/// would hide a wrong density), the mean over 49 points at K = 256 is the kernel's planar mass
-/// within 3 sigma of the mean (sigma per probe at most 1, as in the plane test above, over
-/// sqrt(K points)). Subtrees take a real share of the draws (more than a fifth: 41% of the
-/// kernel's mass lies beyond two mean free paths; measured 27%). Halving a subtree leaf's density
-/// in the pdf (a mutation) moves the red mean by 36% and fails it; the measured error is 0.1%.
+/// The area sampler's far-field leaves (whole subtrees, each triangle drawn by its share of the
+/// proposal) keep the front estimator unbiased: on a plane fine enough for the far-field rule
+/// (triangles a third of the slowest mean free path), under uniform light, with the plain
+/// estimator (no ratio, which would hide a wrong density), the mean relative error over 49
+/// points at K = 256 is within 4 standard errors (measured from the points' own spread, each
+/// point seeded apart) plus 5e-4 (the f32 kernel against the f64 planar mass). Subtrees take a
+/// real share of the draws (more than a fifth: 41% of the kernel's mass lies beyond two mean
+/// free paths; measured 27%). Measured: red 0.0001 against a bound of 0.005. Two mutations
+/// fail it: halving a subtree leaf's density (red +36%), and drawing triangles by their shares
+/// while claiming the subtree's uniform density, as before the shares (red +1.3%).
 #[test]
 fn area_sampler_far_field_leaves_are_unbiased_on_a_fine_plane() {
     let s = Vec3::new(1.0, 2.0, 3.0);
@@ -364,19 +366,18 @@ fn area_sampler_far_field_leaves_are_unbiased_on_a_fine_plane() {
         &params(s, k, FrontSampler::Area),
         &|_| {},
     );
-    let mut mean = Vec3::ZERO;
-    for (i, sp) in res.points.iter().enumerate() {
-        mean += rest_front(&mesh, sp, res.front_of(i), k, s, uniform) / res.points.len() as f32;
-    }
-    let err = ((mean - want) / want).abs();
-    let bound = 3.0 / ((k as usize * res.points.len()) as f32).sqrt();
+    let n = res.points.len() as f32;
+    let rel: Vec<Vec3> = (0..res.points.len())
+        .map(|i| rest_front(&mesh, &res.points[i], res.front_of(i), k, s, uniform) / want - 1.0)
+        .collect();
+    let mean = rel.iter().sum::<Vec3>() / n;
+    let sd = (rel.iter().map(|e| (*e - mean) * (*e - mean)).sum::<Vec3>() / (n - 1.0)).powf(0.5);
+    let err = mean.abs();
+    let bound = sd / n.sqrt() * 4.0 + Vec3::splat(5e-4);
     let share = res.counters.far_draws as f64 / res.counters.front_probes as f64;
     println!(
         "fine plane, area sampler: mean error {err:.4} (bound {bound:.4}), far draws {share:.3}"
     );
-    assert!(
-        err.cmple(Vec3::splat(bound)).all(),
-        "mean error {err}, bound {bound}"
-    );
+    assert!(err.cmple(bound).all(), "mean error {err}, bound {bound}");
     assert!(share > 0.2, "far draws {share}");
 }

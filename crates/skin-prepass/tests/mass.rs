@@ -137,6 +137,7 @@ fn mis_front_mass_is_unbiased_against_the_quadrature_on_the_bust() {
 fn breadth_first_quadrature_is_the_plain_rule() {
     use skin_prepass::mass::{
         front_mass_quadrature, front_mass_quadrature_plain, MassRule, MassScratch, MassStats,
+        Partition,
     };
     let (mesh, layout, kernel, tracer, mm) = bust_quadrature();
     let all = shading_points(&mesh, &layout, PointsKind::Vertices);
@@ -144,7 +145,7 @@ fn breadth_first_quadrature_is_the_plain_rule() {
     let mut compared = 0;
     for sp in all.iter().step_by((all.len() / 60).max(1)) {
         for record in [false, true] {
-            let (mut la, mut lb) = (Vec::new(), Vec::new());
+            let (mut pa, mut pb) = (Partition::default(), Partition::default());
             let (mut ta, mut tb) = (MassStats::default(), MassStats::default());
             let a = front_mass_quadrature(
                 &mm,
@@ -156,7 +157,7 @@ fn breadth_first_quadrature_is_the_plain_rule() {
                 MassRule::DEFAULT,
                 &mut sa,
                 &mut ta,
-                record.then_some(&mut la),
+                record.then_some(&mut pa),
             );
             let b = front_mass_quadrature_plain(
                 &mm,
@@ -168,7 +169,7 @@ fn breadth_first_quadrature_is_the_plain_rule() {
                 MassRule::DEFAULT,
                 &mut sb,
                 &mut tb,
-                record.then_some(&mut lb),
+                record.then_some(&mut pb),
             );
             assert_eq!(ta, tb, "at {}", sp.p);
             let (a, b) = (a.expect("resolved"), b.expect("resolved"));
@@ -177,6 +178,7 @@ fn breadth_first_quadrature_is_the_plain_rule() {
                 "at {}: {a} against {b}",
                 sp.p
             );
+            let (mut la, mut lb) = (pa.leaves.clone(), pb.leaves.clone());
             assert_eq!(la.len(), lb.len());
             let key = |l: &skin_prepass::mass::Leaf| {
                 let c = (l.bary[0] + l.bary[1] + l.bary[2]) / 3.0;
@@ -187,6 +189,8 @@ fn breadth_first_quadrature_is_the_plain_rule() {
             for (x, y) in la.iter().zip(&lb) {
                 assert_eq!(key(x), key(y));
                 assert!((x.g - y.g).abs().max_element() <= 1e-5 * y.g.max_element());
+                // A subtree leaf's triangles and their shares: the same sweep in both.
+                assert_eq!(pa.far_of(x), pb.far_of(y));
             }
             compared += 1;
         }
@@ -272,65 +276,136 @@ fn far_field_rule_is_as_accurate_as_the_adaptive_rule() {
     );
 }
 
-/// A draw on a subtree leaf picks its triangle in proportion to area (the density the area
-/// sampler gives it, uniform over the subtree): on the bust, for every subtree of 2 to 64
-/// triangles, 4 096 evenly spaced uniforms land on each triangle within one draw of its area
-/// share (inverting a running sum at evenly spaced points can be off by one per triangle), and
-/// never on a slot outside the domain. Picking by `sqrt(u)` instead (a mutation) fails it.
+/// A subtree leaf of the far field draws its triangles by their own proposal
+/// ([`skin_prepass::mass::FarTriangle`]): on the bust under a skin-like kernel, at 40 points,
+/// every subtree leaf lists exactly its subtree's triangles in the domain, and each triangle's
+/// share of each channel's draws is `(1 - FAR_AREA_SHARE) g_c(t) / G_c + FAR_AREA_SHARE A_t / A`,
+/// with `g_c(t)` the edge-midpoint rule over the triangle of the proposal evaluated here
+/// independently ([`skin_prepass::mass::proposal`], to 1e-4 of the leaf's largest share: the
+/// sweep's `exp` is a fast approximation); 4 096 evenly spaced uniforms through
+/// `FarTriangle::pick` land on each triangle within 1.5 draws of its share. Drawing by area (the
+/// rule before) fails the share check on the first leaf whose kernel varies over it.
 #[test]
-fn subtree_draws_pick_triangles_by_area() {
-    let (mesh, layout, _, tracer, mm) = bust_quadrature();
+fn subtree_leaves_draw_their_triangles_by_proposal() {
+    use skin_prepass::mass::{
+        front_mass_quadrature, proposal, FarTriangle, MassRule, MassScratch, MassStats, Partition,
+        FAR_AREA_SHARE, SUBTREE,
+    };
+    let (mesh, layout, kernel, tracer, mm) = bust_quadrature();
     let slots = tracer.slot_triangles();
-    let n = 4096;
-    let mut checked = 0;
-    for i in 0..mm.subtree_count() as u32 {
-        let st = *mm.subtree(i);
-        let tris: Vec<u32> = slots[st.first as usize..st.end as usize]
-            .iter()
-            .copied()
-            .filter(|&t| (t as usize) < mesh.triangles.len())
-            .collect();
-        if st.area <= 0.0 || !(2..=64).contains(&tris.len()) {
-            continue;
+    let faces = skin_prepass::face_normals(&mesh);
+    let all = shading_points(&mesh, &layout, PointsKind::Vertices);
+    let mut scratch = MassScratch::default();
+    let (mut leaves, mut varied) = (0, 0);
+    let eligible = |t: u32| {
+        let t = t as usize;
+        t < mesh.triangles.len()
+            && mesh.is_skin_triangle(t)
+            && layout.tri_chart[t] != skin_core::uv::NO_CHART
+            && mesh.triangle_area(t) > 0.0
+    };
+    for sp in all.iter().step_by((all.len() / 40).max(1)) {
+        let mut part = Partition::default();
+        front_mass_quadrature(
+            &mm,
+            &mesh,
+            &tracer,
+            &kernel,
+            sp.p,
+            sp.n,
+            MassRule::DEFAULT,
+            &mut scratch,
+            &mut MassStats::default(),
+            Some(&mut part),
+        );
+        for leaf in part.leaves.iter().filter(|l| l.far_len > 0) {
+            assert!(leaf.tri & SUBTREE != 0);
+            let st = *mm.subtree(leaf.tri & !SUBTREE);
+            let run = part.far_of(leaf);
+            let mut want: Vec<u32> = slots[st.first as usize..st.end as usize]
+                .iter()
+                .copied()
+                .filter(|&t| eligible(t))
+                .collect();
+            let mut got: Vec<u32> = run.iter().map(|t| t.tri).collect();
+            want.sort_unstable();
+            got.sort_unstable();
+            assert_eq!(got, want, "at {}: the leaf's triangles", sp.p);
+            // The proposal's midpoint rule over each triangle, channel by channel.
+            let g: Vec<[f64; 3]> = run
+                .iter()
+                .map(|t| {
+                    let [i, j, k] = mesh.triangles[t.tri as usize].map(|v| v as usize);
+                    let (x, n) = (&mesh.positions, &mesh.normals);
+                    let mut g = [0.0f64; 3];
+                    for (a, b) in [(i, j), (j, k), (k, i)] {
+                        let xm = (x[a] + x[b]) * 0.5;
+                        let nm = ((n[a] + n[b]) * 0.5)
+                            .try_normalize()
+                            .unwrap_or(faces[t.tri as usize]);
+                        let r = sp.p.distance(xm);
+                        if r > kernel.r_max {
+                            continue;
+                        }
+                        let ca = skin_core::model::concave_attenuation(sp.p, sp.n, xm, nm);
+                        let v = proposal(&kernel, r, ca, sp.n.dot(nm));
+                        for c in 0..3 {
+                            g[c] += (v[c] * t.area / 3.0) as f64;
+                        }
+                    }
+                    g
+                })
+                .collect();
+            let area: f64 = run.iter().map(|t| t.area as f64).sum();
+            let a = FAR_AREA_SHARE as f64;
+            for c in 0..3 {
+                let total: f64 = g.iter().map(|g| g[c]).sum();
+                let shares: Vec<f64> = (0..run.len())
+                    .map(|k| FarTriangle::share(run, k, c) as f64)
+                    .collect();
+                let top = shares.iter().cloned().fold(0.0, f64::max);
+                let mut counts = vec![0u32; run.len()];
+                let n = 4096;
+                for i in 0..n {
+                    counts[FarTriangle::pick(run, c, (i as f32 + 0.5) / n as f32)] += 1;
+                }
+                let by_area: Vec<f64> = run.iter().map(|t| t.area as f64 / area).collect();
+                for k in 0..run.len() {
+                    let expect = if total > 0.0 {
+                        (1.0 - a) * g[k][c] / total + a * by_area[k]
+                    } else {
+                        by_area[k]
+                    };
+                    assert!(
+                        (shares[k] - expect).abs() <= 1e-4 * top,
+                        "at {}, channel {c}: triangle {} has share {} for {expect}",
+                        sp.p,
+                        run[k].tri,
+                        shares[k]
+                    );
+                    assert!(
+                        (counts[k] as f64 - shares[k] * n as f64).abs() <= 1.5,
+                        "at {}, channel {c}: triangle {} drawn {} times for a share {}",
+                        sp.p,
+                        run[k].tri,
+                        counts[k],
+                        shares[k]
+                    );
+                }
+                // The leaf's kernel varies over it (what drawing by area ignores).
+                let spread = (0..run.len())
+                    .map(|k| shares[k] / by_area[k])
+                    .fold((f64::MAX, 0.0f64), |(lo, hi), r| (lo.min(r), hi.max(r)));
+                varied += (spread.1 > 1.5 * spread.0) as u32;
+            }
+            leaves += 1;
         }
-        let area = |t: u32| {
-            let [a, b, c] = mesh.triangle_positions(t as usize);
-            0.5 * (b - a).cross(c - a).length()
-        };
-        let mut count = std::collections::HashMap::new();
-        for k in 0..n {
-            let t = mm.triangle_in(&st, (k as f32 + 0.5) / n as f32);
-            assert!(tris.contains(&t), "subtree {i}: triangle {t} is not in it");
-            *count.entry(t).or_insert(0u32) += 1;
-        }
-        // The triangles the subtree's area counts: skin with a uv chart (the quadrature's
-        // domain).
-        let eligible: Vec<u32> = tris
-            .iter()
-            .copied()
-            .filter(|&t| {
-                mesh.is_skin_triangle(t as usize)
-                    && layout.tri_chart[t as usize] != skin_core::uv::NO_CHART
-                    && area(t) > 0.0
-            })
-            .collect();
-        let total: f32 = eligible.iter().map(|&t| area(t)).sum();
-        assert!((total - st.area).abs() <= 1e-4 * st.area, "subtree {i}");
-        for &t in &tris {
-            let c = count.get(&t).copied().unwrap_or(0) as f32;
-            let want = if eligible.contains(&t) {
-                area(t) / st.area * n as f32
-            } else {
-                0.0
-            };
-            assert!(
-                (c - want).abs() <= 1.5,
-                "subtree {i}: triangle {t} drawn {c} times, its area share {want}"
-            );
-        }
-        checked += 1;
     }
-    assert!(checked >= 50, "{checked} subtrees checked");
+    assert!(leaves >= 100, "{leaves} subtree leaves checked");
+    assert!(
+        varied >= 50,
+        "only {varied} leaf-channels whose kernel varies by 1.5x"
+    );
 }
 
 /// The demo bust under a skin-like kernel, with the tracer and triangle table the quadrature

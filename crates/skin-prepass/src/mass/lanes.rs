@@ -13,7 +13,7 @@
 
 use super::{
     midpoints, new_stamp, Corner, Cut, Integrand, Leaf, MassMesh, MassScratch, MassStats,
-    Midpoints, Step, Subtree, PROPOSAL_CA_FLOOR, SUBTREE, UNIT_BARY,
+    Midpoints, Step, PROPOSAL_CA_FLOOR, SUBTREE, UNIT_BARY,
 };
 use crate::sampler::FACING_MARGIN;
 use glam::{DVec3, Vec3, Vec3A};
@@ -67,10 +67,10 @@ pub struct Scratch {
     /// the points their facing parts need.
     cuts: Vec<(Cut, [u32; 3])>,
     cut_pts: Vec<EvalPoint>,
-    /// The far-field sweep's weights for the integrand, and the crossed triangles it leaves to
-    /// [`cut_crossed`].
-    pub(super) weights: Vec<f32>,
+    /// The crossed triangles the far-field sweep leaves to [`cut_crossed`].
     pub(super) crossed: Vec<u32>,
+    /// The sweep's proposal over each triangle, per channel, for its subtree leaf's shares.
+    far_g: [Vec<f32>; 3],
     /// The block's leaves' roots, and a buffer to reorder them by it.
     leaf_root: Vec<u32>,
     leaf_buf: Vec<Leaf>,
@@ -144,11 +144,9 @@ pub(super) fn quadrature(
         for &slot in block {
             if slot & SUBTREE != 0 {
                 // The far-field rule: the whole subtree at once (super::FarField).
-                let i = slot & !SUBTREE;
-                let st = mm.subtree(i);
-                let (q, g) = subtree(&mut f, &k, mm, st, &mut s.weights, &mut s.crossed);
+                let (q, recorded) = subtree(&mut f, &k, mm, slot & !SUBTREE, s);
                 sum += Vec3::from(q).as_dvec3();
-                if f.subtree_leaf(i, st, g) {
+                if recorded {
                     s.leaf_root.push(roots);
                 }
                 roots += 1;
@@ -204,8 +202,8 @@ pub(super) fn quadrature(
             }
         }
         sum += levels(&mut f, &k, mm, s);
-        if let Some(leaves) = f.leaves.as_deref_mut() {
-            by_root(&mut leaves[first_leaf..], roots as usize, s);
+        if let Some(part) = f.leaves.as_deref_mut() {
+            by_root(&mut part.leaves[first_leaf..], roots as usize, s);
         }
     }
     sum += cut_crossed(&mut f, &k, mm, s);
@@ -347,29 +345,43 @@ fn by_root(leaves: &mut [Leaf], roots: usize, s: &mut Scratch) {
     }
 }
 
-/// The integrand's and the proposal's integrals over a subtree the far-field rule takes whole
-/// ([`super::FarField`]): its slots' edge midpoints, weighted, eight lanes at a time. A triangle
-/// the domain's edge crosses adds only its proposal here: its slot is appended to `crossed`,
-/// for the caller to cut ([`Cut`], [`cut_crossed`]).
+/// The integral of the integrand over subtree `i`, which the far-field rule takes whole
+/// ([`super::FarField`]): the edge-midpoint rule over its triangles, eight at a time. A triangle
+/// the domain's edge crosses adds only its proposal here: its slot is appended to `s.crossed`,
+/// for the caller to cut ([`Cut`], [`cut_crossed`]). Where leaves are recorded, the subtree is
+/// one, with its triangles' proposal shares (`Integrand::subtree_leaf`); whether it was.
 pub(super) fn subtree(
     f: &mut Integrand,
     k: &Consts,
     mm: &MassMesh,
-    st: &Subtree,
-    weights: &mut Vec<f32>,
-    crossed: &mut Vec<u32>,
-) -> (Vec3A, Vec3A) {
-    let m = &mm.mids;
+    i: u32,
+    s: &mut Scratch,
+) -> (Vec3A, bool) {
+    let (m, st) = (&mm.mids, mm.subtree(i));
     let range = m.start[st.first as usize] as usize..m.start[st.end as usize] as usize;
-    f.evaluations += range.len() as u64;
+    f.evaluations += 3 * range.len() as u64;
+    let out = f.leaves.is_some().then_some(&mut s.far_g);
+    let (q, g) = sweep(k, m, range.clone(), &mut s.crossed, out);
+    let recorded = f.subtree_leaf(i, st, g, mm, range, &s.far_g);
+    (q, recorded)
+}
+
+/// [`midpoint_sums`] in the widest SIMD the CPU has.
+fn sweep(
+    k: &Consts,
+    m: &Midpoints,
+    range: Range<usize>,
+    crossed: &mut Vec<u32>,
+    tri_g: Option<&mut [Vec<f32>; 3]>,
+) -> (Vec3A, Vec3A) {
     #[cfg(target_arch = "x86_64")]
     {
         if skin_core::fastmath::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { midpoint_sums_avx2(k, m, range, weights, crossed) };
+            return unsafe { midpoint_sums_avx2(k, m, range, crossed, tri_g) };
         }
     }
-    midpoint_sums(k, m, range, weights, crossed)
+    midpoint_sums(k, m, range, crossed, tri_g)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -378,31 +390,37 @@ unsafe fn midpoint_sums_avx2(
     k: &Consts,
     m: &Midpoints,
     range: Range<usize>,
-    weights: &mut Vec<f32>,
     crossed: &mut Vec<u32>,
+    tri_g: Option<&mut [Vec<f32>; 3]>,
 ) -> (Vec3A, Vec3A) {
-    midpoint_sums(k, m, range, weights, crossed)
+    midpoint_sums(k, m, range, crossed, tri_g)
 }
 
-/// `sum w f` and `sum w g` over the midpoints `range` (the baseline copy, and inlined into the
-/// AVX2 one), `f` without the triangles the domain's edge crosses (appended to `crossed`; their
-/// midpoints' weights for `f` zeroed in `weights`). A short last chunk pads with weight 0.
+/// `sum w f` and `sum w g` over the edge midpoints of the table's triangles `range` (the
+/// baseline copy, and inlined into the AVX2 one), a triangle a lane: `f` without the triangles
+/// the domain's edge crosses (appended to `crossed`). Lanes past the range have weight 0. With
+/// `tri_g`, each triangle's `sum w g` per channel is left there too, from index 0.
 #[inline(always)]
 fn midpoint_sums(
     k: &Consts,
     m: &Midpoints,
     range: Range<usize>,
-    weights: &mut Vec<f32>,
     crossed: &mut Vec<u32>,
+    mut tri_g: Option<&mut [Vec<f32>; 3]>,
 ) -> (Vec3A, Vec3A) {
-    let (first, end) = (range.start / 3, range.end / 3);
-    // Each triangle's sides of the edge at its corners, eight triangles at a time; the weights
-    // for the integrand are 0 on the crossed triangles, which go to `crossed`.
-    weights.clear();
-    weights.resize(range.len(), 0.0);
-    let mut t0 = first;
-    while t0 < end {
-        let len = (end - t0).min(W);
+    if let Some(out) = tri_g.as_deref_mut() {
+        for v in out.iter_mut() {
+            v.clear();
+            // A whole last chunk's worth, so that every chunk stores eight lanes.
+            v.resize(range.len() + W, 0.0);
+        }
+    }
+    let (mut sf, mut sg) = ([[0.0f32; W]; 3], [[0.0f32; W]; 3]);
+    let mut t0 = range.start;
+    while t0 < range.end {
+        let len = (range.end - t0).min(W);
+        // Each triangle's sides of the domain's edge at its corners; crossed ones keep their
+        // proposal here and are cut for the integrand later.
         let mut inside = [0u32; W];
         for c in 0..3 {
             let axis = |a: usize| lanes_of(&m.corner_n[3 * c + a], t0, len);
@@ -411,51 +429,67 @@ fn midpoint_sums(
                 inside[l] += (k.n[0] * ax[l] + k.n[1] * ay[l] + k.n[2] * az[l] > 0.0) as u32;
             }
         }
-        for (l, &count) in inside.iter().enumerate().take(len) {
-            let (i, t) = (t0 - first + l, t0 + l);
-            if count == 0 || count == 3 {
-                for j in 0..3 {
-                    weights[3 * i + j] = m.w[3 * t + j];
-                }
+        let w = lanes_of(&m.w, t0, len);
+        let mut wf = [0.0f32; W];
+        for l in 0..W {
+            wf[l] = if inside[l] == 1 || inside[l] == 2 {
+                0.0
             } else {
-                crossed.push(m.slot[t]);
+                w[l]
+            };
+        }
+        for (l, &count) in inside.iter().enumerate().take(len) {
+            if count == 1 || count == 2 {
+                crossed.push(m.slot[t0 + l]);
+            }
+        }
+        // The three midpoints, each a vector of the chunk's triangles.
+        let (mut fs, mut gs) = ([[0.0f32; W]; 3], [[0.0f32; W]; 3]);
+        for e in 0..3 {
+            let x: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.x[e][a], t0, len));
+            let mut n: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.n[e][a], t0, len));
+            // Padding lanes: a unit normal (their values are dropped by the weight).
+            for (l, z) in n[2].iter_mut().enumerate() {
+                *z = if l < len { *z } else { 1.0 };
+            }
+            let (fl, gl) = at_lanes::<false>(k, &x, &n, &n);
+            for c in 0..3 {
+                for l in 0..W {
+                    fs[c][l] += fl[c][l];
+                    gs[c][l] += gl[c][l];
+                }
+            }
+        }
+        let mut wg = [[0.0f32; W]; 3];
+        for c in 0..3 {
+            for l in 0..W {
+                sf[c][l] += wf[l] * fs[c][l];
+                wg[c][l] = w[l] * gs[c][l];
+                sg[c][l] += wg[c][l];
+            }
+        }
+        if let Some(out) = tri_g.as_deref_mut() {
+            let j = t0 - range.start;
+            for c in 0..3 {
+                out[c][j..j + W].copy_from_slice(&wg[c]);
             }
         }
         t0 += len;
-    }
-    let (mut sf, mut sg) = ([[0.0f32; W]; 3], [[0.0f32; W]; 3]);
-    let mut at = range.start;
-    while at < range.end {
-        let len = (range.end - at).min(W);
-        let x: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.x[a], at, len));
-        let mut n: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.n[a], at, len));
-        let wf = lanes_of(weights, at - range.start, len);
-        let wg = lanes_of(&m.w, at, len);
-        // Padding lanes: a unit normal and weight 0 (their values are dropped by the weight).
-        n[2][len..].fill(1.0);
-        let (fl, gl) = at_lanes::<false>(k, &x, &n, &n);
-        for c in 0..3 {
-            for l in 0..W {
-                sf[c][l] += wf[l] * fl[c][l];
-                sg[c][l] += wg[l] * gl[c][l];
-            }
-        }
-        at += len;
     }
     let total =
         |s: &[[f32; W]; 3]| Vec3A::from(std::array::from_fn::<f32, 3, _>(|c| s[c].iter().sum()));
     (total(&sf), total(&sg))
 }
 
-/// Lanes `at..at + len` of `v` (`len <= W`), the rest 0: a full chunk as a fixed-size copy (a
-/// slice copy of a variable length is a call to memmove).
+/// Lanes `at..at + len` of `v` (`len <= W`), the rest 0. The table's arrays are padded, so this
+/// is always a fixed-size load and a select (a slice copy of a variable length is a call to
+/// memmove).
 #[inline(always)]
 fn lanes_of(v: &[f32], at: usize, len: usize) -> [f32; W] {
     let mut out = [0.0; W];
-    if len == W {
-        out.copy_from_slice(&v[at..at + W]);
-    } else {
-        out[..len].copy_from_slice(&v[at..at + len]);
+    out.copy_from_slice(&v[at..at + W]);
+    for (l, o) in out.iter_mut().enumerate() {
+        *o = if l < len { *o } else { 0.0 };
     }
     out
 }
