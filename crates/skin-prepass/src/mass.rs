@@ -89,7 +89,7 @@ impl MassRule {
 /// as for any triangle the ball reaches). The sweep is eight lanes at a time over contiguous memory,
 /// with no decisions, pieces or leaves per triangle. The subtree is one leaf of the area
 /// sampler's proposal, whose draws pick its triangles by their own proposal masses, which the
-/// sweep computes at the midpoints ([`FarTriangle`]).
+/// sweep computes at the midpoints ([`FarRun`]).
 ///
 /// Why: the slowest channel's ball reaches 9.2 mean free paths (99.9% of its mass), so most of
 /// its area, and of the triangles the adaptive rule visits, lies far out, where little mass is:
@@ -163,7 +163,7 @@ pub struct MassScratch {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Leaf {
     /// The mesh triangle it lies in; or [`SUBTREE`] with the index of a subtree the far-field
-    /// rule took whole ([`MassMesh::subtree`]), drawn over its triangles ([`FarTriangle`]).
+    /// rule took whole ([`MassMesh::subtree`]), drawn over its triangles ([`FarRun`]).
     pub tri: u32,
     /// Its corners, as barycentrics of `tri` (unused for a subtree).
     pub bary: [Vec3; 3],
@@ -171,81 +171,130 @@ pub struct Leaf {
     pub area: f32,
     /// `∫ g_c dA` over it by the degree-2 rule, per channel ([`proposal`]); some channel's is > 0.
     pub g: Vec3,
-    /// A subtree's triangles: `far_len` entries of [`Partition::far`] from `far_first` (none
+    /// A subtree's triangles: `far_len` entries of [`Partition::far_g`] from `far_first` (none
     /// for a sub-triangle).
     pub far_first: u32,
     pub far_len: u32,
 }
 
 /// What the quadrature records around one point for the area sampler: the partition's leaves,
-/// and the triangles of its subtree leaves with their shares of a leaf's draws.
+/// and for the triangles of its subtree leaves their proposal masses.
 #[derive(Debug, Default, Clone)]
 pub struct Partition {
     pub leaves: Vec<Leaf>,
-    pub far: Vec<FarTriangle>,
+    /// Per channel, `g_c(t)` over each triangle of each subtree leaf, the far-field sweep's
+    /// midpoint rule, a leaf's triangles in one run ([`Leaf::far_first`]) in table order.
+    pub far_g: [Vec<f32>; 3],
 }
 
 impl Partition {
     pub fn clear(&mut self) {
         self.leaves.clear();
-        self.far.clear();
+        self.far_g.iter_mut().for_each(Vec::clear);
     }
 
-    /// The triangles of subtree leaf `leaf` (empty for a sub-triangle).
+    /// The triangles of subtree leaf `leaf` as the area sampler draws them, with the table's
+    /// mesh triangles and areas.
     #[inline]
-    pub fn far_of(&self, leaf: &Leaf) -> &[FarTriangle] {
+    pub fn far_run<'a>(&'a self, mm: &'a MassMesh, leaf: &Leaf) -> FarRun<'a> {
+        let st = mm.subtree(leaf.tri & !SUBTREE);
+        let at = mm.mids.start[st.first as usize] as usize;
+        let range = at..at + leaf.far_len as usize;
         let first = leaf.far_first as usize;
-        &self.far[first..first + leaf.far_len as usize]
+        let g = std::array::from_fn(|c| &self.far_g[c][first..first + leaf.far_len as usize]);
+        FarRun::new(
+            g,
+            &mm.mids.tri[range.clone()],
+            &mm.mids.area[range],
+            leaf.g,
+            leaf.area,
+        )
     }
 }
 
-/// A triangle of a subtree leaf, as the area sampler draws it: a draw of channel c that picks
-/// the leaf picks the triangle with its share of the leaf (`cum[c]` less the previous
-/// triangle's, over the last triangle's), then a point uniform in it.
+/// The triangles of a subtree leaf, as the area sampler draws them: a draw of channel c that
+/// picks the leaf picks triangle t with its share of the leaf,
+/// `s_c(t) = (1 - FAR_AREA_SHARE) g_c(t) / G_c(leaf) + FAR_AREA_SHARE A_t / A(leaf)`,
+/// then a point uniform in it.
 ///
-/// The share is the triangle's own proposal mass, `(1 - FAR_AREA_SHARE) g_c(t) / G_c(leaf)`,
-/// which the far-field sweep computes at its midpoints anyway, plus `FAR_AREA_SHARE` of the
-/// leaf's draws spread by area. So the density within the subtree follows the kernel triangle by
-/// triangle, as on the adaptive rule's leaves, and no facing sliver whose midpoints all missed
-/// the proposal gets density 0 (which would bias the estimate). Why not by area alone (the
-/// first far field's rule): the kernel varies by up to e across a subtree a mean free path
-/// wide. Under uniform light on LeePerrySmith at K = 64 (1 326 points, three seeds), the plain
-/// estimator's red noise was 0.0386 with no far field, 0.0440 drawing by area, and is 0.0382
-/// drawing by the shares (0.0379 with a 0.02 area part, 0.0387 with 0.3); its draws rejected as
-/// facing away fell from 65 k to 35 k of 4.7 M at K = 512.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FarTriangle {
-    /// Its mesh triangle and its area at rest.
-    pub tri: u32,
-    pub area: f32,
-    /// Per channel, the shares of the leaf's draws of this triangle and those before it in the
-    /// leaf, to a common factor: the last triangle's are within rounding of 1, and the shares
-    /// are over it.
-    pub cum: [f32; 3],
+/// `g_c(t)` is the triangle's own proposal mass, which the far-field sweep computes at its
+/// midpoints anyway: the density within the subtree follows the kernel triangle by triangle, as
+/// on the adaptive rule's leaves. The area part keeps every triangle's density above 0: a facing
+/// sliver whose midpoints all missed the proposal would otherwise never be drawn, which would
+/// bias the estimate. The masses are what the sweep writes, three floats a triangle, and a
+/// draw sums the shares up to its uniform (a leaf holds 25 to 30 triangles on LeePerrySmith and
+/// on it subdivided): the subdivided head's subtrees hold 22 000 triangles a point, most never
+/// drawn at K = 128, and a first version that stored a running sum per triangle made its
+/// quadrature slower; this one is as fast as drawing by area, within the noise.
+///
+/// Why not by area alone (the first far field's rule): the kernel varies by up to e across a
+/// subtree a mean free path wide. Under uniform light on LeePerrySmith at K = 64 (1 326 points,
+/// three seeds), the plain estimator's red noise was 0.0386 with no far field, 0.0440 drawing
+/// by area, and is 0.0382 drawing by the shares (0.0379 with a 0.02 area part, 0.0387 with
+/// 0.3); its draws rejected as facing away fell from 65 k to 35 k of 4.7 M at K = 512.
+#[derive(Debug, Clone, Copy)]
+pub struct FarRun<'a> {
+    g: [&'a [f32]; 3],
+    /// Each triangle's mesh triangle and area at rest.
+    pub tri: &'a [u32],
+    pub area: &'a [f32],
+    /// Per channel, what `g_c(t)` and `A_t` are multiplied by in `s_c(t)`: a channel with no
+    /// proposal over the leaf (which never picks it) spreads by area alone.
+    by_g: [f32; 3],
+    by_area: [f32; 3],
 }
 
-/// The part of a subtree leaf's draws spread by area over its triangles ([`FarTriangle`]).
+/// The part of a subtree leaf's draws spread by area over its triangles ([`FarRun`]).
 pub const FAR_AREA_SHARE: f32 = 0.1;
 
-impl FarTriangle {
-    /// The triangle of a subtree leaf's `run` holding `u` (`0 <= u < 1`) of channel `c`'s
-    /// draws: the first whose `cum[c]` exceeds `u` times the last's (the last at the top, where
-    /// rounding may land).
-    #[inline]
-    pub fn pick(run: &[FarTriangle], c: usize, u: f32) -> usize {
-        let Some(last) = run.last() else {
-            return 0;
-        };
-        let target = u * last.cum[c];
-        run.partition_point(|t| t.cum[c] <= target)
-            .min(run.len() - 1)
+impl<'a> FarRun<'a> {
+    /// A run of triangles with proposal masses `g` (per channel) and areas `area`, whose leaf's
+    /// totals are `leaf_g` and `leaf_area`.
+    pub fn new(
+        g: [&'a [f32]; 3],
+        tri: &'a [u32],
+        area: &'a [f32],
+        leaf_g: Vec3,
+        leaf_area: f32,
+    ) -> FarRun<'a> {
+        let a = FAR_AREA_SHARE;
+        let has = |c: usize| leaf_g[c] > 0.0;
+        FarRun {
+            g,
+            tri,
+            area,
+            by_g: std::array::from_fn(|c| if has(c) { (1.0 - a) / leaf_g[c] } else { 0.0 }),
+            by_area: std::array::from_fn(|c| if has(c) { a } else { 1.0 } / leaf_area),
+        }
     }
 
-    /// Channel `c`'s share of the leaf's draws that triangle `k` of `run` takes.
+    pub fn len(&self) -> usize {
+        self.tri.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tri.is_empty()
+    }
+
+    /// `s_c(k)`: channel `c`'s share of the leaf's draws that triangle `k` takes.
     #[inline]
-    pub fn share(run: &[FarTriangle], k: usize, c: usize) -> f32 {
-        let below = if k > 0 { run[k - 1].cum[c] } else { 0.0 };
-        (run[k].cum[c] - below) / run[run.len() - 1].cum[c]
+    pub fn share(&self, k: usize, c: usize) -> f32 {
+        self.g[c][k] * self.by_g[c] + self.area[k] * self.by_area[c]
+    }
+
+    /// The triangle holding `u` (`0 <= u < 1`) of channel `c`'s draws: the first whose running
+    /// share exceeds `u`; the last where rounding leaves the total below `u` (its probability
+    /// then differs from its share by that rounding, some 1e-7).
+    #[inline]
+    pub fn pick(&self, c: usize, u: f32) -> usize {
+        let mut acc = 0.0;
+        for k in 0..self.len() {
+            acc += self.share(k, c);
+            if acc > u {
+                return k;
+            }
+        }
+        self.len().saturating_sub(1)
     }
 }
 
@@ -418,45 +467,18 @@ impl Integrand<'_> {
     }
 
     /// Record subtree `i`, which the far-field rule took, as a leaf with proposal mass `g`, and
-    /// its triangles with their shares of its draws ([`FarTriangle`]) from the sweep's proposal
-    /// over each of them (`tri_g`, per channel, for the sweep's `range` of the table's
-    /// triangles); whether it was recorded.
+    /// its `count` triangles, whose proposal masses the sweep appended to the partition's
+    /// `far_g` ([`FarRun`]); whether it was recorded (if not, they are taken back).
     #[inline(always)]
-    fn subtree_leaf(
-        &mut self,
-        i: u32,
-        st: &Subtree,
-        g: Vec3A,
-        mm: &MassMesh,
-        range: std::ops::Range<usize>,
-        tri_g: &[Vec<f32>; 3],
-    ) -> bool {
+    fn subtree_leaf(&mut self, i: u32, st: &Subtree, g: Vec3A, count: usize) -> bool {
         let Some(part) = self.leaves.as_deref_mut() else {
             return false;
         };
-        if g.max_element() <= 0.0 || range.is_empty() {
+        let end = part.far_g[0].len();
+        let first = end - count;
+        if g.max_element() <= 0.0 || count == 0 {
+            part.far_g.iter_mut().for_each(|v| v.truncate(first));
             return false;
-        }
-        let first = part.far.len();
-        // Each triangle's proposal, as a share of the leaf's (`g`, the same sums in another
-        // order), mixed with its share of the area; the running sums in
-        // double. They end within rounding of 1, and the draws scale by the last.
-        let m = &mm.mids;
-        let a = FAR_AREA_SHARE;
-        let by_g = Vec3A::select(g.cmpgt(Vec3A::ZERO), (1.0 - a) / g, Vec3A::ZERO);
-        // A channel with no proposal here (beyond its reach) spreads its share by area alone;
-        // it never picks this leaf, but its shares must still be a distribution.
-        let by_area = Vec3A::select(g.cmpgt(Vec3A::ZERO), Vec3A::splat(a), Vec3A::ONE) / st.area;
-        let mut acc = DVec3::ZERO;
-        let tables = m.tri[range.clone()].iter().zip(&m.area[range]);
-        for (j, (&tri, &area)) in tables.enumerate() {
-            let gt = Vec3A::new(tri_g[0][j], tri_g[1][j], tri_g[2][j]);
-            acc += (gt * by_g + by_area * area).as_dvec3();
-            part.far.push(FarTriangle {
-                tri,
-                area,
-                cum: acc.as_vec3().into(),
-            });
         }
         part.leaves.push(Leaf {
             tri: SUBTREE | i,
@@ -464,7 +486,7 @@ impl Integrand<'_> {
             area: st.area,
             g: g.into(),
             far_first: first as u32,
-            far_len: (part.far.len() - first) as u32,
+            far_len: count as u32,
         });
         true
     }
@@ -788,7 +810,7 @@ impl Subtree {
 /// of table triangle `t`, whose three evaluations are then three vectors of the same lanes, and
 /// its weight a third of its area. Each midpoint carries its interpolated normal (the mean of
 /// its edge's two, or the geometric normal where that vanishes). Every array has eight entries
-/// of padding at the end, so that a chunk of lanes always loads eight.
+/// of padding at the end (unit normals), so that a chunk of lanes always loads eight.
 #[derive(Default)]
 pub struct Midpoints {
     pub x: [[Vec<f32>; 3]; 3],
@@ -893,11 +915,20 @@ impl MassMesh {
             }
         }
         mids.start.push(mids.w.len() as u32);
-        // A chunk of lanes may always load eight from where it starts.
-        let pad = |v: &mut Vec<f32>| v.extend([0.0; lanes::W]);
-        mids.x.iter_mut().chain(&mut mids.n).flatten().for_each(pad);
-        mids.corner_n.iter_mut().for_each(pad);
-        pad(&mut mids.w);
+        // A chunk of lanes may always load eight from where it starts: padding with unit
+        // normals (+z), so that its lanes compute finite values for weight 0.
+        let pad = |v: &mut Vec<f32>, value: f32| v.extend([value; lanes::W]);
+        for e in 0..3 {
+            for a in 0..3 {
+                pad(&mut mids.x[e][a], 0.0);
+                pad(&mut mids.n[e][a], if a == 2 { 1.0 } else { 0.0 });
+                pad(
+                    &mut mids.corner_n[3 * e + a],
+                    if a == 2 { 1.0 } else { 0.0 },
+                );
+            }
+        }
+        pad(&mut mids.w, 0.0);
         MassMesh {
             tris,
             subtrees,

@@ -7,7 +7,7 @@
 //! that `front(P) = 1/K sum f(x)/pdf_area(x)` over the K probes (a probe may keep several hits, or
 //! none). The cache converts it to UV-area measure.
 
-use crate::mass::{FarTriangle, Leaf, Partition};
+use crate::mass::{FarRun, Leaf, Partition};
 use crate::trace::{HitList, Tracer};
 use glam::Vec3;
 use skin_core::kernel::KernelProfile;
@@ -357,7 +357,7 @@ pub fn front_samples(
 /// the mass itself. No ray is fired and every draw lands on the surface. A leaf can also be a
 /// whole BVH subtree of the far field ([`crate::mass::FarField`], beyond two mean free paths,
 /// where the kernel varies by at most e across one): the draw then picks one of its triangles by
-/// the triangle's share of channel c's proposal ([`FarTriangle`]), with the residue of the
+/// the triangle's share of channel c's proposal ([`FarRun`]), with the residue of the
 /// leaf's pick as the uniform, and a point uniform in it; the density is the same formula with
 /// `G_c(leaf)` times the triangle's share `s_c(t)` and the triangle's area,
 /// `sum_c q_c G_c(leaf) s_c(t) / (G_c A_t)`: exact by construction, whatever the shares are.
@@ -471,9 +471,9 @@ impl AreaProposal {
 
     /// The mixture's density on triangle `k` of subtree leaf `j`, whose triangles are `run`
     /// (the type comment).
-    pub fn far_pdf(&self, j: usize, run: &[FarTriangle], k: usize) -> f32 {
-        let p = self.mixture(j, |c| FarTriangle::share(run, k, c) as f64);
-        (p / run[k].area as f64) as f32
+    pub fn far_pdf(&self, j: usize, run: &FarRun, k: usize) -> f32 {
+        let p = self.mixture(j, |c| run.share(k, c) as f64);
+        (p / run.area[k] as f64) as f32
     }
 
     /// `sum_c q_c G_c(leaf j) / G_c`, each channel's term times `share(c)`.
@@ -550,11 +550,16 @@ pub fn front_area(
         let (tri, bary, pdf) = if leaf.far_len > 0 {
             // A subtree the far-field rule took whole: a triangle by its share of the channel's
             // proposal, a point uniform in it.
+            // (Only the quadrature makes leaves, and it runs on the surface's table.)
+            let Some(mm) = surf.mass else {
+                cnt.out_of_range += 1;
+                continue;
+            };
             cnt.far_draws += 1;
-            let run = proposal.partition.far_of(leaf);
-            let k = FarTriangle::pick(run, ch, rest);
+            let run = proposal.partition.far_run(mm, leaf);
+            let k = run.pick(ch, rest);
             let bary = point_in_corners(&[Vec3::X, Vec3::Y, Vec3::Z], u0, u2);
-            (run[k].tri, bary, proposal.far_pdf(j, run, k))
+            (run.tri[k], bary, proposal.far_pdf(j, &run, k))
         } else {
             (leaf.tri, point_in_leaf(leaf, u0, u2), proposal.pdf(j))
         };
@@ -797,8 +802,14 @@ mod tests {
             far_first: 0,
             far_len: 0,
         };
-        // A subtree leaf of three triangles, whose shares differ by channel.
-        let far = |tri: u32, area: f32, cum: [f32; 3]| FarTriangle { tri, area, cum };
+        // A subtree leaf of three triangles, whose shares differ by channel (green has no
+        // proposal on the second, blue none on the leaf at all).
+        let (g, tris, areas) = (
+            [[0.25, 0.1, 0.15], [0.2, 0.0, 0.8], [0.0; 3]],
+            [7, 8, 9],
+            [1.0, 2.0, 0.5],
+        );
+        let leaf_g = Vec3::new(0.5, 1.0, 0.0);
         let mut p = AreaProposal {
             partition: Partition {
                 leaves: vec![
@@ -808,25 +819,28 @@ mod tests {
                     Leaf {
                         far_first: 0,
                         far_len: 3,
-                        ..leaf(crate::mass::SUBTREE, 3.5, Vec3::new(0.5, 1.0, 0.125))
+                        ..leaf(crate::mass::SUBTREE, 3.5, leaf_g)
                     },
                 ],
-                far: vec![
-                    far(7, 1.0, [0.5, 0.1, 0.3]),
-                    far(8, 2.0, [0.6, 0.7, 0.6]),
-                    far(9, 0.5, [1.0, 1.0, 1.0]),
-                ],
+                far_g: g.map(|v| v.to_vec()),
             },
             ..Default::default()
         };
         p.build(&kernel);
         let parts = &p.partition;
-        let run = parts.far_of(&parts.leaves[3]);
+        let run = FarRun::new(g.each_ref().map(|v| &v[..]), &tris, &areas, leaf_g, 3.5);
         let total: f32 = (0..3).map(|j| p.pdf(j) * parts.leaves[j].area).sum::<f32>()
             + (0..3)
-                .map(|k| p.far_pdf(3, run, k) * run[k].area)
+                .map(|k| p.far_pdf(3, &run, k) * areas[k])
                 .sum::<f32>();
         assert!((total - 1.0).abs() < 1e-6, "{total}");
+        for c in 0..3 {
+            let sum: f32 = (0..3).map(|k| run.share(k, c)).sum();
+            assert!((sum - 1.0).abs() < 1e-6, "channel {c}: shares sum to {sum}");
+        }
+        // Red: 0.9 * 0.25 / 0.5 + 0.1 * 1 / 3.5; blue spreads by area alone.
+        assert!((run.share(0, 0) - (0.45 + 0.1 / 3.5)).abs() < 1e-6);
+        assert!((run.share(1, 2) - 2.0 / 3.5).abs() < 1e-6);
         let n = 100_000;
         for c in 0..3 {
             let mut count = [0u32; 4];
@@ -846,10 +860,11 @@ mod tests {
         assert_eq!(p.pick(1, 0.999_999), 3);
         assert_eq!(p.pick(1, 0.3), 0);
         // Within the subtree: the first triangle whose running share passes u.
-        assert_eq!(FarTriangle::pick(run, 0, 0.0), 0);
-        assert_eq!(FarTriangle::pick(run, 0, 0.5), 1);
-        assert_eq!(FarTriangle::pick(run, 1, 0.69), 1);
-        assert_eq!(FarTriangle::pick(run, 2, 0.999_999), 2);
+        let red0 = run.share(0, 0);
+        assert_eq!(run.pick(0, 0.0), 0);
+        assert_eq!(run.pick(0, red0 * 0.999), 0);
+        assert_eq!(run.pick(0, red0 * 1.001), 1);
+        assert_eq!(run.pick(2, 0.999_999), 2);
         assert!(!p.is_empty());
         p.partition.clear();
         p.build(&kernel);

@@ -190,7 +190,15 @@ fn breadth_first_quadrature_is_the_plain_rule() {
                 assert_eq!(key(x), key(y));
                 assert!((x.g - y.g).abs().max_element() <= 1e-5 * y.g.max_element());
                 // A subtree leaf's triangles and their shares: the same sweep in both.
-                assert_eq!(pa.far_of(x), pb.far_of(y));
+                if x.far_len > 0 {
+                    let (rx, ry) = (pa.far_run(&mm, x), pb.far_run(&mm, y));
+                    assert_eq!(rx.tri, ry.tri);
+                    for k in 0..rx.len() {
+                        for c in 0..3 {
+                            assert_eq!(rx.share(k, c), ry.share(k, c));
+                        }
+                    }
+                }
             }
             compared += 1;
         }
@@ -277,18 +285,18 @@ fn far_field_rule_is_as_accurate_as_the_adaptive_rule() {
 }
 
 /// A subtree leaf of the far field draws its triangles by their own proposal
-/// ([`skin_prepass::mass::FarTriangle`]): on the bust under a skin-like kernel, at 40 points,
+/// ([`skin_prepass::mass::FarRun`]): on the bust under a skin-like kernel, at 40 points,
 /// every subtree leaf lists exactly its subtree's triangles in the domain, and each triangle's
 /// share of each channel's draws is `(1 - FAR_AREA_SHARE) g_c(t) / G_c + FAR_AREA_SHARE A_t / A`,
 /// with `g_c(t)` the edge-midpoint rule over the triangle of the proposal evaluated here
 /// independently ([`skin_prepass::mass::proposal`], to 1e-4 of the leaf's largest share: the
 /// sweep's `exp` is a fast approximation); 4 096 evenly spaced uniforms through
-/// `FarTriangle::pick` land on each triangle within 1.5 draws of its share. Drawing by area (the
+/// `FarRun::pick` land on each triangle within 1.5 draws of its share. Drawing by area (the
 /// rule before) fails the share check on the first leaf whose kernel varies over it.
 #[test]
 fn subtree_leaves_draw_their_triangles_by_proposal() {
     use skin_prepass::mass::{
-        front_mass_quadrature, proposal, FarTriangle, MassRule, MassScratch, MassStats, Partition,
+        front_mass_quadrature, proposal, MassRule, MassScratch, MassStats, Partition,
         FAR_AREA_SHARE, SUBTREE,
     };
     let (mesh, layout, kernel, tracer, mm) = bust_quadrature();
@@ -321,28 +329,28 @@ fn subtree_leaves_draw_their_triangles_by_proposal() {
         for leaf in part.leaves.iter().filter(|l| l.far_len > 0) {
             assert!(leaf.tri & SUBTREE != 0);
             let st = *mm.subtree(leaf.tri & !SUBTREE);
-            let run = part.far_of(leaf);
+            let run = part.far_run(&mm, leaf);
             let mut want: Vec<u32> = slots[st.first as usize..st.end as usize]
                 .iter()
                 .copied()
                 .filter(|&t| eligible(t))
                 .collect();
-            let mut got: Vec<u32> = run.iter().map(|t| t.tri).collect();
+            let mut got: Vec<u32> = run.tri.to_vec();
             want.sort_unstable();
             got.sort_unstable();
             assert_eq!(got, want, "at {}: the leaf's triangles", sp.p);
             // The proposal's midpoint rule over each triangle, channel by channel.
-            let g: Vec<[f64; 3]> = run
-                .iter()
+            let g: Vec<[f64; 3]> = (0..run.len())
                 .map(|t| {
-                    let [i, j, k] = mesh.triangles[t.tri as usize].map(|v| v as usize);
+                    let (tri, area) = (run.tri[t], run.area[t]);
+                    let [i, j, k] = mesh.triangles[tri as usize].map(|v| v as usize);
                     let (x, n) = (&mesh.positions, &mesh.normals);
                     let mut g = [0.0f64; 3];
                     for (a, b) in [(i, j), (j, k), (k, i)] {
                         let xm = (x[a] + x[b]) * 0.5;
                         let nm = ((n[a] + n[b]) * 0.5)
                             .try_normalize()
-                            .unwrap_or(faces[t.tri as usize]);
+                            .unwrap_or(faces[tri as usize]);
                         let r = sp.p.distance(xm);
                         if r > kernel.r_max {
                             continue;
@@ -350,26 +358,24 @@ fn subtree_leaves_draw_their_triangles_by_proposal() {
                         let ca = skin_core::model::concave_attenuation(sp.p, sp.n, xm, nm);
                         let v = proposal(&kernel, r, ca, sp.n.dot(nm));
                         for c in 0..3 {
-                            g[c] += (v[c] * t.area / 3.0) as f64;
+                            g[c] += (v[c] * area / 3.0) as f64;
                         }
                     }
                     g
                 })
                 .collect();
-            let area: f64 = run.iter().map(|t| t.area as f64).sum();
+            let area: f64 = run.area.iter().map(|&a| a as f64).sum();
             let a = FAR_AREA_SHARE as f64;
             for c in 0..3 {
                 let total: f64 = g.iter().map(|g| g[c]).sum();
-                let shares: Vec<f64> = (0..run.len())
-                    .map(|k| FarTriangle::share(run, k, c) as f64)
-                    .collect();
+                let shares: Vec<f64> = (0..run.len()).map(|k| run.share(k, c) as f64).collect();
                 let top = shares.iter().cloned().fold(0.0, f64::max);
                 let mut counts = vec![0u32; run.len()];
                 let n = 4096;
                 for i in 0..n {
-                    counts[FarTriangle::pick(run, c, (i as f32 + 0.5) / n as f32)] += 1;
+                    counts[run.pick(c, (i as f32 + 0.5) / n as f32)] += 1;
                 }
-                let by_area: Vec<f64> = run.iter().map(|t| t.area as f64 / area).collect();
+                let by_area: Vec<f64> = run.area.iter().map(|&a| a as f64 / area).collect();
                 for k in 0..run.len() {
                     let expect = if total > 0.0 {
                         (1.0 - a) * g[k][c] / total + a * by_area[k]
@@ -380,14 +386,14 @@ fn subtree_leaves_draw_their_triangles_by_proposal() {
                         (shares[k] - expect).abs() <= 1e-4 * top,
                         "at {}, channel {c}: triangle {} has share {} for {expect}",
                         sp.p,
-                        run[k].tri,
+                        run.tri[k],
                         shares[k]
                     );
                     assert!(
                         (counts[k] as f64 - shares[k] * n as f64).abs() <= 1.5,
                         "at {}, channel {c}: triangle {} drawn {} times for a share {}",
                         sp.p,
-                        run[k].tri,
+                        run.tri[k],
                         counts[k],
                         shares[k]
                     );

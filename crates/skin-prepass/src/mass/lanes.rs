@@ -69,8 +69,6 @@ pub struct Scratch {
     cut_pts: Vec<EvalPoint>,
     /// The crossed triangles the far-field sweep leaves to [`cut_crossed`].
     pub(super) crossed: Vec<u32>,
-    /// The sweep's proposal over each triangle, per channel, for its subtree leaf's shares.
-    far_g: [Vec<f32>; 3],
     /// The block's leaves' roots, and a buffer to reorder them by it.
     leaf_root: Vec<u32>,
     leaf_buf: Vec<Leaf>,
@@ -360,9 +358,10 @@ pub(super) fn subtree(
     let (m, st) = (&mm.mids, mm.subtree(i));
     let range = m.start[st.first as usize] as usize..m.start[st.end as usize] as usize;
     f.evaluations += 3 * range.len() as u64;
-    let out = f.leaves.is_some().then_some(&mut s.far_g);
-    let (q, g) = sweep(k, m, range.clone(), &mut s.crossed, out);
-    let recorded = f.subtree_leaf(i, st, g, mm, range, &s.far_g);
+    let count = range.len();
+    let out = f.leaves.as_deref_mut().map(|p| &mut p.far_g);
+    let (q, g) = sweep(k, m, range, &mut s.crossed, out);
+    let recorded = f.subtree_leaf(i, st, g, count);
     (q, recorded)
 }
 
@@ -399,7 +398,7 @@ unsafe fn midpoint_sums_avx2(
 /// `sum w f` and `sum w g` over the edge midpoints of the table's triangles `range` (the
 /// baseline copy, and inlined into the AVX2 one), a triangle a lane: `f` without the triangles
 /// the domain's edge crosses (appended to `crossed`). Lanes past the range have weight 0. With
-/// `tri_g`, each triangle's `sum w g` per channel is left there too, from index 0.
+/// `tri_g`, each triangle's `sum w g` per channel is appended there too.
 #[inline(always)]
 fn midpoint_sums(
     k: &Consts,
@@ -408,11 +407,12 @@ fn midpoint_sums(
     crossed: &mut Vec<u32>,
     mut tri_g: Option<&mut [Vec<f32>; 3]>,
 ) -> (Vec3A, Vec3A) {
+    // Appended after what `tri_g` holds; with a whole last chunk's worth more, so that every
+    // chunk stores eight lanes, cut back at the end.
+    let base = tri_g.as_ref().map_or(0, |out| out[0].len());
     if let Some(out) = tri_g.as_deref_mut() {
         for v in out.iter_mut() {
-            v.clear();
-            // A whole last chunk's worth, so that every chunk stores eight lanes.
-            v.resize(range.len() + W, 0.0);
+            v.resize(base + range.len() + W, 0.0);
         }
     }
     let (mut sf, mut sg) = ([[0.0f32; W]; 3], [[0.0f32; W]; 3]);
@@ -423,13 +423,18 @@ fn midpoint_sums(
         // proposal here and are cut for the integrand later.
         let mut inside = [0u32; W];
         for c in 0..3 {
-            let axis = |a: usize| lanes_of(&m.corner_n[3 * c + a], t0, len);
+            let axis = |a: usize| lanes_of(&m.corner_n[3 * c + a], t0);
             let (ax, ay, az) = (axis(0), axis(1), axis(2));
             for l in 0..W {
                 inside[l] += (k.n[0] * ax[l] + k.n[1] * ay[l] + k.n[2] * az[l] > 0.0) as u32;
             }
         }
-        let w = lanes_of(&m.w, t0, len);
+        // Lanes past the chunk's end hold the next subtree's triangles or the padding (finite,
+        // with unit normals): weight 0 drops them.
+        let mut w = lanes_of(&m.w, t0);
+        for (w, live) in w.iter_mut().zip(&LIVE[len]) {
+            *w *= live;
+        }
         let mut wf = [0.0f32; W];
         for l in 0..W {
             wf[l] = if inside[l] == 1 || inside[l] == 2 {
@@ -446,12 +451,8 @@ fn midpoint_sums(
         // The three midpoints, each a vector of the chunk's triangles.
         let (mut fs, mut gs) = ([[0.0f32; W]; 3], [[0.0f32; W]; 3]);
         for e in 0..3 {
-            let x: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.x[e][a], t0, len));
-            let mut n: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.n[e][a], t0, len));
-            // Padding lanes: a unit normal (their values are dropped by the weight).
-            for (l, z) in n[2].iter_mut().enumerate() {
-                *z = if l < len { *z } else { 1.0 };
-            }
+            let x: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.x[e][a], t0));
+            let n: [[f32; W]; 3] = std::array::from_fn(|a| lanes_of(&m.n[e][a], t0));
             let (fl, gl) = at_lanes::<false>(k, &x, &n, &n);
             for c in 0..3 {
                 for l in 0..W {
@@ -469,30 +470,46 @@ fn midpoint_sums(
             }
         }
         if let Some(out) = tri_g.as_deref_mut() {
-            let j = t0 - range.start;
+            let j = base + t0 - range.start;
             for c in 0..3 {
                 out[c][j..j + W].copy_from_slice(&wg[c]);
             }
         }
         t0 += len;
     }
+    if let Some(out) = tri_g {
+        for v in out.iter_mut() {
+            v.truncate(base + range.len());
+        }
+    }
     let total =
         |s: &[[f32; W]; 3]| Vec3A::from(std::array::from_fn::<f32, 3, _>(|c| s[c].iter().sum()));
     (total(&sf), total(&sg))
 }
 
-/// Lanes `at..at + len` of `v` (`len <= W`), the rest 0. The table's arrays are padded, so this
-/// is always a fixed-size load and a select (a slice copy of a variable length is a call to
-/// memmove).
+/// Lanes `at..at + W` of `v`: one fixed-size load (the table's arrays are padded for the last
+/// chunk; a slice copy of a variable length is a call to memmove).
 #[inline(always)]
-fn lanes_of(v: &[f32], at: usize, len: usize) -> [f32; W] {
+fn lanes_of(v: &[f32], at: usize) -> [f32; W] {
     let mut out = [0.0; W];
     out.copy_from_slice(&v[at..at + W]);
-    for (l, o) in out.iter_mut().enumerate() {
-        *o = if l < len { *o } else { 0.0 };
-    }
     out
 }
+
+/// `LIVE[len][l]`: 1 for the first `len` lanes of a chunk, 0 past its end.
+const LIVE: [[f32; W]; W + 1] = {
+    let mut t = [[0.0; W]; W + 1];
+    let mut len = 0;
+    while len <= W {
+        let mut l = 0;
+        while l < len {
+            t[len][l] = 1.0;
+            l += 1;
+        }
+        len += 1;
+    }
+    t
+};
 
 /// The mass of whole triangles (slots `s.crossed`, which the sweeps appended) the domain's edge
 /// crosses in subtrees the far-field rule took: each cut at the edge and its facing part integrated ([`Cut`]), as the
