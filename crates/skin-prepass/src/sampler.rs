@@ -464,7 +464,8 @@ impl AreaProposal {
         (j, rest.min(1.0 - f32::EPSILON / 2.0))
     }
 
-    /// The mixture's density on leaf `j`, in area measure (the type comment).
+    /// The mixture's density on leaf `j`, in area measure (the type comment), for a
+    /// sub-triangle; on a subtree leaf's triangles it is [`Self::far_pdf`].
     pub fn pdf(&self, j: usize) -> f32 {
         (self.mixture(j, |_| 1.0) / self.partition.leaves[j].area as f64) as f32
     }

@@ -347,7 +347,7 @@ fn by_root(leaves: &mut [Leaf], roots: usize, s: &mut Scratch) {
 /// ([`super::FarField`]): the edge-midpoint rule over its triangles, eight at a time. A triangle
 /// the domain's edge crosses adds only its proposal here: its slot is appended to `s.crossed`,
 /// for the caller to cut ([`Cut`], [`cut_crossed`]). Where leaves are recorded, the subtree is
-/// one, with its triangles' proposal shares (`Integrand::subtree_leaf`); whether it was.
+/// one, with its triangles' proposal masses (`Integrand::subtree_leaf`); whether it was.
 pub(super) fn subtree(
     f: &mut Integrand,
     k: &Consts,
