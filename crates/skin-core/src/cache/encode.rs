@@ -1,9 +1,21 @@
 //! Encoding [`CacheContents`] into the bytes of a `.skc` file (cache-format.md, "Layout").
+//!
+//! The sample sections are most of a cache (54 MB for LeePerrySmith at 512/64) and were the
+//! serial tail of every pre-pass: each is now encoded in place into the file's buffer in
+//! parallel, record by record, and checksummed by parallel CRC-32 chunks combined in order, so
+//! that the bytes are the serial encoder's whatever the thread count (test
+//! `parallel_encoding_is_the_serial_definition`). On LeePerrySmith the encoding went from
+//! 0.27-0.31 s to 0.14-0.15 s at 512/64 and from 0.68 to 0.28 s at K = 1024 (three runs and one,
+//! 2 threads), the caches byte-identical.
 
 use super::*;
 use crate::SkinError;
 use glam::Vec3;
+use rayon::prelude::*;
 use std::path::PathBuf;
+
+/// Samples per task of the encoder's parallel passes: each is a few microseconds of work.
+const ENCODE_CHUNK: usize = 1 << 14;
 
 /// What the pre-pass hands the writer.
 #[derive(Debug, Clone)]
@@ -42,55 +54,97 @@ pub struct CacheContents {
     pub norm_back_rays: u32,
 }
 
-fn pad_to(buf: &mut Vec<u8>, align: usize) {
-    while !buf.len().is_multiple_of(align) {
-        buf.push(0);
-    }
-}
-
-/// The log2 scale that spans exactly the densities present: (min, step).
+/// The log2 scale that spans exactly the densities present: (min, step). The least and the
+/// greatest are the same in any order, so the parallel pass gives the serial one's bytes.
 fn pdf_scale(samples: &[Sample]) -> (f32, f32) {
-    let (mut lmin, mut lmax) = (f32::INFINITY, f32::NEG_INFINITY);
-    for s in samples {
-        let l = s.pdf_uv.log2();
-        lmin = lmin.min(l);
-        lmax = lmax.max(l);
-    }
+    let (lmin, lmax) = samples
+        .par_iter()
+        .with_min_len(ENCODE_CHUNK)
+        .map(|s| {
+            let l = s.pdf_uv.log2();
+            (l, l)
+        })
+        .reduce(
+            || (f32::INFINITY, f32::NEG_INFINITY),
+            |a, b| (a.0.min(b.0), a.1.max(b.1)),
+        );
     if !lmin.is_finite() {
         return (0.0, 1e-9);
     }
     (lmin, ((lmax - lmin) / 65535.0).max(1e-9))
 }
 
-/// The three sections of one sample set: triangles, barycentrics, densities.
-fn sample_sections(samples: &[Sample], quantised: bool, scale: (f32, f32)) -> [(Vec<u8>, u32); 3] {
-    let tri: Vec<u32> = samples.iter().map(|s| s.tri).collect();
-    let tri = bytemuck::cast_slice(&tri).to_vec();
-    if quantised {
-        let bary: Vec<[u16; 2]> = samples.iter().map(|s| quantise_bary(s.b1, s.b2)).collect();
-        let (lmin, step) = scale;
-        let pdf: Vec<u16> = samples
-            .iter()
-            .map(|s| {
-                ((s.pdf_uv.log2() - lmin) / step)
-                    .round()
-                    .clamp(0.0, 65535.0) as u16
-            })
-            .collect();
-        [
-            (tri, 4),
-            (bytemuck::cast_slice(&bary).to_vec(), 4),
-            (bytemuck::cast_slice(&pdf).to_vec(), 2),
-        ]
-    } else {
-        let bary: Vec<[f32; 2]> = samples.iter().map(|s| [s.b1, s.b2]).collect();
-        let pdf: Vec<f32> = samples.iter().map(|s| s.pdf_uv).collect();
-        [
-            (tri, 4),
-            (bytemuck::cast_slice(&bary).to_vec(), 8),
-            (bytemuck::cast_slice(&pdf).to_vec(), 4),
-        ]
+/// A section's content: bytes to copy, or one record per sample encoded in place.
+enum Content<'a> {
+    Bytes(&'a [u8]),
+    Tri(&'a [Sample]),
+    Bary(&'a [Sample], bool),
+    Pdf(&'a [Sample], Option<(f32, f32)>),
+}
+
+impl Content<'_> {
+    /// Its length in bytes.
+    fn len(&self) -> usize {
+        match self {
+            Content::Bytes(b) => b.len(),
+            Content::Tri(s) => 4 * s.len(),
+            Content::Bary(s, quantised) => (if *quantised { 4 } else { 8 }) * s.len(),
+            Content::Pdf(s, scale) => (if scale.is_some() { 2 } else { 4 }) * s.len(),
+        }
     }
+
+    /// Write it into `out` (exactly [`Self::len`] bytes) and return its CRC-32: in parallel,
+    /// chunk by chunk, each record encoded on its own and the chunks' CRCs combined in order,
+    /// so the bytes and the checksum are the serial encoder's.
+    fn write(&self, out: &mut [u8]) -> u32 {
+        match *self {
+            Content::Bytes(b) => out.copy_from_slice(b),
+            Content::Tri(s) => records(out, s, |s| s.tri.to_ne_bytes()),
+            Content::Bary(s, true) => {
+                records::<4>(out, s, |s| bytemuck::cast(quantise_bary(s.b1, s.b2)))
+            }
+            Content::Bary(s, false) => records::<8>(out, s, |s| bytemuck::cast([s.b1, s.b2])),
+            Content::Pdf(s, Some((lmin, step))) => records(out, s, |s| {
+                let q = ((s.pdf_uv.log2() - lmin) / step)
+                    .round()
+                    .clamp(0.0, 65535.0) as u16;
+                q.to_ne_bytes()
+            }),
+            Content::Pdf(s, None) => records(out, s, |s| s.pdf_uv.to_ne_bytes()),
+        }
+        crc32(out)
+    }
+}
+
+/// One `N`-byte record per sample, `record(sample)`, into `out` in sample order.
+fn records<const N: usize>(
+    out: &mut [u8],
+    samples: &[Sample],
+    record: impl Fn(&Sample) -> [u8; N] + Sync,
+) {
+    out.par_chunks_mut(ENCODE_CHUNK * N)
+        .zip(samples.par_chunks(ENCODE_CHUNK))
+        .for_each(|(bytes, chunk)| {
+            for (b, s) in bytes.chunks_exact_mut(N).zip(chunk) {
+                b.copy_from_slice(&record(s));
+            }
+        });
+}
+
+/// CRC-32 of `bytes`, chunks hashed in parallel and combined in order.
+fn crc32(bytes: &[u8]) -> u32 {
+    bytes
+        .par_chunks(ENCODE_CHUNK * 16)
+        .map(|c| {
+            let mut h = crc32fast::Hasher::new();
+            h.update(c);
+            h
+        })
+        .reduce(crc32fast::Hasher::new, |mut a, b| {
+            a.combine(&b);
+            a
+        })
+        .finalize()
 }
 
 impl CacheContents {
@@ -104,11 +158,18 @@ impl CacheContents {
                     .into(),
             });
         }
+        let bad_density = |s: &&Sample| !(s.pdf_uv.is_finite() && s.pdf_uv > 0.0);
         if let Some(bad) = self
             .front
-            .iter()
-            .chain(&self.back)
-            .find(|s| !(s.pdf_uv.is_finite() && s.pdf_uv > 0.0))
+            .par_iter()
+            .with_min_len(ENCODE_CHUNK)
+            .find_first(bad_density)
+            .or_else(|| {
+                self.back
+                    .par_iter()
+                    .with_min_len(ENCODE_CHUNK)
+                    .find_first(bad_density)
+            })
         {
             return Err(SkinError::Cache {
                 path: PathBuf::new(),
@@ -143,40 +204,55 @@ impl CacheContents {
         }
         let fscale = pdf_scale(&self.front);
         let bscale = pdf_scale(&self.back);
-        let [ft, fb, fp] = sample_sections(&self.front, self.quantised, fscale);
-        let [bt, bb, bp] = sample_sections(&self.back, self.quantised, bscale);
-        let mut sections: Vec<([u8; 4], u32, Vec<u8>)> = vec![
+        let q = self.quantised;
+        let mut sections: Vec<([u8; 4], u32, Content)> = vec![
             (
                 TAG_POINTS,
                 std::mem::size_of::<PointRecord>() as u32,
-                bytemuck::cast_slice(&self.point_records).to_vec(),
+                Content::Bytes(bytemuck::cast_slice(&self.point_records)),
             ),
             (
                 TAG_CHARTS,
                 std::mem::size_of::<ChartRecord>() as u32,
-                bytemuck::cast_slice(&self.charts).to_vec(),
+                Content::Bytes(bytemuck::cast_slice(&self.charts)),
             ),
             (
                 TAG_TRI_CHART,
                 4,
-                bytemuck::cast_slice(&self.tri_chart).to_vec(),
+                Content::Bytes(bytemuck::cast_slice(&self.tri_chart)),
             ),
             (
                 TAG_REST_UV,
                 24,
-                bytemuck::cast_slice(&self.rest_uv).to_vec(),
+                Content::Bytes(bytemuck::cast_slice(&self.rest_uv)),
             ),
             (
                 TAG_REST_POINTS,
                 12,
-                bytemuck::cast_slice(&self.rest_points).to_vec(),
+                Content::Bytes(bytemuck::cast_slice(&self.rest_points)),
             ),
-            (TAG_FRONT_TRI, ft.1, ft.0),
-            (TAG_FRONT_BARY, fb.1, fb.0),
-            (TAG_FRONT_PDF, fp.1, fp.0),
-            (TAG_BACK_TRI, bt.1, bt.0),
-            (TAG_BACK_BARY, bb.1, bb.0),
-            (TAG_BACK_PDF, bp.1, bp.0),
+            (TAG_FRONT_TRI, 4, Content::Tri(&self.front)),
+            (
+                TAG_FRONT_BARY,
+                if q { 4 } else { 8 },
+                Content::Bary(&self.front, q),
+            ),
+            (
+                TAG_FRONT_PDF,
+                if q { 2 } else { 4 },
+                Content::Pdf(&self.front, q.then_some(fscale)),
+            ),
+            (TAG_BACK_TRI, 4, Content::Tri(&self.back)),
+            (
+                TAG_BACK_BARY,
+                if q { 4 } else { 8 },
+                Content::Bary(&self.back, q),
+            ),
+            (
+                TAG_BACK_PDF,
+                if q { 2 } else { 4 },
+                Content::Pdf(&self.back, q.then_some(bscale)),
+            ),
         ];
         let normalised =
             !self.norm.is_empty() && (self.norm_front_probes > 0 || self.norm_back_rays > 0);
@@ -184,23 +260,49 @@ impl CacheContents {
             sections.push((
                 TAG_NORM,
                 std::mem::size_of::<NormRecord>() as u32,
-                bytemuck::cast_slice(&self.norm).to_vec(),
+                Content::Bytes(bytemuck::cast_slice(&self.norm)),
             ));
         }
         let table_size = sections.len() * std::mem::size_of::<SectionEntry>();
         let mut offset = (HEADER_SIZE + table_size).div_ceil(SECTION_ALIGN) * SECTION_ALIGN;
-        let mut entries = Vec::with_capacity(sections.len());
-        for (tag, record_size, bytes) in &sections {
-            entries.push(SectionEntry {
-                tag: *tag,
-                record_size: *record_size,
-                offset: offset as u64,
-                length: bytes.len() as u64,
-                crc32: crc32fast::hash(bytes),
-                reserved: 0,
-            });
-            offset += bytes.len().div_ceil(SECTION_ALIGN) * SECTION_ALIGN;
+        // Every section written in place into the file's bytes (zero padding between them), its
+        // CRC taken as it is written.
+        let starts: Vec<usize> = sections
+            .iter()
+            .map(|(_, _, content)| {
+                let at = offset;
+                offset += content.len().div_ceil(SECTION_ALIGN) * SECTION_ALIGN;
+                at
+            })
+            .collect();
+        let mut out = vec![0u8; offset];
+        let mut crcs = Vec::with_capacity(sections.len());
+        {
+            let mut rest = &mut out[..];
+            let mut at = 0;
+            for ((_, _, content), &start) in sections.iter().zip(&starts) {
+                let (_, tail) = std::mem::take(&mut rest).split_at_mut(start - at);
+                let (bytes, tail) = tail.split_at_mut(content.len());
+                crcs.push(content.write(bytes));
+                at = start + content.len();
+                rest = tail;
+            }
         }
+        let entries: Vec<SectionEntry> = sections
+            .iter()
+            .zip(&starts)
+            .zip(&crcs)
+            .map(
+                |(((tag, record_size, content), &start), &crc32)| SectionEntry {
+                    tag: *tag,
+                    record_size: *record_size,
+                    offset: start as u64,
+                    length: content.len() as u64,
+                    crc32,
+                    reserved: 0,
+                },
+            )
+            .collect();
         let mut flags = 0;
         if self.quantised {
             flags |= FLAG_QUANTISED;
@@ -251,14 +353,10 @@ impl CacheContents {
             reserved: 0,
         };
         header.header_crc = crc32fast::hash(bytemuck::bytes_of(&header));
-        let mut out = Vec::with_capacity(offset);
-        out.extend_from_slice(bytemuck::bytes_of(&header));
-        out.extend_from_slice(bytemuck::cast_slice(&entries));
-        for (_, _, bytes) in &sections {
-            pad_to(&mut out, SECTION_ALIGN);
-            out.extend_from_slice(bytes);
-        }
-        pad_to(&mut out, SECTION_ALIGN);
+        let head = bytemuck::bytes_of(&header);
+        let table: &[u8] = bytemuck::cast_slice(&entries);
+        out[..head.len()].copy_from_slice(head);
+        out[head.len()..head.len() + table.len()].copy_from_slice(table);
         Ok(out)
     }
 }

@@ -1,5 +1,6 @@
 //! The format's own tests: round trips, corruption, truncation, versions, record sizes.
 
+use super::view::{Bary, Pdf};
 use super::*;
 use glam::Vec3;
 use std::path::Path;
@@ -120,6 +121,60 @@ fn round_trip_full_is_exact_and_quantised_is_close() {
             + glam::DVec2::new(0.4, 0.0) * b1 as f64
             + glam::DVec2::new(0.0, 0.7) * b2 as f64;
         assert!((uv - want).length() < 1e-7 && chart == 0);
+    }
+}
+
+/// The encoder writes its sections in parallel, 16 384 records and 256 kB of checksum a task:
+/// a cache of 100 003 front samples (seven tasks, the last one short) opens (every section's
+/// CRC-32 is checked against a serial hash of its bytes), and every record is the serial
+/// definition's, bit for bit: the triangle, `quantise_bary`, and the density's 16-bit code
+/// `round((log2 pdf - min) / step)` on the header's scale (full precision: the f32s themselves).
+#[test]
+fn parallel_encoding_is_the_serial_definition() {
+    for q in [false, true] {
+        let mut c = contents(q);
+        let n = 100_003;
+        c.front = (0..n)
+            .map(|i| {
+                let t = (i * 7919 % 1000) as f32 / 1000.0;
+                Sample {
+                    tri: (i % 5) as u32,
+                    b1: t * 0.6,
+                    b2: (1.0 - t) * 0.4,
+                    pdf_uv: 0.02 * (1.0 + i as f32 * 0.37).powf(1.3),
+                }
+            })
+            .collect();
+        c.point_records[0].front_count = n as u32;
+        let bytes = c.encode().unwrap();
+        let buf = AlignedBuf::new(&bytes);
+        let v = buf.view(Path::new("t.skc")).unwrap();
+        assert_eq!(v.front.len(), n);
+        let (lmin, step) = (v.header.front_pdf_log2_min, v.header.front_pdf_log2_step);
+        for (i, s) in c.front.iter().enumerate() {
+            assert_eq!(v.front.tri[i], s.tri, "sample {i}");
+            match (v.front.bary, v.front.pdf) {
+                (Bary::Quantised(b), Pdf::Quantised { q: p, .. }) => {
+                    assert_eq!(b[i], quantise_bary(s.b1, s.b2), "sample {i}");
+                    let code = ((s.pdf_uv.log2() - lmin) / step)
+                        .round()
+                        .clamp(0.0, 65535.0);
+                    assert_eq!(p[i], code as u16, "sample {i}");
+                }
+                (Bary::Full(b), Pdf::Full(p)) => {
+                    assert_eq!(b[i], [s.b1, s.b2], "sample {i}");
+                    assert_eq!(p[i].to_bits(), s.pdf_uv.to_bits(), "sample {i}");
+                }
+                _ => panic!("precision flags disagree"),
+            }
+        }
+        // The scale spans exactly the densities present.
+        let logs = c.front.iter().map(|s| s.pdf_uv.log2());
+        let (lo, hi) = logs.fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), l| {
+            (a.min(l), b.max(l))
+        });
+        assert_eq!(lmin, lo);
+        assert_eq!(step, ((hi - lo) / 65535.0).max(1e-9));
     }
 }
 
