@@ -270,35 +270,73 @@ pub fn run_points(
         bvh_seconds,
         ..Default::default()
     };
-    let nf: usize = chunks.iter().map(|c| c.front.len()).sum();
-    let nb: usize = chunks.iter().map(|c| c.back.len()).sum();
-    out.front.reserve_exact(nf);
-    out.back.reserve_exact(nb);
     out.front_ranges.reserve_exact(out.points.len());
     out.back_ranges.reserve_exact(out.points.len());
     // Back into the points' own order: point `order[n]` is the `n % CHUNK`-th of chunk
-    // `n / CHUNK`.
+    // `n / CHUNK`. The ranges are running sums (cheap, serial); the samples, some hundred
+    // megabytes at K = 1024, are copied in parallel (serially they were the pass's tail).
     let mut at = vec![0u32; out.points.len()];
     for (n, &i) in order.iter().enumerate() {
         at[i as usize] = n as u32;
     }
+    let (mut f_at, mut b_at) = (0u32, 0u32);
     for &n in &at {
         let c = &chunks[n as usize / CHUNK];
         let j = n as usize % CHUNK;
-        let ((f0, fc), (b0, bc)) = (c.fr[j], c.br[j]);
-        out.front_ranges.push((out.front.len() as u32, fc));
-        out.back_ranges.push((out.back.len() as u32, bc));
-        out.front
-            .extend_from_slice(&c.front[f0 as usize..(f0 + fc) as usize]);
-        out.back
-            .extend_from_slice(&c.back[b0 as usize..(b0 + bc) as usize]);
+        let ((_, fc), (_, bc)) = (c.fr[j], c.br[j]);
+        out.front_ranges.push((f_at, fc));
+        out.back_ranges.push((b_at, bc));
+        (f_at, b_at) = (f_at + fc, b_at + bc);
         if let Some(r) = c.norm.get(j) {
             out.norm.push(*r);
         }
     }
+    let of = |n: u32| (&chunks[n as usize / CHUNK], n as usize % CHUNK);
+    let front: Vec<&[FrontHit]> = at
+        .iter()
+        .map(|&n| {
+            let (c, j) = of(n);
+            let (f0, fc) = c.fr[j];
+            &c.front[f0 as usize..(f0 + fc) as usize]
+        })
+        .collect();
+    let back: Vec<&[BackHit]> = at
+        .iter()
+        .map(|&n| {
+            let (c, j) = of(n);
+            let (b0, bc) = c.br[j];
+            &c.back[b0 as usize..(b0 + bc) as usize]
+        })
+        .collect();
+    out.front = concat_parallel(&front);
+    out.back = concat_parallel(&back);
     for c in &chunks {
         out.counters.add(&c.cnt);
     }
+    out
+}
+
+/// `parts` concatenated in order, in parallel: the output zeroed by parallel tasks (where its
+/// pages fault in), each part copied into its own slice of it by another.
+fn concat_parallel<T: Copy + Default + Send + Sync>(parts: &[&[T]]) -> Vec<T> {
+    let total = parts.iter().map(|p| p.len()).sum();
+    let mut out: Vec<T> = (0..total)
+        .into_par_iter()
+        .with_min_len(1 << 14)
+        .map(|_| T::default())
+        .collect();
+    let mut slices: Vec<&mut [T]> = Vec::with_capacity(parts.len());
+    let mut rest = &mut out[..];
+    for p in parts {
+        let (part, tail) = std::mem::take(&mut rest).split_at_mut(p.len());
+        slices.push(part);
+        rest = tail;
+    }
+    slices
+        .into_par_iter()
+        .zip(parts.par_iter())
+        .with_min_len(64)
+        .for_each(|(to, from)| to.copy_from_slice(from));
     out
 }
 

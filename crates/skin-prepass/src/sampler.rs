@@ -80,7 +80,7 @@ impl ShadingBasis {
 }
 
 /// A kept front sample at rest: where it is, and its density.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FrontHit {
     pub tri: u32,
     pub bary: Vec3,
@@ -90,7 +90,7 @@ pub struct FrontHit {
 /// A back ray's skin hit, and the density in area measure with which the cone's uniform rays
 /// produce it: `(1/Omega) |ng . w| / t^2` (solid angle carried onto the surface it hit; the
 /// cosine floored, see [`BackCone::area_density`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct BackHit {
     pub tri: u32,
     pub bary: Vec3,
