@@ -227,7 +227,8 @@ fn run() -> Result<()> {
         .map_err(anyhow::Error::msg)?;
     }
     let cache = Cache::open(&args.cache)?;
-    let view = cache.view()?;
+    // Validated on the frame's workers (its checksums and index checks run in parallel).
+    let view = pool.install(|| cache.view())?;
     let list: Vec<Option<u32>> = match &frames {
         Some(l) => l.iter().map(|&f| Some(f)).collect(),
         None => vec![None],

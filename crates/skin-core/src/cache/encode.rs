@@ -5,8 +5,8 @@
 //! parallel, record by record, and checksummed by parallel CRC-32 chunks combined in order, so
 //! that the bytes are the serial encoder's whatever the thread count (test
 //! `parallel_encoding_is_the_serial_definition`). On LeePerrySmith the encoding went from
-//! 0.27-0.31 s to 0.14-0.15 s at 512/64 and from 0.68 to 0.28 s at K = 1024 (three runs and one,
-//! 2 threads), the caches byte-identical.
+//! 0.27-0.38 s to 0.135-0.155 s at 512/64 and from 0.68-0.71 to 0.23 s at K = 1024 (2 threads,
+//! a few runs each on a busy machine), the caches byte-identical.
 
 use super::*;
 use crate::SkinError;
@@ -112,7 +112,7 @@ impl Content<'_> {
             }),
             Content::Pdf(s, None) => records(out, s, |s| s.pdf_uv.to_ne_bytes()),
         }
-        crc32(out)
+        super::crc32(out)
     }
 }
 
@@ -131,22 +131,6 @@ fn records<const N: usize>(
         });
 }
 
-/// CRC-32 of `bytes`, chunks hashed in parallel and combined in order.
-fn crc32(bytes: &[u8]) -> u32 {
-    bytes
-        .par_chunks(ENCODE_CHUNK * 16)
-        .map(|c| {
-            let mut h = crc32fast::Hasher::new();
-            h.update(c);
-            h
-        })
-        .reduce(crc32fast::Hasher::new, |mut a, b| {
-            a.combine(&b);
-            a
-        })
-        .finalize()
-}
-
 impl CacheContents {
     /// Serialise to the bytes of a `.skc` file.
     pub fn encode(&self) -> Result<Vec<u8>, SkinError> {
@@ -158,19 +142,11 @@ impl CacheContents {
                     .into(),
             });
         }
-        let bad_density = |s: &&Sample| !(s.pdf_uv.is_finite() && s.pdf_uv > 0.0);
-        if let Some(bad) = self
-            .front
-            .par_iter()
-            .with_min_len(ENCODE_CHUNK)
-            .find_first(bad_density)
-            .or_else(|| {
-                self.back
-                    .par_iter()
-                    .with_min_len(ENCODE_CHUNK)
-                    .find_first(bad_density)
-            })
-        {
+        let bad_density = |s: &Sample| !(s.pdf_uv.is_finite() && s.pdf_uv > 0.0);
+        let bad = first_bad(&self.front, bad_density)
+            .map(|i| &self.front[i])
+            .or_else(|| first_bad(&self.back, bad_density).map(|i| &self.back[i]));
+        if let Some(bad) = bad {
             return Err(SkinError::Cache {
                 path: PathBuf::new(),
                 message: format!(

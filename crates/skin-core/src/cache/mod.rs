@@ -295,6 +295,38 @@ pub fn sample_record_size(quantised: bool) -> usize {
     }
 }
 
+/// The first index of `items` where `bad` holds, as a serial scan finds it, searched in parallel
+/// chunks of 16 384: rayon's own `position_first` consults the other tasks' best position after
+/// every item, which made the reader's check of a head's 5 million samples 100 ms slower than
+/// the serial scan.
+pub(crate) fn first_bad<T: Sync>(items: &[T], bad: impl Fn(&T) -> bool + Sync) -> Option<usize> {
+    use rayon::prelude::*;
+    const CHUNK: usize = 1 << 14;
+    items
+        .par_chunks(CHUNK)
+        .enumerate()
+        .find_map_first(|(k, c)| c.iter().position(&bad).map(|i| k * CHUNK + i))
+}
+
+/// CRC-32 of `bytes` (crc32fast's, the checksum cache-format.md names): chunks of 256 kB hashed
+/// in parallel and combined in order, the same value as hashing them at once. The writer and
+/// the reader both checksum every section, some 50 MB for a head at the default K.
+pub(crate) fn crc32(bytes: &[u8]) -> u32 {
+    use rayon::prelude::*;
+    bytes
+        .par_chunks(1 << 18)
+        .map(|c| {
+            let mut h = crc32fast::Hasher::new();
+            h.update(c);
+            h
+        })
+        .reduce(crc32fast::Hasher::new, |mut a, b| {
+            a.combine(&b);
+            a
+        })
+        .finalize()
+}
+
 /// Barycentrics quantised to 16 bits each, with `q1 + q2 <= 65535` so the third weight stays
 /// non-negative after decoding.
 pub fn quantise_bary(b1: f32, b2: f32) -> [u16; 2] {

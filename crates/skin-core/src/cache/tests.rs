@@ -255,6 +255,34 @@ fn samples_off_every_chart_are_refused() {
     assert!(e.to_string().contains("no chart"), "{e}");
 }
 
+/// The reader checks a cache's millions of samples in parallel chunks, and still names the first
+/// bad one, as a serial scan would: 100 000 samples with triangles off the mesh at 90 000
+/// (a later chunk, checked first by whichever thread gets there) and 20 000.
+#[test]
+fn the_first_bad_sample_of_a_large_cache_is_the_one_named() {
+    let mut c = contents(false);
+    c.front = (0..100_000)
+        .map(|i| Sample {
+            tri: (i % 5) as u32,
+            b1: 0.25,
+            b2: 0.25,
+            pdf_uv: 1.0,
+        })
+        .collect();
+    c.point_records[0].front_count = 100_000;
+    c.front[90_000].tri = 7;
+    c.front[20_000].tri = 9;
+    let e = AlignedBuf::new(&c.encode().unwrap())
+        .view(Path::new("t.skc"))
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string()
+            .contains("front sample 20000 lies on triangle 9"),
+        "{e}"
+    );
+}
+
 #[test]
 fn normalisation_is_optional_and_checked() {
     // A cache without it (an older pre-pass, or --norm-factor 0) reads as the plain estimator.

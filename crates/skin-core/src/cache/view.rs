@@ -194,7 +194,7 @@ impl<'a> CacheView<'a> {
                     "is mapped at an address that is not 8-byte aligned".into()
                 ));
             }
-            if crc32fast::hash(s) != e.crc32 {
+            if crc32(s) != e.crc32 {
                 return Err(err(format!(
                     "section {name} checksum mismatch: the file is corrupt; re-run skin-prepass"
                 )));
@@ -375,12 +375,13 @@ impl<'a> CacheView<'a> {
             }
         }
         for (name, s) in [("front", &self.front), ("back", &self.back)] {
-            for (i, &t) in s.tri.iter().enumerate() {
-                if t as usize >= nt || self.tri_chart[t as usize] == NO_CHART {
-                    return Err(err(format!(
-                        "{name} sample {i} lies on triangle {t}, which has no chart: corrupt"
-                    )));
-                }
+            // Millions of samples: in parallel, the first bad one named as a serial scan would.
+            let off_chart = |&t: &u32| t as usize >= nt || self.tri_chart[t as usize] == NO_CHART;
+            if let Some(i) = first_bad(s.tri, off_chart) {
+                let t = s.tri[i];
+                return Err(err(format!(
+                    "{name} sample {i} lies on triangle {t}, which has no chart: corrupt"
+                )));
             }
             if let Bary::Full(f) = s.bary {
                 if let Some(i) = f
