@@ -291,25 +291,22 @@ pub fn run_points(
             out.norm.push(*r);
         }
     }
-    let of = |n: u32| (&chunks[n as usize / CHUNK], n as usize % CHUNK);
-    let front: Vec<&[FrontHit]> = at
-        .iter()
-        .map(|&n| {
-            let (c, j) = of(n);
-            let (f0, fc) = c.fr[j];
-            &c.front[f0 as usize..(f0 + fc) as usize]
-        })
-        .collect();
-    let back: Vec<&[BackHit]> = at
-        .iter()
-        .map(|&n| {
-            let (c, j) = of(n);
-            let (b0, bc) = c.br[j];
-            &c.back[b0 as usize..(b0 + bc) as usize]
-        })
-        .collect();
-    out.front = concat_parallel(&front);
-    out.back = concat_parallel(&back);
+    // Each point's run of samples in its chunk, in point order.
+    fn runs<'a, T>(
+        at: &[u32],
+        chunks: &'a [Chunk],
+        set: impl Fn(&'a Chunk) -> (&'a [(u32, u32)], &'a [T]),
+    ) -> Vec<&'a [T]> {
+        at.iter()
+            .map(|&n| {
+                let (ranges, samples) = set(&chunks[n as usize / CHUNK]);
+                let (first, count) = ranges[n as usize % CHUNK];
+                &samples[first as usize..(first + count) as usize]
+            })
+            .collect()
+    }
+    out.front = concat_parallel(&runs(&at, &chunks, |c| (&c.fr, &c.front)));
+    out.back = concat_parallel(&runs(&at, &chunks, |c| (&c.br, &c.back)));
     for c in &chunks {
         out.counters.add(&c.cnt);
     }

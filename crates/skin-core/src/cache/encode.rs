@@ -207,29 +207,23 @@ impl CacheContents {
                 12,
                 Content::Bytes(bytemuck::cast_slice(&self.rest_points)),
             ),
-            (TAG_FRONT_TRI, 4, Content::Tri(&self.front)),
-            (
-                TAG_FRONT_BARY,
-                if q { 4 } else { 8 },
-                Content::Bary(&self.front, q),
-            ),
-            (
-                TAG_FRONT_PDF,
-                if q { 2 } else { 4 },
-                Content::Pdf(&self.front, q.then_some(fscale)),
-            ),
-            (TAG_BACK_TRI, 4, Content::Tri(&self.back)),
-            (
-                TAG_BACK_BARY,
-                if q { 4 } else { 8 },
-                Content::Bary(&self.back, q),
-            ),
-            (
-                TAG_BACK_PDF,
-                if q { 2 } else { 4 },
-                Content::Pdf(&self.back, q.then_some(bscale)),
-            ),
         ];
+        // A sample set's three sections: triangles, barycentrics, densities.
+        let set = |[t, b, p]: [[u8; 4]; 3], samples, scale| {
+            [
+                (t, 4, Content::Tri(samples)),
+                (b, if q { 4 } else { 8 }, Content::Bary(samples, q)),
+                (
+                    p,
+                    if q { 2 } else { 4 },
+                    Content::Pdf(samples, q.then_some(scale)),
+                ),
+            ]
+        };
+        let front_tags = [TAG_FRONT_TRI, TAG_FRONT_BARY, TAG_FRONT_PDF];
+        sections.extend(set(front_tags, &self.front[..], fscale));
+        let back_tags = [TAG_BACK_TRI, TAG_BACK_BARY, TAG_BACK_PDF];
+        sections.extend(set(back_tags, &self.back[..], bscale));
         let normalised =
             !self.norm.is_empty() && (self.norm_front_probes > 0 || self.norm_back_rays > 0);
         if normalised {
