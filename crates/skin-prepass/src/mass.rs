@@ -284,7 +284,7 @@ impl<'a> FarRun<'a> {
 
     /// The triangle holding `u` (`0 <= u < 1`) of channel `c`'s draws: the first whose running
     /// share exceeds `u`; the last where rounding leaves the total below `u` (its probability
-    /// then differs from its share by that rounding, some 1e-7).
+    /// then differs from its share by that rounding, of the order of 1e-6).
     #[inline]
     pub fn pick(&self, c: usize, u: f32) -> usize {
         let mut acc = 0.0;
