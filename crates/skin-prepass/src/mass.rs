@@ -389,11 +389,8 @@ impl Integrand<'_> {
         if facing <= if record { -FACING_MARGIN } else { 0.0 } {
             return (Vec3A::ZERO, Vec3A::ZERO);
         }
-        // Ca(P, x) of `skin_core::model::concave_attenuation`, with the distance it normalises
-        // `P - x` by shared with the kernel's (test `integrand_is_a_front_sample_with_unit_light`).
         let r = d2.sqrt();
-        let n_l = if r > 0.0 { -self.n.dot(d) / r } else { 0.0 };
-        let ca = (1.0 - (1.0 - facing) * (1.0 - n_l) * 0.5).clamp(0.0, 1.0);
+        let ca = self.concave_attenuation(d, r, facing);
         let f = if facing > 0.0 {
             self.kernel.eval_a(r) * ca
         } else {
@@ -425,9 +422,16 @@ impl Integrand<'_> {
         }
         let facing = self.n.dot(n_raw.try_normalize().unwrap_or(ng)).max(0.0);
         let r = d2.sqrt();
+        self.kernel.eval_a(r) * self.concave_attenuation(d, r, facing)
+    }
+
+    /// Ca(P, x) of `skin_core::model::concave_attenuation` (paper 3.1.0) for `d = x - P` at
+    /// distance `r` and `facing = N . Nx`, with the distance it normalises `P - x` by shared
+    /// with the kernel's (test `integrand_is_a_front_sample_with_unit_light`).
+    #[inline(always)]
+    fn concave_attenuation(&self, d: Vec3A, r: f32, facing: f32) -> f32 {
         let n_l = if r > 0.0 { -self.n.dot(d) / r } else { 0.0 };
-        let ca = (1.0 - (1.0 - facing) * (1.0 - n_l) * 0.5).clamp(0.0, 1.0);
-        self.kernel.eval_a(r) * ca
+        (1.0 - (1.0 - facing) * (1.0 - n_l) * 0.5).clamp(0.0, 1.0)
     }
 
     /// What the far-field rule does with subtree `i` ([`FarField`]): take it whole, skip it

@@ -277,15 +277,7 @@ fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec
                 }
             }
         }
-        evaluate::<true>(k, &s.cut_pts, &mut s.vals);
-        f.evaluations += s.cut_pts.len() as u64;
-        for ((cut, corners), at) in s.cuts.iter().zip(s.vals.chunks_exact(4)) {
-            let c = corners.map(|i| &s.pool[i as usize]);
-            let at = [at[0].0, at[1].0, at[2].0, at[3].0];
-            sum += Vec3::from(cut.value(c, &at)).as_dvec3();
-        }
-        s.cuts.clear();
-        s.cut_pts.clear();
+        add_cuts(f, k, s, &mut sum);
         evaluate::<false>(k, &s.pts, &mut s.vals);
         f.evaluations += s.pts.len() as u64;
         for (corner, &(fm, gm)) in s.pool[first_mid..].iter_mut().zip(&s.vals) {
@@ -511,6 +503,21 @@ const LIVE: [[f32; W]; W + 1] = {
     t
 };
 
+/// The facing parts of the cuts queued in `s.cuts` (their new points in `s.cut_pts`, corners in
+/// the pool), evaluated together with the integrand's limit on the edge and added to `sum` in
+/// queue order; the queue is emptied. Shared by the adaptive rule's levels and
+/// [`cut_crossed`].
+fn add_cuts(f: &mut Integrand, k: &Consts, s: &mut Scratch, sum: &mut DVec3) {
+    evaluate::<true>(k, &s.cut_pts, &mut s.vals);
+    f.evaluations += s.cut_pts.len() as u64;
+    for ((cut, corners), at) in s.cuts.iter().zip(s.vals.chunks_exact(4)) {
+        let c = corners.map(|i| &s.pool[i as usize]);
+        *sum += Vec3::from(cut.value(c, &[at[0].0, at[1].0, at[2].0, at[3].0])).as_dvec3();
+    }
+    s.cuts.clear();
+    s.cut_pts.clear();
+}
+
 /// The mass of whole triangles (slots `s.crossed`, which the sweeps appended) the domain's edge
 /// crosses in subtrees the far-field rule took: each cut at the edge and its facing part integrated ([`Cut`]), as the
 /// adaptive rule does a crossed triangle it does not split (the far field's integrand is below
@@ -552,15 +559,8 @@ pub(super) fn cut_crossed(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut 
         );
         s.cuts.push((cut, corners));
     }
-    evaluate::<true>(k, &s.cut_pts, &mut s.vals);
-    f.evaluations += s.cut_pts.len() as u64;
     let mut sum = DVec3::ZERO;
-    for ((cut, corners), at) in s.cuts.iter().zip(s.vals.chunks_exact(4)) {
-        let c = corners.map(|i| &s.pool[i as usize]);
-        sum += Vec3::from(cut.value(c, &[at[0].0, at[1].0, at[2].0, at[3].0])).as_dvec3();
-    }
-    s.cuts.clear();
-    s.cut_pts.clear();
+    add_cuts(f, k, s, &mut sum);
     // The buffer goes back emptied, for the next point's sweeps.
     s.crossed = crossed;
     s.crossed.clear();
