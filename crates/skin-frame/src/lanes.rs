@@ -22,7 +22,7 @@
 use crate::packed::{HotSample, PackedVertex};
 use crate::scatter::{FrameSurface, SampleIrradiance};
 use bytemuck::Zeroable;
-use glam::{Vec3, Vec3A, Vec4};
+use glam::{Mat4, Vec3, Vec3A, Vec4};
 use skin_core::fastmath::exp1;
 #[cfg(target_arch = "x86_64")]
 use skin_core::fastmath::has_avx2_fma as avx2;
@@ -91,6 +91,8 @@ unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame
 /// triangles.
 #[inline(always)]
 fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
+    // R(0) per channel, once: evaluated inside `accumulate`, its `exp` ran for every chunk.
+    let norm = fr.kernel.eval(0.0);
     let mut acc = [[0.0f32; W]; 3];
     let mut lanes = Lanes::default();
     // The set-aside lanes, moved here as gathered, and their samples (for their triangles).
@@ -115,10 +117,11 @@ fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> V
                     &waiting_samples,
                     pt,
                     fr,
+                    norm,
                 );
             }
         }
-        chunk_sum(&mut acc, &mut lanes, 0, chunk, pt, fr);
+        chunk_sum(&mut acc, &mut lanes, 0, chunk, pt, fr, norm);
     }
     if n_waiting > 0 {
         for j in n_waiting..W {
@@ -126,7 +129,7 @@ fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> V
         }
         let evaluated = (1u32 << n_waiting) - 1;
         let rest = &waiting_samples[..n_waiting];
-        chunk_sum(&mut acc, &mut waiting, evaluated, rest, pt, fr);
+        chunk_sum(&mut acc, &mut waiting, evaluated, rest, pt, fr, norm);
     }
     let sum = |c: usize| acc[c].iter().sum::<f32>();
     Vec3::new(sum(0), sum(1), sum(2))
@@ -168,6 +171,7 @@ fn chunk_sum(
     chunk: &[HotSample],
     pt: &FrontPoint,
     fr: &FrontFrame,
+    norm: Vec3,
 ) {
     if evaluated != 0 {
         evaluate_lanes(
@@ -180,7 +184,7 @@ fn chunk_sum(
             chunk,
         );
     }
-    let mut bad = accumulate(acc, lanes, pt, fr.kernel, fr.surf.ambient_e);
+    let mut bad = accumulate(acc, lanes, pt, fr.kernel, norm, fr.surf.ambient_e);
     while bad != 0 {
         let i = bad.trailing_zeros() as usize;
         bad &= bad - 1;
@@ -202,9 +206,14 @@ fn chunk_sum(
 #[inline(always)]
 fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) -> u32 {
     let mut evaluated = 0;
+    // Position, normal and irradiance of each sample as a row, spread into lanes by transposes.
+    let mut rows = [[Vec4::ZERO; W]; 3];
     for i in 0..W {
         let Some(s) = chunk.get(i) else {
-            l.clear_lane(i);
+            // An unused lane (see `Lanes::clear_lane`).
+            l.w[i] = 0.0;
+            l.interp[i] = 0.0;
+            rows[1][i] = Vec4::ONE;
             continue;
         };
         let (a, b, c) = (
@@ -228,13 +237,29 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
         } else {
             exact_irradiance(l, i, s, x, m, pt, fr)
         };
-        for k in 0..3 {
-            l.x[k][i] = x[k];
-            l.m[k][i] = m[k];
-            l.e[k][i] = e[k];
-        }
+        rows[0][i] = x.extend(0.0);
+        rows[1][i] = m.extend(0.0);
+        rows[2][i] = e.extend(0.0);
     }
+    spread(&rows[0], &mut l.x);
+    spread(&rows[1], &mut l.m);
+    spread(&rows[2], &mut l.e);
     evaluated
+}
+
+/// Eight rows (a sample's x, y, z and a spare) into three lanes of eight, four rows at a time
+/// by a 4 x 4 transpose (eight shuffles, three 16-byte stores). Spreading each sample's
+/// components into the lanes one by one took nine scalar stores and six extracts a sample, and
+/// the lanes' 32-byte loads that followed waited on those stores.
+#[inline(always)]
+fn spread(rows: &[Vec4; W], lanes: &mut [[f32; W]; 3]) {
+    for h in 0..W / 4 {
+        let r = &rows[4 * h..4 * h + 4];
+        let t = Mat4::from_cols(r[0], r[1], r[2], r[3]).transpose();
+        lanes[0][4 * h..4 * h + 4].copy_from_slice(&t.x_axis.to_array());
+        lanes[1][4 * h..4 * h + 4].copy_from_slice(&t.y_axis.to_array());
+        lanes[2][4 * h..4 * h + 4].copy_from_slice(&t.z_axis.to_array());
+    }
 }
 
 /// The irradiance of the lanes in `mask` evaluated at their samples, with no shadow lookup
@@ -316,7 +341,8 @@ fn degenerate_lane(l: &Lanes, i: usize, pt: &FrontPoint, kernel: &KernelProfile,
 }
 
 /// The per-sample formula on eight lanes, added into `acc` (per channel, per lane), interpolated
-/// irradiance renormalised with the normal (`ambient` the part it leaves alone). Returns the
+/// irradiance renormalised with the normal (`ambient` the part it leaves alone; `norm` is
+/// `R(0)`, the kernel's factor before its `exp`). Returns the
 /// lanes whose interpolated normal vanished (given no weight here).
 #[inline(always)]
 fn accumulate(
@@ -324,12 +350,12 @@ fn accumulate(
     l: &Lanes,
     pt: &FrontPoint,
     kernel: &KernelProfile,
+    norm: Vec3,
     ambient: Vec3,
 ) -> u32 {
     let mut rcps = [0.0f32; W];
     let (p, n) = (pt.p, pt.n);
     let neg_s = -kernel.s;
-    let norm = kernel.eval(0.0);
     for i in 0..W {
         // Plain expressions only: a closure or `array::from_fn` here would be compiled outside
         // the AVX2 copy and called per lane.
@@ -416,24 +442,6 @@ struct BackLanes {
     w: [f32; W],
 }
 
-impl BackLanes {
-    /// An unused lane: weight 0 and harmless finite values, so it computes no NaN (as
-    /// [`Lanes::clear_lane`] for the front).
-    #[inline(always)]
-    fn clear_lane(&mut self, i: usize) {
-        self.w[i] = 0.0;
-        self.interp[i] = 0.0;
-        for k in 0..3 {
-            self.x[k][i] = 0.0;
-            self.d[k][i] = 1.0;
-            self.m[k][i] = 1.0;
-            self.e[k][i] = 0.0;
-            self.g[k][i] = 0.0;
-        }
-        self.edge[i] = 0.0;
-    }
-}
-
 /// Sum over a point's cached back hits of `E(x) exp(-s |P - x|) w` (paper 3.2; times Kb / M
 /// for back), the hits that left P's cone counting as misses. Picks the widest SIMD the CPU has.
 pub fn back_sum(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
@@ -460,9 +468,17 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
     let p = Vec3A::from(pt.p);
     for chunk in samples.chunks(W) {
         let mut evaluated = 0u32;
+        // Hit point, normal, irradiance and geometric normal as rows, spread into lanes by
+        // transposes (as the front's `gather`).
+        let mut rows = [[Vec4::ZERO; W]; 4];
         for i in 0..W {
             let Some(s) = chunk.get(i) else {
-                l.clear_lane(i);
+                // An unused lane: weight 0 and harmless finite values (`x - P` of length 1).
+                l.w[i] = 0.0;
+                l.interp[i] = 0.0;
+                l.edge[i] = 0.0;
+                rows[0][i] = (p + Vec3A::X).extend(0.0);
+                rows[1][i] = Vec4::ONE;
                 continue;
             };
             let (a, b, c) = (
@@ -494,14 +510,20 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
             } else {
                 1.0
             };
-            for k in 0..3 {
-                l.x[k][i] = x[k];
-                l.d[k][i] = dv[k];
-                l.m[k][i] = m[k];
-                l.e[k][i] = e[k];
-                l.g[k][i] = geo[k];
-            }
+            rows[0][i] = x.extend(0.0);
+            rows[1][i] = m.extend(0.0);
+            rows[2][i] = e.extend(0.0);
+            rows[3][i] = geo;
             l.edge[i] = geo.w * s.floor_scale;
+        }
+        spread(&rows[0], &mut l.x);
+        spread(&rows[1], &mut l.m);
+        spread(&rows[2], &mut l.e);
+        spread(&rows[3], &mut l.g);
+        for k in 0..3 {
+            for i in 0..W {
+                l.d[k][i] = l.x[k][i] - p[k];
+            }
         }
         if evaluated != 0 {
             evaluate_lanes(&l.x, &l.m, &l.sig, evaluated, &mut l.e, fr.surf, chunk);
