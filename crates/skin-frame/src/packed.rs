@@ -41,14 +41,16 @@ pub struct HotSample {
 #[derive(Clone, Copy)]
 enum Source<'a> {
     Resolved(&'a SampleSet),
-    Cache(&'a Samples<'a>),
+    /// The set, and `1 / pdf` by density code ([`Samples::inv_pdf_by_code`]; empty for a
+    /// full-precision set).
+    Cache(&'a Samples<'a>, &'a [f32]),
 }
 
 impl<'a> Source<'a> {
     fn tri(&self) -> &'a [u32] {
         match self {
             Source::Resolved(s) => &s.tri,
-            Source::Cache(c) => c.tri,
+            Source::Cache(c, _) => c.tri,
         }
     }
 
@@ -57,9 +59,13 @@ impl<'a> Source<'a> {
     fn record(&self, j: usize) -> (f32, f32, f32, f32) {
         match self {
             Source::Resolved(s) => (s.bary[j][0], s.bary[j][1], s.inv_pdf[j], s.floor_scale(j)),
-            Source::Cache(c) => {
+            Source::Cache(c, by_code) => {
                 let (b1, b2) = c.bary(j);
-                (b1, b2, 1.0 / c.pdf(j), 1.0)
+                let inv_pdf = match c.pdf_codes() {
+                    Some(q) if !by_code.is_empty() => by_code[q[j] as usize],
+                    _ => 1.0 / c.pdf(j),
+                };
+                (b1, b2, inv_pdf, 1.0)
             }
         }
     }
@@ -84,8 +90,14 @@ pub struct PackedSamples {
     pub back: Vec<HotSample>,
     /// Whether `front` and `back` hold the records.
     pub packed: bool,
-    /// Frame mesh vertex -> packed vertex (the inverse of `order`).
-    rank: Vec<u32>,
+    /// Per frame triangle, its corners in packed numbering: a sample's three corners in one
+    /// load, where looking up the triangle and then each corner's rank took four dependent ones.
+    corners: Vec<[u32; 3]>,
+    /// `1 / pdf` by density code of the front and back sets read from the cache itself
+    /// ([`Samples::inv_pdf_by_code`], 256 kB each, bit for bit the per-sample decode; empty for
+    /// full precision, a set resolved by uv, or an empty set): a sample's `exp2` and division
+    /// were a tenth of a single frame job's time.
+    inv_pdf: [Vec<f32>; 2],
     /// Per cached point, its samples: `front[front_range[i][0]..front_range[i][1]]` (empty for
     /// [`PackedSamples::lazy`]).
     pub front_range: Vec<[u32; 2]>,
@@ -115,7 +127,7 @@ impl PackedSamples {
     /// in memory as well for one frame, whatever order the file lists its vertices in: that
     /// job's scatter took a median 61 ms so against 64 (five alternating runs), the same sums
     /// bit for bit.
-    pub fn lazy(mesh: &Mesh) -> PackedSamples {
+    pub fn lazy(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
         let order = skin_core::spatial::morton_order(&mesh.positions);
         let mut rank = vec![0u32; order.len()];
         for (r, &v) in order.iter().enumerate() {
@@ -125,7 +137,8 @@ impl PackedSamples {
             front: Vec::new(),
             back: Vec::new(),
             packed: false,
-            rank,
+            corners: ranked_corners(mesh, &rank),
+            inv_pdf: inv_pdf_tables(cache, res),
             front_range: Vec::new(),
             back_range: Vec::new(),
             order,
@@ -139,7 +152,6 @@ impl PackedSamples {
         &'s self,
         cache: &'s CacheView,
         res: &'s Resolution,
-        mesh: &Mesh,
         i: usize,
         back: bool,
         buf: &'s mut Vec<HotSample>,
@@ -153,7 +165,7 @@ impl PackedSamples {
             return &set[a as usize..b as usize];
         }
         let rec = &cache.points[i];
-        let (front_src, back_src) = sources(cache, res);
+        let (front_src, back_src) = sources(cache, res, &self.inv_pdf);
         let (src, first, count) = if back {
             (back_src, rec.back_first, rec.back_count)
         } else {
@@ -161,13 +173,14 @@ impl PackedSamples {
         };
         buf.clear();
         buf.resize(count as usize, bytemuck::Zeroable::zeroed());
-        let n = pack(src, mesh, &self.rank, first, count, buf);
+        let n = pack(src, &self.corners, first, count, buf);
         buf.truncate(n);
         buf
     }
 
     fn build(cache: &CacheView, res: &Resolution, mesh: &Mesh) -> PackedSamples {
-        let (front_src, back_src) = sources(cache, res);
+        let inv_pdf = inv_pdf_tables(cache, res);
+        let (front_src, back_src) = sources(cache, res, &inv_pdf);
         let nv = mesh.positions.len();
         // Pass 1: ranges of resolved samples per point, and the renumbering by first use. The
         // points are cut into blocks, each walked in parallel for its own first-use list and
@@ -247,7 +260,8 @@ impl PackedSamples {
             number(v);
         }
         // Pass 2: the records, in parallel, in point order.
-        let rank_ref = &rank;
+        let corners = ranked_corners(mesh, &rank);
+        let corners_ref = &corners;
         // The output cut into blocks of points (each block's records are contiguous), filled in
         // parallel.
         // Zeroed memory comes from the allocator untouched (calloc): the parallel fill below is
@@ -268,7 +282,7 @@ impl PackedSamples {
                     let mut at = 0;
                     for rec in &cache.points[p0..(p0 + BLOCK).min(cache.points.len())] {
                         let (first, count) = of(rec);
-                        at += pack(src, mesh, rank_ref, first, count, &mut slice[at..]);
+                        at += pack(src, corners_ref, first, count, &mut slice[at..]);
                     }
                 });
                 out
@@ -286,7 +300,8 @@ impl PackedSamples {
             front,
             back,
             packed: true,
-            rank,
+            corners,
+            inv_pdf,
             front_range,
             back_range,
             order,
@@ -320,11 +335,40 @@ struct BlockUse {
 }
 
 /// Where the front and back records come from on this layout (see [`Source`]).
-fn sources<'a>(cache: &'a CacheView, res: &'a Resolution) -> (Source<'a>, Source<'a>) {
+fn sources<'a>(
+    cache: &'a CacheView,
+    res: &'a Resolution,
+    inv_pdf: &'a [Vec<f32>; 2],
+) -> (Source<'a>, Source<'a>) {
     match res.addressing {
-        Addressing::SameTopology => (Source::Cache(&cache.front), Source::Cache(&cache.back)),
+        Addressing::SameTopology => (
+            Source::Cache(&cache.front, &inv_pdf[0]),
+            Source::Cache(&cache.back, &inv_pdf[1]),
+        ),
         Addressing::ByUv => (Source::Resolved(&res.front), Source::Resolved(&res.back)),
     }
+}
+
+/// The tables of [`PackedSamples::inv_pdf`]: built where the records are read from the cache
+/// itself, and only for a set that has samples.
+fn inv_pdf_tables(cache: &CacheView, res: &Resolution) -> [Vec<f32>; 2] {
+    let table = |s: &Samples| {
+        if res.addressing == Addressing::SameTopology && !s.is_empty() {
+            s.inv_pdf_by_code().unwrap_or_default()
+        } else {
+            Vec::new()
+        }
+    };
+    [table(&cache.front), table(&cache.back)]
+}
+
+/// Every frame triangle's corners in packed numbering (`rank`: frame vertex -> packed vertex).
+fn ranked_corners(mesh: &Mesh, rank: &[u32]) -> Vec<[u32; 3]> {
+    mesh.triangles
+        .par_iter()
+        .with_min_len(4096)
+        .map(|t| t.map(|v| rank[v as usize]))
+        .collect()
 }
 
 /// Point records `first..first + count` of a set, resolved ones only, as the hot loop reads
@@ -333,14 +377,7 @@ fn sources<'a>(cache: &'a CacheView, res: &'a Resolution) -> (Source<'a>, Source
 /// record was moved through stack temporaries on the way, which was most of a single-frame
 /// job's decoding.
 #[inline]
-fn pack(
-    src: Source,
-    mesh: &Mesh,
-    rank: &[u32],
-    first: u32,
-    count: u32,
-    out: &mut [HotSample],
-) -> usize {
+fn pack(src: Source, corners: &[[u32; 3]], first: u32, count: u32, out: &mut [HotSample]) -> usize {
     let tris = &src.tri()[first as usize..(first + count) as usize];
     let mut n = 0;
     for (j, &tri) in (first as usize..).zip(tris) {
@@ -348,9 +385,8 @@ fn pack(
             continue;
         }
         let (b1, b2, inv_pdf, floor_scale) = src.record(j);
-        let [a, b, c] = mesh.triangles[tri as usize];
         out[n] = HotSample {
-            v: [rank[a as usize], rank[b as usize], rank[c as usize]],
+            v: corners[tri as usize],
             tri,
             b1,
             b2,

@@ -272,7 +272,7 @@ impl<'a> Renderer<'a> {
         let packed = if self.settings.pack_samples {
             PackedSamples::new(&self.cache, &r, mesh)
         } else {
-            PackedSamples::lazy(mesh)
+            PackedSamples::lazy(&self.cache, &r, mesh)
         };
         self.resolution = Some((Topology::of(mesh, hash), r, packed));
         self.fresh_resolution = true;

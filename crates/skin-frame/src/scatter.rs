@@ -511,7 +511,7 @@ pub fn scatter_points(
             if params.front && k > 0 {
                 let f = crate::lanes::front_sum(
                     &crate::lanes::FrontPoint { p, n },
-                    packed.point_samples(cache, res, surf.mesh, i, false, buf),
+                    packed.point_samples(cache, res, i, false, buf),
                     &front_frame,
                 );
                 front = f * scale.0;
@@ -520,7 +520,7 @@ pub fn scatter_points(
             if params.back && m > 0 {
                 let sum = crate::lanes::back_sum(
                     &crate::lanes::FrontPoint { p, n },
-                    packed.point_samples(cache, res, surf.mesh, i, true, buf),
+                    packed.point_samples(cache, res, i, true, buf),
                     &back_frame,
                 );
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);

@@ -132,7 +132,7 @@ fn optimised_scatter_matches_the_plain_implementation() {
     }
     let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("frame")).unwrap();
     let packed = PackedSamples::new(&cache, &res, &frame);
-    let lazy = PackedSamples::lazy(&frame);
+    let lazy = PackedSamples::lazy(&cache, &res, &frame);
     let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 512);
 
     let mut compared = 0;
@@ -224,7 +224,7 @@ fn lazily_decoded_samples_match_the_packed_records() {
     let lazy = scatter_points(
         &cache,
         &res,
-        &PackedSamples::lazy(&frame),
+        &PackedSamples::lazy(&cache, &res, &frame),
         &surf,
         &params,
         None,
@@ -298,7 +298,7 @@ fn the_vertex_renumbering_is_the_sequential_first_use_order() {
     }
     // A single frame's renumbering (a Morton order, no walk over the samples) numbers every
     // vertex once.
-    let mut lazy = PackedSamples::lazy(&rest).order;
+    let mut lazy = PackedSamples::lazy(&cache, &res, &rest).order;
     lazy.sort_unstable();
     assert!(lazy == (0..rest.positions.len() as u32).collect::<Vec<_>>());
 }

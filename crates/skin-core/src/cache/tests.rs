@@ -178,6 +178,47 @@ fn parallel_encoding_is_the_serial_definition() {
     }
 }
 
+/// The frame's per-code table of inverse densities is the per-sample decode bit for bit, for
+/// every sample of a quantised set whose 100 003 densities span a 60x range (so most codes
+/// occur), and there is no table for a full-precision set.
+#[test]
+fn inverse_densities_by_code_are_the_per_sample_decode() {
+    for q in [false, true] {
+        let mut c = contents(q);
+        let n = 100_003;
+        c.front = (0..n)
+            .map(|i| Sample {
+                tri: (i % 5) as u32,
+                b1: 0.25,
+                b2: 0.25,
+                pdf_uv: 0.05 * (1.0 + i as f32 * 0.000_6).powi(2),
+            })
+            .collect();
+        c.point_records[0].front_count = n as u32;
+        let bytes = c.encode().unwrap();
+        let buf = AlignedBuf::new(&bytes);
+        let v = buf.view(Path::new("t.skc")).unwrap();
+        let Some(table) = v.front.inv_pdf_by_code() else {
+            assert!(!q, "a quantised set has a table");
+            assert!(v.front.pdf_codes().is_none());
+            continue;
+        };
+        assert!(q, "a full-precision set has no table");
+        assert_eq!(table.len(), 65536);
+        let codes = v.front.pdf_codes().unwrap();
+        for i in 0..n {
+            let want = 1.0 / v.front.pdf(i);
+            assert_eq!(
+                table[codes[i] as usize].to_bits(),
+                want.to_bits(),
+                "sample {i}"
+            );
+        }
+        let distinct: std::collections::HashSet<u16> = codes.iter().copied().collect();
+        assert!(distinct.len() > 30_000, "{} codes", distinct.len());
+    }
+}
+
 #[test]
 fn quantised_barycentrics_stay_in_their_triangle() {
     for (b1, b2) in [(0.5, 0.5), (0.49999, 0.50001), (1.0, 0.0), (0.7, 0.30001)] {

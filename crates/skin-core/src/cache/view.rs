@@ -25,6 +25,12 @@ pub enum Pdf<'a> {
     Full(&'a [f32]),
 }
 
+/// A quantised density: `2^(log2_min + q log2_step)` (cache-format.md, the density code).
+#[inline]
+fn decode_pdf(q: u16, log2_min: f32, log2_step: f32) -> f32 {
+    (log2_min + q as f32 * log2_step).exp2()
+}
+
 /// One sample set (front or back), struct of arrays, in point order.
 #[derive(Clone, Copy)]
 pub struct Samples<'a> {
@@ -59,8 +65,38 @@ impl Samples<'_> {
                 q,
                 log2_min,
                 log2_step,
-            } => (log2_min + q[i] as f32 * log2_step).exp2(),
+            } => decode_pdf(q[i], log2_min, log2_step),
             Pdf::Full(f) => f[i],
+        }
+    }
+
+    /// `1 / pdf` of every 16-bit density code of a quantised set, indexed by code: bit for bit
+    /// `1.0 / self.pdf(i)` of a sample `i` with that code (`None` for a full-precision set).
+    /// A reader of millions of samples looks each one up instead of taking an `exp2` and a
+    /// division per sample.
+    pub fn inv_pdf_by_code(&self) -> Option<Vec<f32>> {
+        use rayon::prelude::*;
+        match self.pdf {
+            Pdf::Quantised {
+                log2_min,
+                log2_step,
+                ..
+            } => Some(
+                (0..=u16::MAX)
+                    .into_par_iter()
+                    .with_min_len(4096)
+                    .map(|q| 1.0 / decode_pdf(q, log2_min, log2_step))
+                    .collect(),
+            ),
+            Pdf::Full(_) => None,
+        }
+    }
+
+    /// The density codes of a quantised set (`None` for a full-precision set).
+    pub fn pdf_codes(&self) -> Option<&[u16]> {
+        match self.pdf {
+            Pdf::Quantised { q, .. } => Some(q),
+            Pdf::Full(_) => None,
         }
     }
 
