@@ -208,6 +208,7 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
     let mut evaluated = 0;
     // Position, normal and irradiance of each sample as a row, spread into lanes by transposes.
     let mut rows = [[Vec4::ZERO; W]; 3];
+    #[allow(clippy::needless_range_loop)] // one index over the lanes and the rows
     for i in 0..W {
         let Some(s) = chunk.get(i) else {
             // An unused lane (see `Lanes::clear_lane`).
@@ -471,6 +472,7 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
         // Hit point, normal, irradiance and geometric normal as rows, spread into lanes by
         // transposes (as the front's `gather`).
         let mut rows = [[Vec4::ZERO; W]; 4];
+        #[allow(clippy::needless_range_loop)] // one index over the lanes and the rows
         for i in 0..W {
             let Some(s) = chunk.get(i) else {
                 // An unused lane: weight 0 and harmless finite values (`x - P` of length 1).
