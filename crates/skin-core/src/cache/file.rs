@@ -40,6 +40,10 @@ pub struct Cache {
 }
 
 impl Cache {
+    /// Maps the file. It is not read yet: [`Cache::view`] validates it (every check, CRCs
+    /// included) and hands out the records. Validating here as well read and checked a head's
+    /// 54 MB twice in every frame job (7.6 ms with both threads on LeePerrySmith at 512/64,
+    /// and the first pass took the mapping's page faults on one).
     pub fn open(path: &Path) -> Result<Cache, SkinError> {
         let file = std::fs::File::open(path).map_err(|e| SkinError::Io {
             path: path.to_path_buf(),
@@ -52,12 +56,10 @@ impl Cache {
             path: path.to_path_buf(),
             source: e,
         })?;
-        let cache = Cache {
+        Ok(Cache {
             path: path.to_path_buf(),
             map,
-        };
-        cache.view()?;
-        Ok(cache)
+        })
     }
 
     /// The validated records. Validation (CRCs included) runs on every call: call it once per
