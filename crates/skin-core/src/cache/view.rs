@@ -410,9 +410,16 @@ impl<'a> CacheView<'a> {
                 )));
             }
         }
+        // A byte a triangle, 1 where no sample may lie (no chart), and a last 1 for any index
+        // past the end: 18 kB for a head, which stays in L1 beside the streamed samples.
+        let mut off_chart = vec![1u8; nt + 1];
+        for (o, &c) in off_chart.iter_mut().zip(self.tri_chart) {
+            *o = (c == NO_CHART) as u8;
+        }
+        let off_chart = off_chart.as_slice();
         for (name, s) in [("front", &self.front), ("back", &self.back)] {
             // Millions of samples: in parallel, the first bad one named as a serial scan would.
-            let off_chart = |&t: &u32| t as usize >= nt || self.tri_chart[t as usize] == NO_CHART;
+            let off_chart = |&t: &u32| off_chart[(t as usize).min(nt)] != 0;
             if let Some(i) = first_bad(s.tri, off_chart) {
                 let t = s.tri[i];
                 return Err(err(format!(
