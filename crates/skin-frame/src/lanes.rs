@@ -200,8 +200,7 @@ fn chunk_sum(
 
 /// Fill the lanes from up to eight samples (unused lanes get weight 0). The corners are
 /// interpolated here, one SIMD register per attribute (positions, normals and irradiance sit in
-/// `Vec3A`s), and only the results are spread into lanes: 9 scalar stores per sample rather than
-/// the 27 of spreading the corners. Returns the lanes whose irradiance is to be evaluated eight
+/// `Vec3A`s), and only the results are spread into lanes, by transposes ([`spread`]). Returns the lanes whose irradiance is to be evaluated eight
 /// at a time ([`evaluate_lanes`]); a lane across a shadow edge is evaluated here.
 #[inline(always)]
 fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) -> u32 {
