@@ -200,8 +200,9 @@ fn chunk_sum(
 
 /// Fill the lanes from up to eight samples (unused lanes get weight 0). The corners are
 /// interpolated here, one SIMD register per attribute (positions, normals and irradiance sit in
-/// `Vec3A`s), and only the results are spread into lanes, by transposes ([`spread`]). Returns the lanes whose irradiance is to be evaluated eight
-/// at a time ([`evaluate_lanes`]); a lane across a shadow edge is evaluated here.
+/// `Vec3A`s), and only the results are spread into lanes, by transposes ([`spread`]). Returns
+/// the lanes whose irradiance is to be evaluated eight at a time ([`evaluate_lanes`]); a lane
+/// across a shadow edge is evaluated here.
 #[inline(always)]
 fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) -> u32 {
     let mut evaluated = 0;
@@ -342,8 +343,8 @@ fn degenerate_lane(l: &Lanes, i: usize, pt: &FrontPoint, kernel: &KernelProfile,
 
 /// The per-sample formula on eight lanes, added into `acc` (per channel, per lane), interpolated
 /// irradiance renormalised with the normal (`ambient` the part it leaves alone; `norm` is
-/// `R(0)`, the kernel's factor before its `exp`). Returns the
-/// lanes whose interpolated normal vanished (given no weight here).
+/// `R(0)`, the kernel's factor before its `exp`). Returns the lanes whose interpolated normal
+/// vanished (given no weight here).
 #[inline(always)]
 fn accumulate(
     acc: &mut [[f32; W]; 3],
