@@ -17,6 +17,7 @@
 use crate::resolve::{Addressing, Resolution, SampleSet};
 use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
+use skin_core::cache::view::Bary;
 use skin_core::cache::{CacheView, PointRecord, Samples};
 use skin_core::mesh::Mesh;
 
@@ -378,7 +379,22 @@ fn ranked_corners(mesh: &Mesh, rank: &[u32]) -> Vec<[u32; 3]> {
 /// job's decoding.
 #[inline]
 fn pack(src: Source, corners: &[[u32; 3]], first: u32, count: u32, out: &mut [HotSample]) -> usize {
-    let tris = &src.tri()[first as usize..(first + count) as usize];
+    let range = first as usize..(first + count) as usize;
+    if let Source::Cache(c, by_code) = src {
+        if let (Bary::Quantised(q), Some(codes)) = (c.bary, c.pdf_codes()) {
+            if !by_code.is_empty() {
+                return pack_quantised(
+                    &c.tri[range.clone()],
+                    &q[range.clone()],
+                    &codes[range],
+                    by_code,
+                    corners,
+                    out,
+                );
+            }
+        }
+    }
+    let tris = &src.tri()[range];
     let mut n = 0;
     for (j, &tri) in (first as usize..).zip(tris) {
         if tri == u32::MAX {
@@ -396,4 +412,43 @@ fn pack(src: Source, corners: &[[u32; 3]], first: u32, count: u32, out: &mut [Ho
         n += 1;
     }
     n
+}
+
+/// [`pack`] of a quantised set's own records (the rest topology): every sample resolved (the
+/// reader has checked each triangle), so there is nothing to skip, and eight barycentric pairs
+/// are decoded at a time in a loop the compiler vectorises. One at a time, their two divisions
+/// by 65535 were a latency chain per sample. The same `q / 65535` as [`Samples::bary`], bit for
+/// bit.
+fn pack_quantised(
+    tris: &[u32],
+    q: &[[u16; 2]],
+    codes: &[u16],
+    by_code: &[f32],
+    corners: &[[u32; 3]],
+    out: &mut [HotSample],
+) -> usize {
+    const CHUNK: usize = 8;
+    let out = &mut out[..tris.len()];
+    for (((out, tris), q), codes) in out
+        .chunks_mut(CHUNK)
+        .zip(tris.chunks(CHUNK))
+        .zip(q.chunks(CHUNK))
+        .zip(codes.chunks(CHUNK))
+    {
+        let mut b = [[0.0f32; 2]; CHUNK];
+        for (b, q) in b.iter_mut().zip(q) {
+            *b = [q[0] as f32 / 65535.0, q[1] as f32 / 65535.0];
+        }
+        for (((o, &tri), b), &code) in out.iter_mut().zip(tris).zip(&b).zip(codes) {
+            *o = HotSample {
+                v: corners[tri as usize],
+                tri,
+                b1: b[0],
+                b2: b[1],
+                inv_pdf: by_code[code as usize],
+                floor_scale: 1.0,
+            };
+        }
+    }
+    tris.len()
 }
