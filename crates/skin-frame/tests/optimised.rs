@@ -105,8 +105,16 @@ fn three_lights() -> Scene {
     scene
 }
 
+/// In full precision, and quantised (the default), whose records the single frame decodes its
+/// own way (eight barycentric pairs at a time, `1 / pdf` by code: `packed::pack_quantised`)
+/// where the plain implementation decodes each sample through `Samples::bary` and `pdf`.
 #[test]
 fn optimised_scatter_matches_the_plain_implementation() {
+    optimised_against_plain(false);
+    optimised_against_plain(true);
+}
+
+fn optimised_against_plain(quantised: bool) {
     let rest = shapes::bust();
     let scene = three_lights();
     let buf = bust_cache(
@@ -114,7 +122,7 @@ fn optimised_scatter_matches_the_plain_implementation() {
         &PrepassParams {
             front_probes: 48,
             back_rays: 24,
-            quantised: false,
+            quantised,
             seed: 11,
             ..PrepassParams::from_scene(&scene)
         },
