@@ -60,13 +60,10 @@ impl<'a> Source<'a> {
     fn record(&self, j: usize) -> (f32, f32, f32, f32) {
         match self {
             Source::Resolved(s) => (s.bary[j][0], s.bary[j][1], s.inv_pdf[j], s.floor_scale(j)),
-            Source::Cache(c, by_code) => {
+            // A quantised set with its table never comes here ([`pack_quantised`] decodes it).
+            Source::Cache(c, _) => {
                 let (b1, b2) = c.bary(j);
-                let inv_pdf = match c.pdf_codes() {
-                    Some(q) if !by_code.is_empty() => by_code[q[j] as usize],
-                    _ => 1.0 / c.pdf(j),
-                };
-                (b1, b2, inv_pdf, 1.0)
+                (b1, b2, 1.0 / c.pdf(j), 1.0)
             }
         }
     }
