@@ -4,9 +4,10 @@
 
 use crate::scatter::PointScatter;
 use crate::shade::Image;
-use glam::Vec3;
 use skin_core::atomic::write_atomic;
 use std::path::Path;
+
+mod openexr;
 
 #[derive(Debug, thiserror::Error)]
 #[error("output {}: {message}", path.display())]
@@ -121,29 +122,9 @@ pub fn format_of(path: &Path) -> Result<Format, OutputError> {
 
 /// Encode an image in the format its path names.
 pub fn encode_image(img: &Image, path: &Path) -> Result<Vec<u8>, OutputError> {
-    let (w, h) = (img.width as usize, img.height as usize);
     match format_of(path)? {
         Format::Exr => {
-            use exr::prelude::*;
-            let px = &img.pixels;
-            let channels = SpecificChannels::rgb(|Vec2(x, y)| {
-                let c: Vec3 = px[y * w + x];
-                (c.x, c.y, c.z)
-            });
-            let mut buf = std::io::Cursor::new(Vec::new());
-            // Tiles in increasing order: the crate compresses them on every core and, with the
-            // line order unspecified (its default), writes each as it is finished, so the same
-            // frame rendered twice gave different bytes (the same pixels). A farm compares and
-            // deduplicates outputs by checksum.
-            let encoding = Encoding {
-                line_order: LineOrder::Increasing,
-                ..Encoding::FAST_LOSSLESS
-            };
-            exr::image::Image::from_encoded_channels((w, h), encoding, channels)
-                .write()
-                .to_buffered(&mut buf)
-                .map_err(|e| err(path, e.to_string()))?;
-            Ok(buf.into_inner())
+            openexr::encode_rgb_f32(img.width, img.height, &img.pixels).map_err(|e| err(path, e))
         }
         Format::Png => {
             use rayon::prelude::*;
@@ -225,10 +206,12 @@ pub fn write_points_csv(points: &[PointScatter], path: &Path) -> Result<(), crat
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::Vec3;
 
-    /// The same image encoded again gives the same EXR bytes. Before the tiles' order was fixed,
-    /// this 512 x 512 image's 64 tiles came out in the order the threads finished them (two
-    /// encodes of a LeePerrySmith frame differed in 95 896 bytes).
+    /// The same image encoded again gives the same EXR bytes, although its lines are compressed
+    /// on every core. (With the `exr` crate's default line order, the tiles came out in the
+    /// order the threads finished them: two encodes of a LeePerrySmith frame differed in 95 896
+    /// bytes.)
     #[test]
     fn an_exr_is_the_same_bytes_every_time() {
         let (w, h) = (512u32, 512u32);
