@@ -34,6 +34,23 @@ const MAX_RUN: usize = 127;
 /// Lines per parallel task: enough that a task outweighs its scheduling.
 const LINES_PER_TASK: usize = 16;
 
+/// A worker thread's buffers: one line's bytes, reordered and predicted, and a task's finished
+/// blocks. Kept from frame to frame, as the threads are. Allocated afresh in every task, they
+/// were fresh memory every frame, which the kernel zeroes (in 2 MB pages where mimalloc asks for
+/// transparent huge pages, for a task's 98 kB reserve of which it wrote a few kB): a 12-frame
+/// LeePerrySmith sequence's encodes took 1.0 ms (median) that way, 0.8 ms this way.
+#[derive(Default)]
+struct Scratch {
+    raw: Vec<u8>,
+    reordered: Vec<u8>,
+    predicted: Vec<u8>,
+    packed: Vec<u8>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
 /// Encode a linear RGB image (`pixels` row-major, y down, `width * height` of them) as an EXR
 /// file's bytes. Channels are written as given, NaN and infinities included; the frame has
 /// already replaced those by zero. An error only for pixels that are not `width * height`, or
@@ -53,30 +70,32 @@ pub fn encode_rgb_f32(width: u32, height: u32, pixels: &[Vec3]) -> Result<Vec<u8
         .par_chunks(w * LINES_PER_TASK)
         .enumerate()
         .map(|(task, rows)| {
-            let line_bytes = w * 12;
-            let mut raw = vec![0u8; line_bytes];
-            let mut reordered = vec![0u8; line_bytes];
-            let mut predicted = vec![0u8; line_bytes];
-            let mut packed = Vec::with_capacity(rows.len() * (line_bytes + 8));
-            let mut sizes = Vec::with_capacity(LINES_PER_TASK);
-            for (i, row) in rows.chunks_exact(w).enumerate() {
-                let y = (task * LINES_PER_TASK + i) as i32;
-                line_bytes_bgr(row, &mut raw);
-                let start = packed.len();
-                packed.extend_from_slice(&y.to_le_bytes());
-                packed.extend_from_slice(&[0; 4]); // the size, filled in below
-                reorder_and_predict(&raw, &mut reordered, &mut predicted);
-                let data = packed.len();
-                rle_compress(&predicted, &mut packed);
-                if packed.len() - data >= line_bytes {
-                    packed.truncate(data);
-                    packed.extend_from_slice(&raw);
+            SCRATCH.with_borrow_mut(|s| {
+                let line_bytes = w * 12;
+                for b in [&mut s.raw, &mut s.reordered, &mut s.predicted] {
+                    b.resize(line_bytes, 0);
                 }
-                let size = (packed.len() - data) as i32;
-                packed[start + 4..start + 8].copy_from_slice(&size.to_le_bytes());
-                sizes.push(packed.len() - start);
-            }
-            (packed, sizes)
+                s.packed.clear();
+                let mut sizes = Vec::with_capacity(LINES_PER_TASK);
+                for (i, row) in rows.chunks_exact(w).enumerate() {
+                    let y = (task * LINES_PER_TASK + i) as i32;
+                    line_bytes_bgr(row, &mut s.raw);
+                    let start = s.packed.len();
+                    s.packed.extend_from_slice(&y.to_le_bytes());
+                    s.packed.extend_from_slice(&[0; 4]); // the size, filled in below
+                    reorder_and_predict(&s.raw, &mut s.reordered, &mut s.predicted);
+                    let data = s.packed.len();
+                    rle_compress(&s.predicted, &mut s.packed);
+                    if s.packed.len() - data >= line_bytes {
+                        s.packed.truncate(data);
+                        s.packed.extend_from_slice(&s.raw);
+                    }
+                    let size = (s.packed.len() - data) as i32;
+                    s.packed[start + 4..start + 8].copy_from_slice(&size.to_le_bytes());
+                    sizes.push(s.packed.len() - start);
+                }
+                (s.packed.clone(), sizes)
+            })
         })
         .collect();
     // The offset table: each block's absolute offset in the file.
