@@ -12,8 +12,10 @@ use skin_core::cache::Cache;
 use skin_core::cli::{exit_status, LimitFlags, UsageError, EXIT_USAGE};
 use skin_core::frames::{chunk, frame_path, has_frame_pattern, parse_chunk, parse_frame_list};
 use skin_core::scene::Scene;
+use skin_frame::renderer::EncodedFrame;
+use skin_frame::report::FrameReport;
 use skin_frame::scatter::IrradianceMode;
-use skin_frame::{FrameSettings, Outputs, Renderer, Timings};
+use skin_frame::{FrameError, FrameSettings, Outputs, Renderer, Timings};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -277,6 +279,58 @@ fn run() -> Result<()> {
         }
         Ok(())
     };
+    // A frame done: rendered (its files written: its summary, `wrote` lines, stats and log
+    // line) or skipped. Every frame's lines come through here, in frame order.
+    let mut announce = |done: Done| -> Result<()> {
+        let (report, meta) = match done {
+            Done::Skipped { frame, written } => {
+                let name = frame.map_or_else(|| "the frame".to_string(), |f| format!("frame {f}"));
+                println!("skipped {name}: its outputs exist");
+                return log_line(serde_json::json!({
+                    "frame": frame,
+                    "status": "skipped",
+                    "outputs": written,
+                }));
+            }
+            Done::Rendered(done) => *done,
+        };
+        println!("{}", report.summary());
+        for p in [
+            &meta.outputs.image,
+            &meta.outputs.scatter_map,
+            &meta.outputs.dump_points,
+        ]
+        .into_iter()
+        .flatten()
+        {
+            println!("wrote {}", p.display());
+        }
+        if args.stats_json.is_some() {
+            let line = serde_json::to_string(&report)?;
+            match &meta.per_frame_json {
+                Some(p) => {
+                    skin_core::atomic::write_atomic(p, format!("{line}\n").as_bytes())?;
+                    println!("wrote {}", p.display());
+                }
+                None => {
+                    json_lines.push_str(&line);
+                    json_lines.push('\n');
+                }
+            }
+        }
+        log_line(serde_json::json!({
+            "frame": report.frame,
+            "status": "rendered",
+            "outputs": meta.written,
+            "timings_ms": report.timings,
+            "total_ms": report.timings.total(),
+            "points": report.points,
+            "points_shaded": report.points_shaded,
+            "samples": report.samples,
+            "samples_per_s": report.samples_per_s,
+            "warnings": report.warnings,
+        }))
+    };
     pool.install(|| -> Result<()> {
         // With --animation: the character once, posed per frame into one reused mesh.
         let mut character = match &args.animation {
@@ -315,6 +369,10 @@ fn run() -> Result<()> {
                 }
             }
         }
+        // The frame whose files are being written while the next one computes (a sequence's
+        // write is mostly fsync waits: LeePerrySmith at 64/32, about 3 of its 4 ms). Its
+        // summary, `wrote` lines and log line come once the files are on disk, in frame order.
+        let mut in_flight = InFlight(None);
         for f in list {
             let sub = |p: &Option<PathBuf>| {
                 p.as_ref()
@@ -345,16 +403,13 @@ fn run() -> Result<()> {
             if args.skip_existing
                 && all_exist(&written.iter().map(|p| p.as_path()).collect::<Vec<_>>())
             {
-                let name = f.map_or_else(|| "the frame".to_string(), |f| format!("frame {f}"));
-                println!("skipped {name}: its outputs exist");
-                log_line(serde_json::json!({
-                    "frame": f,
-                    "status": "skipped",
-                    "outputs": written,
-                }))?;
+                if let Some(done) = in_flight.finish()? {
+                    announce(done)?;
+                }
+                announce(Done::Skipped { frame: f, written })?;
                 continue;
             }
-            let report = match character.as_mut() {
+            let encoded = match character.as_mut() {
                 Some((ch, mesh, index, load_ms)) => {
                     let frame = f.unwrap_or(0);
                     let time = frame as f32 / args.fps;
@@ -372,52 +427,36 @@ fn run() -> Result<()> {
                         ..Timings::default()
                     };
                     let label = format!("{} '{}'", args.mesh.display(), ch.animations[*index].name);
-                    let mut r = renderer.render(mesh, &extras, &label, &outputs, timings)?;
-                    r.frame = f;
-                    r.time_s = Some(time);
-                    r
+                    let mut e = renderer.encode(mesh, &extras, &label, &outputs, timings)?;
+                    e.report.frame = f;
+                    e.report.time_s = Some(time);
+                    e
                 }
                 None => {
                     let mesh = f.map_or_else(|| args.mesh.clone(), |f| frame_path(&args.mesh, f));
-                    let mut r = renderer.render_frame(&mesh, &outputs)?;
-                    r.frame = f;
-                    r
+                    let mut e = renderer.encode_frame(&mesh, &outputs)?;
+                    e.report.frame = f;
+                    e
                 }
             };
             for w in &renderer.warnings[warned..] {
                 eprintln!("skin-frame: warning: {w}");
             }
             warned = renderer.warnings.len();
-            println!("{}", report.summary());
-            for p in [&outputs.image, &outputs.scatter_map, &outputs.dump_points]
-                .into_iter()
-                .flatten()
-            {
-                println!("wrote {}", p.display());
+            if let Some(done) = in_flight.finish()? {
+                announce(done)?;
             }
-            if let Some(pattern) = &args.stats_json {
-                let line = serde_json::to_string(&report)?;
-                if json_per_frame {
-                    let p = frame_path(pattern, f.unwrap_or(0));
-                    skin_core::atomic::write_atomic(&p, format!("{line}\n").as_bytes())?;
-                    println!("wrote {}", p.display());
-                } else {
-                    json_lines.push_str(&line);
-                    json_lines.push('\n');
-                }
-            }
-            log_line(serde_json::json!({
-                "frame": f,
-                "status": "rendered",
-                "outputs": written,
-                "timings_ms": report.timings,
-                "total_ms": report.timings.total(),
-                "points": report.points,
-                "points_shaded": report.points_shaded,
-                "samples": report.samples,
-                "samples_per_s": report.samples_per_s,
-                "warnings": report.warnings,
-            }))?;
+            in_flight.start(
+                encoded,
+                Written {
+                    outputs,
+                    written,
+                    per_frame_json,
+                },
+            );
+        }
+        if let Some(done) = in_flight.finish()? {
+            announce(done)?;
         }
         Ok(())
     })?;
@@ -425,4 +464,60 @@ fn run() -> Result<()> {
         skin_core::atomic::write_atomic(p, json_lines.as_bytes())?;
     }
     Ok(())
+}
+
+/// What is said about a rendered frame once its files are on disk.
+struct Written {
+    outputs: Outputs,
+    /// Every file of the frame, the per-frame stats included (the log line's `outputs`).
+    written: Vec<PathBuf>,
+    per_frame_json: Option<PathBuf>,
+}
+
+/// A frame finished, in the order the list gives them.
+enum Done {
+    Rendered(Box<(FrameReport, Written)>),
+    Skipped {
+        frame: Option<u32>,
+        written: Vec<PathBuf>,
+    },
+}
+
+/// The frame whose files a writer thread is writing while the next frame computes: at most one,
+/// so a sequence holds at most two frames' encoded files. Dropped early (an error elsewhere ends
+/// the run) it still waits for the thread: the process must not exit in the middle of a write,
+/// which would leave the temporary file behind.
+struct InFlight(
+    Option<(
+        std::thread::JoinHandle<Result<FrameReport, FrameError>>,
+        Written,
+    )>,
+);
+
+impl InFlight {
+    /// Hand `frame`'s files to a writer thread (the previous frame must be finished).
+    fn start(&mut self, frame: EncodedFrame, meta: Written) {
+        debug_assert!(self.0.is_none(), "a frame is still being written");
+        self.0 = Some((std::thread::spawn(move || frame.write()), meta));
+    }
+
+    /// Wait for the frame being written, if any: its report, write time included, or the
+    /// write's error (exit status 3, as a frame written in place would give).
+    fn finish(&mut self) -> Result<Option<Done>> {
+        let Some((thread, meta)) = self.0.take() else {
+            return Ok(None);
+        };
+        let report = thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("internal: the frame writer thread panicked"))??;
+        Ok(Some(Done::Rendered(Box::new((report, meta)))))
+    }
+}
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        if let Some((thread, _)) = self.0.take() {
+            let _ = thread.join();
+        }
+    }
 }

@@ -1,10 +1,9 @@
-//! Files a frame writes, each atomically (temporary file, fsync, rename): the image (EXR linear
-//! float or PNG sRGB, by extension), the scatter map over the UV layout (texel points) and the
-//! per-point CSV dump for other tools.
+//! The bytes of the files a frame writes: the image (EXR linear float or PNG sRGB, by
+//! extension), the scatter map over the UV layout (texel points) and the per-point CSV dump for
+//! other tools. [`crate::renderer::EncodedFrame::write`] writes them, each atomically.
 
 use crate::scatter::PointScatter;
 use crate::shade::Image;
-use skin_core::atomic::write_atomic;
 use std::path::Path;
 
 mod openexr;
@@ -166,13 +165,6 @@ pub fn encode_png_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, S
     Ok(out)
 }
 
-/// Encode and write; a failed write is the core's `SkinError::Write` (exit status 3), an image
-/// that cannot be encoded an [`OutputError`].
-pub fn write_image(img: &Image, path: &Path) -> Result<(), crate::FrameError> {
-    let bytes = encode_image(img, path)?;
-    Ok(write_atomic(path, &bytes)?)
-}
-
 /// The CSV dump: exactly `u,v,x,y,z,front_r,front_g,front_b,back_r,back_g,back_b`, one row per
 /// shading point in cache order (front and back before tints and mix, back including Kb).
 pub fn encode_points_csv(points: &[PointScatter]) -> Vec<u8> {
@@ -197,10 +189,6 @@ pub fn encode_points_csv(points: &[PointScatter]) -> Vec<u8> {
         );
     }
     s.into_bytes()
-}
-
-pub fn write_points_csv(points: &[PointScatter], path: &Path) -> Result<(), crate::FrameError> {
-    Ok(write_atomic(path, &encode_points_csv(points))?)
 }
 
 #[cfg(test)]

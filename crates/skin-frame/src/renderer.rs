@@ -163,6 +163,32 @@ pub struct Frame {
     pub report: FrameReport,
 }
 
+/// A frame evaluated, its output files encoded in memory and not yet written: what
+/// [`Renderer::render`] writes at once, and what `skin-frame` hands to a writer thread in a
+/// sequence, so that the next frame computes while this one's files go to disk (the write's
+/// fsyncs were most of its time).
+pub struct EncodedFrame {
+    /// The frame's report; its write time is the encoding's until [`EncodedFrame::write`] adds
+    /// the files'.
+    pub report: FrameReport,
+    /// Each output's path and bytes, in the order they are written.
+    pub files: Vec<(PathBuf, Vec<u8>)>,
+}
+
+impl EncodedFrame {
+    /// Write every file atomically ([`skin_core::atomic::write_atomic`]), in order, and add the
+    /// time taken to the report's write phase.
+    pub fn write(self) -> Result<FrameReport, FrameError> {
+        let t0 = Instant::now();
+        for (path, bytes) in &self.files {
+            skin_core::atomic::write_atomic(path, bytes)?;
+        }
+        let mut report = self.report;
+        report.timings.write += ms(t0);
+        Ok(report)
+    }
+}
+
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
@@ -584,13 +610,22 @@ impl<'a> Renderer<'a> {
         mesh_path: &Path,
         outputs: &Outputs,
     ) -> Result<FrameReport, FrameError> {
+        self.encode_frame(mesh_path, outputs)?.write()
+    }
+
+    /// Load and evaluate one frame, its outputs encoded in memory, not yet written.
+    pub fn encode_frame(
+        &mut self,
+        mesh_path: &Path,
+        outputs: &Outputs,
+    ) -> Result<EncodedFrame, FrameError> {
         let t0 = Instant::now();
         let (mesh, extras) = self.load_mesh(mesh_path)?;
         let timings = Timings {
             load: ms(t0),
             ..Timings::default()
         };
-        self.render(
+        self.encode(
             &mesh,
             &extras,
             &mesh_path.display().to_string(),
@@ -608,6 +643,19 @@ impl<'a> Renderer<'a> {
         outputs: &Outputs,
         timings: Timings,
     ) -> Result<FrameReport, FrameError> {
+        self.encode(mesh, extras, label, outputs, timings)?.write()
+    }
+
+    /// Evaluate a mesh and encode its outputs in memory ([`EncodedFrame`]); the report's write
+    /// time so far is the encoding's.
+    pub fn encode(
+        &mut self,
+        mesh: &Mesh,
+        extras: &GltfExtras,
+        label: &str,
+        outputs: &Outputs,
+        timings: Timings,
+    ) -> Result<EncodedFrame, FrameError> {
         if let Some(p) = &outputs.image {
             output::format_of(p)?;
         }
@@ -628,18 +676,22 @@ impl<'a> Renderer<'a> {
         };
         let frame = self.evaluate(mesh, extras, label, wants, timings)?;
         let t0 = Instant::now();
+        let mut files = Vec::new();
         if let (Some(p), Some(img)) = (&outputs.image, &frame.image) {
-            output::write_image(img, p)?;
+            files.push((p.clone(), output::encode_image(img, p)?));
         }
         if let Some(p) = &outputs.scatter_map {
-            output::write_image(&self.scatter_map(&frame.points), p)?;
+            files.push((
+                p.clone(),
+                output::encode_image(&self.scatter_map(&frame.points), p)?,
+            ));
         }
         if let Some(p) = &outputs.dump_points {
-            output::write_points_csv(&frame.points, p)?;
+            files.push((p.clone(), output::encode_points_csv(&frame.points)));
         }
         let mut report = frame.report;
         report.timings.write = ms(t0);
-        Ok(report)
+        Ok(EncodedFrame { report, files })
     }
 
     /// S over the UV layout (texel points): an N x N image, texel (ix, iy) at row iy; where two

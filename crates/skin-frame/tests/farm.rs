@@ -221,6 +221,60 @@ fn exit_statuses_tell_the_failure_kind() {
     no_temporaries(&out);
 }
 
+/// A sequence writes each frame's files while the next frame computes. A write that fails there
+/// (frame 2's image, where a directory stands) still ends the run with status 3 naming the file,
+/// once frame 3 has computed: the frames before are whole and announced (`wrote`, the log line),
+/// the failed frame and those after it are neither written nor announced, and no temporary file
+/// is left.
+#[test]
+fn a_failed_write_behind_the_next_frame_stops_the_sequence() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = setup(dir.path());
+    let (clean, out) = (dir.path().join("clean"), dir.path().join("out"));
+    std::fs::create_dir_all(&clean).unwrap();
+    std::fs::create_dir_all(out.join("img.0002.png")).unwrap();
+    let (code, _, err) = run(&sequence(dir.path(), &cache, &clean, "1-4"));
+    assert_eq!(code, 0, "{err}");
+    let log = dir.path().join("log.jsonl");
+    let mut a = sequence(dir.path(), &cache, &out, "1-4");
+    a.extend(["--log-json".to_string(), s(&log).to_string()]);
+    let (code, stdout, err) = run(&a);
+    assert_eq!(code, 3, "{err}");
+    assert!(
+        err.contains("img.0002.png") && err.contains("writing"),
+        "{err}"
+    );
+    assert!(stdout.contains("img.0001.png"), "{stdout}");
+    assert!(
+        !stdout.contains("img.0002.png") && !stdout.contains("0003"),
+        "{stdout}"
+    );
+    for name in ["img.0001.png", "pts.0001.csv"] {
+        assert_eq!(
+            std::fs::read(out.join(name)).unwrap(),
+            std::fs::read(clean.join(name)).unwrap(),
+            "{name} differs from a clean run's"
+        );
+    }
+    for name in [
+        "pts.0002.csv",
+        "img.0003.png",
+        "pts.0003.csv",
+        "img.0004.png",
+    ] {
+        assert!(!out.join(name).exists(), "{name} was written");
+    }
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    assert_eq!(lines[0]["frame"], 1);
+    assert_eq!(lines[0]["status"], "rendered");
+    no_temporaries(&out);
+}
+
 /// A full disk: the frame says so (status 3), names the file, and leaves the previous outputs
 /// whole and no temporary file. Needs a small tmpfs (root); elsewhere it says why it cannot run.
 #[test]
