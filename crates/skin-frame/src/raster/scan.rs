@@ -92,25 +92,34 @@ fn columns(st: &Setup, width: u32) -> Option<(i32, i32, f32)> {
 }
 
 /// A row's covered span `[ka, kb]` (pixels from the box's left column `x0`) from each edge's
-/// root (`l_i(x0 + k) = l0_i + k step_i >= 0`), widened by one pixel each side: the exact test
-/// decides the boundary pixels, so the span only saves the tests of the box's empty corners.
-/// `None` where an edge closes the whole row.
+/// root (`l_i(x0 + k) = l0_i + k step_i >= 0`, the root `-l0_i / step_i` taken as
+/// `-l0_i * inv_step_i`), widened by one pixel each side: the exact test decides the boundary
+/// pixels, so the span only saves the tests of the box's empty corners, and the reciprocal's
+/// rounding (under 3e-4 pixel across 2048) stays far inside that pixel. `None` where an edge
+/// closes the whole row. The reciprocals are the triangle's, taken once: three divisions a row,
+/// whose latency led to the conversions after them, were the depth raster's hottest lines.
 #[inline(always)]
-fn row_span(l0: [f32; 3], step: [f32; 3], width: i32) -> Option<(i32, i32)> {
+fn row_span(l0: [f32; 3], step: [f32; 3], inv_step: [f32; 3], width: i32) -> Option<(i32, i32)> {
     let span = width as f32;
     let (mut ka, mut kb) = (0i32, width);
     // A box at most eight pixels wide is one chunk whatever the span: the exact test decides
-    // every pixel, and the span's three divisions would save nothing.
+    // every pixel, and the span would save nothing.
     for i in 0..if width < 8 { 0 } else { 3 } {
         if step[i] > 0.0 {
-            ka = ka.max(floor_clamped(-l0[i] / step[i], -1.0, span + 1.0) - 1);
+            ka = ka.max(floor_clamped(-l0[i] * inv_step[i], -1.0, span + 1.0) - 1);
         } else if step[i] < 0.0 {
-            kb = kb.min(floor_clamped(-l0[i] / step[i], -2.0, span) + 2);
+            kb = kb.min(floor_clamped(-l0[i] * inv_step[i], -2.0, span) + 2);
         } else if l0[i] < 0.0 {
             return None;
         }
     }
     (ka <= kb).then_some((ka, kb))
+}
+
+/// `1 / step` per edge (infinite for a zero step, which [`row_span`] does not divide by).
+#[inline(always)]
+fn reciprocals(step: [f32; 3]) -> [f32; 3] {
+    step.map(|s| 1.0 / s)
 }
 
 /// The three normalised edge functions at the centre of pixel `(x, y)` (`l0` from edge (b, c),
@@ -159,10 +168,12 @@ fn scan_gbuffer(
     let [a, b, c] = st.s;
     // The three edges as (origin, direction): l0 from (b, c), l1 from (c, a), l2 from (a, b).
     let (o, e) = ([b, c, a], [c - b, a - c, b - a]);
+    // The steps are the same on every row (they depend on the edges alone).
+    let inv_step = reciprocals(edges_at(st.s, inv_area, x0, y0).1);
     for y in y0..=y1 {
         let py = y as f32 + 0.5;
         let (l_start, step) = edges_at(st.s, inv_area, x0, y);
-        let Some((ka, kb)) = row_span(l_start, step, x1 - x0) else {
+        let Some((ka, kb)) = row_span(l_start, step, inv_step, x1 - x0) else {
             continue;
         };
         // The row's part of each edge function, `(v - u).x (p - u).y`.
@@ -226,9 +237,11 @@ fn scan_depth<const PERSPECTIVE: bool>(
         st.d[2] * st.inv_w[2],
     ];
     let w_ortho = 1.0 / st.inv_w[0];
+    // The steps are the same on every row (they depend on the edges alone).
+    let inv_step = reciprocals(edges_at(st.s, inv_area, x0, y0).1);
     for y in y0..=y1 {
         let (l0, step) = edges_at(st.s, inv_area, x0, y);
-        let Some((ka, kb)) = row_span(l0, step, x1 - x0) else {
+        let Some((ka, kb)) = row_span(l0, step, inv_step, x1 - x0) else {
             continue;
         };
         // Eight pixels at a time: the edge functions and depth terms at x0 + ka + j are the row
