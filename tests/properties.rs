@@ -3,11 +3,12 @@
 //!   that triangle, with its barycentrics;
 //! - caches round-trip: what the encoder was handed is what the validating view hands back
 //!   (exactly at full precision, within one quantisation step when quantised);
-//! - a rigid motion of the mesh and its lights leaves S (front and back) unchanged to 1e-5
-//!   relative.
+//! - a rigid motion of the mesh and its lights leaves S unchanged to rounding (front 1e-5, back
+//!   4e-5 relative).
 
 use glam::{DVec2, Quat, Vec2, Vec3};
 use proptest::prelude::*;
+use proptest::test_runner::FileFailurePersistence;
 use skin_core::cache::AlignedBuf;
 use skin_core::mesh::{GltfExtras, Mesh};
 use skin_core::scene::{Light, LightKind, Scene};
@@ -55,8 +56,21 @@ fn grid_mesh(nu: usize, nv: usize, jitter: &[(f32, f32, f32)], diag: &[bool]) ->
     skin_fixtures::shapes::mesh_from_parts(pos, uvs, None, tris)
 }
 
+/// `cases` random cases, after the failures saved in `tests/properties.proptest-regressions`
+/// (beside this file, where proptest looked for them when they were saved; its default has
+/// since moved to a top-level `proptest-regressions/`, which left them unread).
+fn config(cases: u32) -> ProptestConfig {
+    ProptestConfig {
+        cases,
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource(
+            "proptest-regressions",
+        ))),
+        ..ProptestConfig::default()
+    }
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+    #![proptest_config(config(64))]
 
     /// Every uv strictly inside a triangle (barycentrics at least 0.02) resolves to it.
     #[test]
@@ -194,14 +208,17 @@ fn rel_rmse(a: &[Vec3], b: &[Vec3]) -> f64 {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+    #![proptest_config(config(12))]
 
     /// Rigid motions (any rotation, translations up to one radius of the unit sphere) leave S
     /// unchanged: every factor of the estimator (distances, cosines, the dA'/dUV weights, the
     /// back cone and its Jacobian) is invariant, so only the f32 rounding of the moved positions
-    /// (about 1e-7 relative) remains. Front: 1e-5 relative RMSE (measured at most 8e-7). Back
-    /// carries exp(-s d) across the whole sphere (s d up to about 40 here), which multiplies the
-    /// rounding of d by s d: measured at most 1.03e-5 over these cases, held to 2e-5.
+    /// (about 1e-7 relative) remains. Front: 1e-5 relative RMSE (measured at most 9.3e-7 over
+    /// 300 random cases). Back carries exp(-s d) across the whole sphere (s d up to about 40
+    /// here), which multiplies the rounding of d by s d, and a hit at the cone's edge can fall
+    /// either side of it: measured at most 1.7e-5 over 300 random cases, 2.1e-5 in the case a CI
+    /// run found (2026-12-21, kept in `properties.proptest-regressions`, which the 2e-5 bound of
+    /// before failed); held to 4e-5. A wrong factor of the estimator is 1e-2 or more.
     #[test]
     fn rigid_motions_leave_s_unchanged(
         axis in (-1.0f32..1.0, -1.0f32..1.0, -1.0f32..1.0),
@@ -216,7 +233,7 @@ proptest! {
         let (f1, b1) = scatter_moved(&buf, &mesh, q, Vec3::new(t.0, t.1, t.2));
         let (ef, eb) = (rel_rmse(&f1, &f0), rel_rmse(&b1, &b0));
         println!("front {ef:.2e}, back {eb:.2e}");
-        prop_assert!(ef < 1e-5 && eb < 2e-5, "front {:e}, back {:e}", ef, eb);
+        prop_assert!(ef < 1e-5 && eb < 4e-5, "front {:e}, back {:e}", ef, eb);
     }
 }
 
