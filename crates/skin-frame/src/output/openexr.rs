@@ -4,7 +4,7 @@
 //! Why not the `exr` crate, which wrote the frames before: it took about 10 ms to encode a
 //! 512 x 512 frame (RLE, its fastest lossless mode), the largest phase of a sequence frame after
 //! the scatter. Its RLE compressor and its per-pixel channel closure are the cost; this file's
-//! encoder writes the same format in about a tenth of the time (`cargo bench -p skin-frame
+//! encoder writes the same format 7 to 9 times faster, about 1 ms (`cargo bench -p skin-frame
 //! --bench exr`). The `exr` crate stays as a test dependency: every test decodes what this
 //! writes with it, an independent reader (`tests` below).
 //!
