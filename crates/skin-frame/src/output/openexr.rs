@@ -173,8 +173,9 @@ fn line_bytes_bgr(row: &[Vec3], out: &mut [u8]) {
 }
 
 /// RLE's (and ZIP's) preconditioning: the even-indexed bytes, then the odd-indexed ones
-/// (`reordered`, scratch), each byte then replaced by its difference from the one before it,
-/// offset by 128 (mod 256), in `out`. Two plain passes, each of which the compiler vectorises.
+/// (`reordered`, scratch; split by [`split_pairs`]), each byte then replaced by its difference
+/// from the one before it, offset by 128 (mod 256), in `out` (a plain loop the compiler
+/// vectorises).
 fn reorder_and_predict(raw: &[u8], reordered: &mut [u8], out: &mut [u8]) {
     let half = raw.len().div_ceil(2);
     let (evens, odds) = reordered.split_at_mut(half);
@@ -245,9 +246,9 @@ fn load8(input: &[u8], at: usize) -> u64 {
     u64::from_le_bytes(b)
 }
 
-/// A flag (the byte's top bit) in the first zero byte of `x`, or 0 if none: the classic
-/// has-zero-byte test, exact for the lowest zero byte (a borrow can flag a higher one falsely,
-/// but only above a true zero byte, and only the lowest is read).
+/// The index (0 = lowest) of the first zero byte of `x`, or `None`: the classic has-zero-byte
+/// test, which flags a zero byte by its top bit, exact for the lowest one (a borrow can flag a
+/// higher byte falsely, but only above a true zero byte, and only the lowest flag is read).
 #[inline]
 fn first_zero_byte(x: u64) -> Option<usize> {
     const LO: u64 = 0x0101_0101_0101_0101;
