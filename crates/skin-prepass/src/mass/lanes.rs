@@ -67,7 +67,8 @@ pub struct Scratch {
     /// the points their facing parts need.
     cuts: Vec<(Cut, [u32; 3])>,
     cut_pts: Vec<EvalPoint>,
-    /// The crossed triangles the far-field sweep leaves to [`cut_crossed`].
+    /// The crossed triangles the far-field sweep leaves to [`cut_crossed`], as places in the
+    /// far-field table ([`Midpoints`]).
     pub(super) crossed: Vec<u32>,
     /// The block's leaves' roots, and a buffer to reorder them by it.
     leaf_root: Vec<u32>,
@@ -337,7 +338,8 @@ fn by_root(leaves: &mut [Leaf], roots: usize, s: &mut Scratch) {
 
 /// The integral of the integrand over subtree `i`, which the far-field rule takes whole
 /// ([`super::FarField`]): the edge-midpoint rule over its triangles, eight at a time. A triangle
-/// the domain's edge crosses adds only its proposal here: its slot is appended to `s.crossed`,
+/// the domain's edge crosses adds only its proposal here: its place in the table is appended
+/// to `s.crossed`,
 /// for the caller to cut ([`Cut`], [`cut_crossed`]). Where leaves are recorded, the subtree is
 /// one, with its triangles' proposal masses (`Integrand::subtree_leaf`); whether it was.
 pub(super) fn subtree(
@@ -437,7 +439,7 @@ fn midpoint_sums(
         }
         for (l, &count) in inside.iter().enumerate().take(len) {
             if count == 1 || count == 2 {
-                crossed.push(m.slot[t0 + l]);
+                crossed.push((t0 + l) as u32);
             }
         }
         // The three midpoints, each a vector of the chunk's triangles.
@@ -518,53 +520,205 @@ fn add_cuts(f: &mut Integrand, k: &Consts, s: &mut Scratch, sum: &mut DVec3) {
     s.cut_pts.clear();
 }
 
-/// The mass of whole triangles (slots `s.crossed`, which the sweeps appended) the domain's edge
-/// crosses in subtrees the far-field rule took: each cut at the edge and its facing part integrated ([`Cut`]), as the
-/// adaptive rule does a crossed triangle it does not split (the far field's integrand is below
-/// [`super::CROSSING_LEVEL`]). Mass only: their proposal is their subtree's leaf.
+/// The mass of whole triangles (`s.crossed`, places in the far-field table, which the sweeps
+/// appended) the domain's edge
+/// crosses in subtrees the far-field rule took: each cut at the edge and its facing part
+/// integrated, as the adaptive rule does a crossed triangle it does not split ([`Cut`]; the far
+/// field's integrand is below [`super::CROSSING_LEVEL`]). Mass only: their proposal is their
+/// subtree's leaf.
+///
+/// Eight triangles at a time, the cut itself in lanes ([`cut_lanes`]). On LeePerrySmith the
+/// scan's bumpy normals leave some 620 such triangles a point, and cutting them one at a time
+/// (a [`Cut`] each, its points pooled, transposed into lanes and back) was a quarter of the
+/// quadrature's time: measured by sweeping them whole instead (wrong, 3e-4 rms), 0.77 of the
+/// time, medians of 180 alternating batches of points.
 pub(super) fn cut_crossed(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec3 {
-    let crossed = std::mem::take(&mut s.crossed);
-    s.pts.clear();
-    for &slot in &crossed {
-        let t = &mm.tris[slot as usize];
-        s.pts.extend((0..3).map(|c| EvalPoint {
-            x: t.x[c],
-            n: t.n[c],
-            ng: t.ng,
-        }));
-    }
-    evaluate::<false>(k, &s.pts, &mut s.vals);
-    f.evaluations += s.pts.len() as u64;
-    s.cut_pts.clear();
-    s.cuts.clear();
-    s.pool.clear();
-    for (j, &slot) in crossed.iter().enumerate() {
-        let t = &mm.tris[slot as usize];
-        let first = s.pool.len() as u32;
-        for (c, &b) in UNIT_BARY.iter().enumerate() {
-            s.pool.push(Corner {
-                x: t.x[c],
-                n: t.n[c],
-                b,
-                f: s.vals[3 * j + c].0,
-                g: Vec3A::ZERO,
-            });
-        }
-        let corners = [first, first + 1, first + 2];
-        let cut = Cut::new(f.n, corners.map(|i| &s.pool[i as usize]), t.area);
-        s.cut_pts.extend(
-            cut.points
-                .iter()
-                .map(|&(x, n)| EvalPoint { x, n, ng: t.ng }),
-        );
-        s.cuts.push((cut, corners));
-    }
-    let mut sum = DVec3::ZERO;
-    add_cuts(f, k, s, &mut sum);
+    f.evaluations += CUT_POINTS as u64 * s.crossed.len() as u64;
+    let sum = sweep_cuts(k, &mm.mids, &s.crossed);
     // The buffer goes back emptied, for the next point's sweeps.
-    s.crossed = crossed;
     s.crossed.clear();
     sum
+}
+
+/// Points the lane-parallel cut evaluates a triangle: its facing corners (two slots), the two
+/// cuts, the centroids of the facing part's one or two triangles.
+const CUT_POINTS: usize = 6;
+
+/// [`cut_lanes`] over the table triangles `crossed`, in the widest SIMD the CPU has.
+fn sweep_cuts(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if skin_core::fastmath::has_avx2_fma() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return unsafe { cut_lanes_avx2(k, m, crossed) };
+        }
+    }
+    cut_lanes(k, m, crossed)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn cut_lanes_avx2(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
+    cut_lanes(k, m, crossed)
+}
+
+/// [`Cut`] and its rule, a triangle a lane, branch-free. `N . n` is linear over the triangle, so
+/// the domain's edge cuts the two sides at the corner alone on its side of it ("lone",
+/// `P0`; `P1`, `P2` the next two in order) at fractions `tj`, `tk` of their lengths, and the
+/// facing part is the triangle `P0, cj, ck` where the lone corner faces P (area `tj tk A`), else
+/// the quadrilateral `P1, P2, ck, cj`, as the triangles `P1, P2, ck` (`(1 - tk) A`) and
+/// `P1, ck, cj` (`tk (1 - tj) A`). Each is integrated by the degree-2 rule of the adaptive one,
+/// `A (3/4 f(centroid) + 1/4 mean f(corners))`, with the integrand's limit from the facing side
+/// ([`Integrand::facing_limit`]: it is 0 on the edge only through `N . Nx`, which the limit
+/// floors at 0). The corners are the side test's of the sweep (the same products in the same
+/// order), so every triangle here has one or two corners facing; all three (a rounding) is
+/// the whole triangle, none is nothing, as [`Cut`] does. The per-triangle values are summed in
+/// lanes, then in double. The same values as [`Cut`]'s to rounding (test
+/// `lane_cuts_are_the_cut_rule`).
+#[inline(always)]
+fn cut_lanes(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
+    let mut acc = [[0.0f32; W]; 3];
+    for chunk in crossed.chunks(W) {
+        // The corners, positions and normals, by lane, from the far-field table the sweep has
+        // just read (not the triangle records: 232 bytes each, a few cache lines away, which
+        // made these reads most of the cut's cost). A corner is its two edges' midpoints less
+        // the third (`x0 = m01 - m12 + m20`), to a few units of rounding of the coordinates.
+        // The normal to fall back on where an interpolated one vanishes is the table's first
+        // midpoint's, unit (its edge's mean, or the geometric normal). An unused lane is a
+        // zero-area triangle of finite values.
+        let mut cx = [[[0.0f32; W]; 3]; 3];
+        let mut cn = [[[0.0f32; W]; 3]; 3];
+        let mut ng = [[0.0f32; W]; 3];
+        let mut area = [0.0f32; W];
+        for l in 0..W {
+            let Some(&t) = chunk.get(l) else {
+                for c in cn.iter_mut() {
+                    c[2][l] = 1.0;
+                }
+                ng[2][l] = 1.0;
+                continue;
+            };
+            let t = t as usize;
+            area[l] = m.area[t];
+            for a in 0..3 {
+                let [m01, m12, m20] = [m.x[0][a][t], m.x[1][a][t], m.x[2][a][t]];
+                cx[0][a][l] = m01 - m12 + m20;
+                cx[1][a][l] = m01 + m12 - m20;
+                cx[2][a][l] = m12 + m20 - m01;
+                for (c, corner) in cn.iter_mut().enumerate() {
+                    corner[a][l] = m.corner_n[3 * c + a][t];
+                }
+                ng[a][l] = m.n[0][a][t];
+            }
+        }
+        // The side of each corner, as the sweep tests it.
+        let mut d = [[0.0f32; W]; 3];
+        for c in 0..3 {
+            for l in 0..W {
+                d[c][l] = k.n[0] * cn[c][0][l] + k.n[1] * cn[c][1][l] + k.n[2] * cn[c][2][l];
+            }
+        }
+        // The lone corner and the two after it, by lane.
+        let mut p = [[[0.0f32; W]; 3]; 3];
+        let mut pn = [[[0.0f32; W]; 3]; 3];
+        let mut pd = [[0.0f32; W]; 3];
+        let mut lone_facing = [false; W];
+        let mut weight = [0.0f32; W];
+        for l in 0..W {
+            let inside = [d[0][l] > 0.0, d[1][l] > 0.0, d[2][l] > 0.0];
+            let count = inside.iter().map(|&i| i as u32).sum::<u32>();
+            // The corner alone on its side: the facing one of one, the away one of two; 0 when
+            // all three agree.
+            let alone = |i: usize| inside[i] == (count == 1);
+            let lone = match count {
+                1 | 2 => (0..3).find(|&i| alone(i)).unwrap_or(0),
+                _ => 0,
+            };
+            lone_facing[l] = count == 1 || count == 3;
+            weight[l] = if count == 0 { 0.0 } else { area[l] };
+            for (r, c) in [lone, (lone + 1) % 3, (lone + 2) % 3]
+                .into_iter()
+                .enumerate()
+            {
+                for a in 0..3 {
+                    p[r][a][l] = cx[c][a][l];
+                    pn[r][a][l] = cn[c][a][l];
+                }
+                pd[r][l] = d[c][l];
+            }
+            // All three facing: the whole triangle, each cut at the far corner.
+            if count == 3 {
+                pd[0][l] = 1.0;
+                pd[1][l] = 0.0;
+                pd[2][l] = 0.0;
+            }
+        }
+        // The cuts along P0 -> P1 and P0 -> P2.
+        // The sides differ, so `d0 - dm` is not 0; a NaN (from a NaN normal) is 0.5, as in `Cut`.
+        let frac = |d0: f32, dm: f32| {
+            let t = d0 / (d0 - dm);
+            if t.is_nan() {
+                0.5
+            } else {
+                t.clamp(0.0, 1.0)
+            }
+        };
+        let (mut tj, mut tk) = ([0.0f32; W], [0.0f32; W]);
+        for l in 0..W {
+            tj[l] = frac(pd[0][l], pd[1][l]);
+            tk[l] = frac(pd[0][l], pd[2][l]);
+        }
+        // The points: the facing corners (P0, or P1 and P2), the cuts, the centroids. Plain
+        // loops: `array::from_fn` around these became calls outside the AVX2 copy.
+        let mut x = [[[0.0f32; W]; 3]; CUT_POINTS];
+        let mut nr = [[[0.0f32; W]; 3]; CUT_POINTS];
+        let third = 1.0 / 3.0;
+        for a in 0..3 {
+            for l in 0..W {
+                let face = lone_facing[l];
+                let (x0, x1, x2) = (p[0][a][l], p[1][a][l], p[2][a][l]);
+                let (n0, n1, n2) = (pn[0][a][l], pn[1][a][l], pn[2][a][l]);
+                let (xj, xk) = (x0 + (x1 - x0) * tj[l], x0 + (x2 - x0) * tk[l]);
+                let (nj, nk) = (n0 + (n1 - n0) * tj[l], n0 + (n2 - n0) * tk[l]);
+                x[0][a][l] = if face { x0 } else { x1 };
+                nr[0][a][l] = if face { n0 } else { n1 };
+                x[1][a][l] = x2;
+                nr[1][a][l] = n2;
+                x[2][a][l] = xj;
+                nr[2][a][l] = nj;
+                x[3][a][l] = xk;
+                nr[3][a][l] = nk;
+                x[4][a][l] = if face {
+                    (x0 + xj + xk) * third
+                } else {
+                    (x1 + x2 + xk) * third
+                };
+                nr[4][a][l] = if face { n0 + nj + nk } else { n1 + n2 + nk };
+                x[5][a][l] = (x1 + xk + xj) * third;
+                nr[5][a][l] = n1 + nk + nj;
+            }
+        }
+        let mut f = [[[0.0f32; W]; 3]; CUT_POINTS];
+        for i in 0..CUT_POINTS {
+            f[i] = at_lanes::<true>(k, &x[i], &nr[i], &ng).0;
+        }
+        let (q, e) = (0.75f32, 0.25f32 / 3.0);
+        for c in 0..3 {
+            for l in 0..W {
+                let (f1, f2, fj, fk) = (f[0][c][l], f[1][c][l], f[2][c][l], f[3][c][l]);
+                let (fa, fb) = (f[4][c][l], f[5][c][l]);
+                let v = if lone_facing[l] {
+                    (fa * q + (f1 + fj + fk) * e) * (weight[l] * tj[l] * tk[l])
+                } else {
+                    (fa * q + (f1 + f2 + fk) * e) * (weight[l] * (1.0 - tk[l]))
+                        + (fb * q + (f1 + fk + fj) * e) * (weight[l] * tk[l] * (1.0 - tj[l]))
+                };
+                acc[c][l] += v;
+            }
+        }
+    }
+    let sum = |c: usize| acc[c].iter().map(|&v| v as f64).sum::<f64>();
+    DVec3::new(sum(0), sum(1), sum(2))
 }
 
 /// The integrand and the proposal at every point of `pts`, into `out` (cleared first); with
@@ -662,4 +816,86 @@ fn at_lanes<const LIMIT: bool>(
         }
     }
     (f, g)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mass::{MassRule, Partition};
+    use skin_core::kernel::KernelProfile;
+
+    /// The lane-parallel cut ([`cut_lanes`]) is the cut rule of the adaptive one ([`Cut`], with
+    /// the scalar integrand): on the bust's far-field table under a skin-like kernel, at six
+    /// shading points, for every table triangle the domain's edge crosses as the sweep tests it,
+    /// each triangle alone and all of them in chunks of eight. The differences are rounding:
+    /// the corners rebuilt from the midpoints, the corners' values taken as limits. Measured:
+    /// at most 5e-8 of `R_c(0) A` a triangle; held to 1e-6, and the chunked sum to 1e-5 of the
+    /// total. Mutations: the quadrilateral's first triangle weighted by the second's area, or the
+    /// lone corner's triangle by one fraction squared, fail it.
+    #[test]
+    fn lane_cuts_are_the_cut_rule() {
+        let mesh = skin_fixtures::shapes::bust();
+        let layout = skin_core::uv::UvLayout::analyse(&mesh, 256);
+        let tracer = crate::trace::Tracer::new(&mesh);
+        let mm = MassMesh::new(&mesh, &layout, &crate::face_normals(&mesh), &tracer);
+        let kernel = KernelProfile::new(Vec3::new(4.0, 9.0, 17.0));
+        let m = &mm.mids;
+        let (mut checked, mut worst) = (0, 0.0f32);
+        for v in (0..mesh.positions.len()).step_by(mesh.positions.len() / 6) {
+            let mut part = Partition::default();
+            let mut f = Integrand::new(
+                &kernel,
+                mesh.positions[v],
+                mesh.normals[v],
+                MassRule::DEFAULT,
+                Some(&mut part),
+            );
+            let k = Consts::new(&f);
+            let side = |t: usize, c: usize| {
+                let n = |a: usize| m.corner_n[3 * c + a][t];
+                k.n[0] * n(0) + k.n[1] * n(1) + k.n[2] * n(2) > 0.0
+            };
+            let crossed: Vec<u32> = (0..m.slot.len())
+                .filter(|&t| {
+                    let inside = (0..3).filter(|&c| side(t, c)).count();
+                    inside == 1 || inside == 2
+                })
+                .map(|t| t as u32)
+                .collect();
+            let mut total = DVec3::ZERO;
+            for &t in &crossed {
+                let tri = &mm.tris[m.slot[t as usize] as usize];
+                let corners: [Corner; 3] = std::array::from_fn(|c| Corner {
+                    x: tri.x[c],
+                    n: tri.n[c],
+                    b: super::super::UNIT_BARY[c],
+                    f: f.at(tri.x[c], tri.n[c], tri.ng).0,
+                    g: Vec3A::ZERO,
+                });
+                let c = corners.each_ref();
+                let cut = Cut::new(f.n, c, tri.area);
+                let at = cut.points.map(|(x, n)| f.facing_limit(x, n, tri.ng));
+                let want = cut.value(c, &at);
+                let got = cut_lanes(&k, m, &[t]);
+                let scale = kernel.eval_a(0.0) * tri.area;
+                let err = ((Vec3A::from(got.as_vec3()) - want) / scale)
+                    .abs()
+                    .max_element();
+                worst = worst.max(err);
+                assert!(
+                    err <= 1e-6,
+                    "triangle {t}: {got} against {want} (scale {scale})"
+                );
+                total += got;
+                checked += 1;
+            }
+            let chunked = cut_lanes(&k, m, &crossed);
+            assert!(
+                (chunked - total).abs().max_element() <= 1e-5 * total.max_element().max(1e-30),
+                "{chunked} against {total}"
+            );
+        }
+        println!("{checked} crossed triangles, worst {worst:.2e} of R(0) A");
+        assert!(checked >= 100, "{checked} crossed triangles");
+    }
 }
