@@ -827,6 +827,9 @@ pub struct Midpoints {
     /// Per triangle of the table, its corners' normals, `corner_n[3 corner + axis]`: where the
     /// domain's edge crosses it, the sweep leaves it to be cut there ([`CROSSING_LEVEL`]).
     pub corner_n: [Vec<f32>; 9],
+    /// Per triangle of the table, its geometric normal by axis: what an evaluation falls back
+    /// on where an interpolated normal vanishes, for the crossed triangles' cuts.
+    pub ng: [Vec<f32>; 3],
     /// Per triangle of the table, its slot, its mesh triangle and its area.
     pub slot: Vec<u32>,
     pub tri: Vec<u32>,
@@ -908,6 +911,9 @@ impl MassMesh {
             for (i, v) in mids.corner_n.iter_mut().enumerate() {
                 v.push(t.n[i / 3][i % 3]);
             }
+            for (a, v) in mids.ng.iter_mut().enumerate() {
+                v.push(t.ng[a]);
+            }
             for (e, (a, b)) in [(0, 1), (1, 2), (2, 0)].into_iter().enumerate() {
                 let x = (t.x[a] + t.x[b]) * 0.5;
                 let n = (t.n[a] + t.n[b]) * 0.5;
@@ -922,6 +928,9 @@ impl MassMesh {
         // A chunk of lanes may always load eight from where it starts: padding with unit
         // normals (+z), so that its lanes compute finite values for weight 0.
         let pad = |v: &mut Vec<f32>, value: f32| v.extend([value; lanes::W]);
+        for (a, v) in mids.ng.iter_mut().enumerate() {
+            pad(v, if a == 2 { 1.0 } else { 0.0 });
+        }
         for e in 0..3 {
             for a in 0..3 {
                 pad(&mut mids.x[e][a], 0.0);

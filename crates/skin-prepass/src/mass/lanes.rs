@@ -580,12 +580,9 @@ fn cut_lanes(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
     let mut acc = [[0.0f32; W]; 3];
     for chunk in crossed.chunks(W) {
         // The corners, positions and normals, by lane, from the far-field table the sweep has
-        // just read (not the triangle records: 232 bytes each, a few cache lines away, which
-        // made these reads most of the cut's cost). A corner is its two edges' midpoints less
-        // the third (`x0 = m01 - m12 + m20`), to a few units of rounding of the coordinates.
-        // The normal to fall back on where an interpolated one vanishes is the table's first
-        // midpoint's, unit (its edge's mean, or the geometric normal). An unused lane is a
-        // zero-area triangle of finite values.
+        // just read rather than from the 232-byte triangle records. A corner is its two edges'
+        // midpoints less the third (`x0 = m01 - m12 + m20`), to a few units of rounding of the
+        // coordinates. An unused lane is a zero-area triangle of finite values.
         let mut cx = [[[0.0f32; W]; 3]; 3];
         let mut cn = [[[0.0f32; W]; 3]; 3];
         let mut ng = [[0.0f32; W]; 3];
@@ -608,7 +605,7 @@ fn cut_lanes(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
                 for (c, corner) in cn.iter_mut().enumerate() {
                     corner[a][l] = m.corner_n[3 * c + a][t];
                 }
-                ng[a][l] = m.n[0][a][t];
+                ng[a][l] = m.ng[a][t];
             }
         }
         // The side of each corner, as the sweep tests it.
@@ -897,5 +894,59 @@ mod tests {
         }
         println!("{checked} crossed triangles, worst {worst:.2e} of R(0) A");
         assert!(checked >= 100, "{checked} crossed triangles");
+    }
+
+    /// Where a cut point's interpolated normal vanishes, the lane cut falls back on the
+    /// triangle's geometric normal, as [`Cut`] with the scalar integrand does: a plane whose
+    /// vertex normals alternate between +z and -z along y, so that every crossed triangle's
+    /// cuts fall halfway along an edge between opposite normals, where the normal is 0. The
+    /// lane cut and the scalar rule agree to 1e-6 of `R_c(0) A` on each, and some hold mass
+    /// (the fallback's facing side). Mutation: falling back on a midpoint's normal instead fails.
+    #[test]
+    fn lane_cuts_fall_back_on_the_geometric_normal() {
+        let mut mesh = skin_fixtures::shapes::plane(2.0, 8);
+        for (n, p) in mesh.normals.iter_mut().zip(&mesh.positions) {
+            let row = ((p.y + 2.0) / 0.5).round() as i32;
+            *n = if row % 2 == 0 { Vec3::Z } else { -Vec3::Z };
+        }
+        let layout = skin_core::uv::UvLayout::analyse(&mesh, 64);
+        let tracer = crate::trace::Tracer::new(&mesh);
+        let mm = MassMesh::new(&mesh, &layout, &crate::face_normals(&mesh), &tracer);
+        let kernel = KernelProfile::new(Vec3::new(1.0, 2.0, 3.0));
+        let m = &mm.mids;
+        let mut f = Integrand::new(&kernel, Vec3::ZERO, Vec3::Z, MassRule::DEFAULT, None);
+        let k = Consts::new(&f);
+        let (mut checked, mut with_mass) = (0, 0);
+        for t in 0..m.slot.len() {
+            let tri = &mm.tris[m.slot[t] as usize];
+            let inside = (0..3).filter(|&c| tri.n[c].z > 0.0).count();
+            if inside == 0 || inside == 3 {
+                continue;
+            }
+            let corners: [Corner; 3] = std::array::from_fn(|c| Corner {
+                x: tri.x[c],
+                n: tri.n[c],
+                b: super::super::UNIT_BARY[c],
+                f: f.at(tri.x[c], tri.n[c], tri.ng).0,
+                g: Vec3A::ZERO,
+            });
+            let c = corners.each_ref();
+            let cut = Cut::new(f.n, c, tri.area);
+            assert!(cut.points[..2].iter().all(|(_, n)| *n == Vec3A::ZERO));
+            let at = cut.points.map(|(x, n)| f.facing_limit(x, n, tri.ng));
+            let want = cut.value(c, &at);
+            let got = Vec3A::from(cut_lanes(&k, m, &[t as u32]).as_vec3());
+            let scale = kernel.eval_a(0.0) * tri.area;
+            assert!(
+                ((got - want) / scale).abs().max_element() <= 1e-6,
+                "triangle {t}: {got} against {want}"
+            );
+            with_mass += (want.max_element() > 0.0) as u32;
+            checked += 1;
+        }
+        assert!(
+            checked >= 50 && with_mass > 0,
+            "{checked} crossed, {with_mass} with mass"
+        );
     }
 }
