@@ -862,17 +862,7 @@ mod tests {
             let mut total = DVec3::ZERO;
             for &t in &crossed {
                 let tri = &mm.tris[m.slot[t as usize] as usize];
-                let corners: [Corner; 3] = std::array::from_fn(|c| Corner {
-                    x: tri.x[c],
-                    n: tri.n[c],
-                    b: super::super::UNIT_BARY[c],
-                    f: f.at(tri.x[c], tri.n[c], tri.ng).0,
-                    g: Vec3A::ZERO,
-                });
-                let c = corners.each_ref();
-                let cut = Cut::new(f.n, c, tri.area);
-                let at = cut.points.map(|(x, n)| f.facing_limit(x, n, tri.ng));
-                let want = cut.value(c, &at);
+                let (want, _) = scalar_cut(&mut f, tri);
                 let got = cut_lanes(&k, m, &[t]);
                 let scale = kernel.eval_a(0.0) * tri.area;
                 let err = ((Vec3A::from(got.as_vec3()) - want) / scale)
@@ -894,6 +884,22 @@ mod tests {
         }
         println!("{checked} crossed triangles, worst {worst:.2e} of R(0) A");
         assert!(checked >= 100, "{checked} crossed triangles");
+    }
+
+    /// The crossed triangle `tri` cut by the adaptive rule's [`Cut`] with the scalar integrand:
+    /// its value, and the cut.
+    fn scalar_cut(f: &mut Integrand, tri: &crate::mass::MassTriangle) -> (Vec3A, Cut) {
+        let corners: [Corner; 3] = std::array::from_fn(|c| Corner {
+            x: tri.x[c],
+            n: tri.n[c],
+            b: super::super::UNIT_BARY[c],
+            f: f.at(tri.x[c], tri.n[c], tri.ng).0,
+            g: Vec3A::ZERO,
+        });
+        let c = corners.each_ref();
+        let cut = Cut::new(f.n, c, tri.area);
+        let at = cut.points.map(|(x, n)| f.facing_limit(x, n, tri.ng));
+        (cut.value(c, &at), cut)
     }
 
     /// Where a cut point's interpolated normal vanishes, the lane cut falls back on the
@@ -923,18 +929,8 @@ mod tests {
             if inside == 0 || inside == 3 {
                 continue;
             }
-            let corners: [Corner; 3] = std::array::from_fn(|c| Corner {
-                x: tri.x[c],
-                n: tri.n[c],
-                b: super::super::UNIT_BARY[c],
-                f: f.at(tri.x[c], tri.n[c], tri.ng).0,
-                g: Vec3A::ZERO,
-            });
-            let c = corners.each_ref();
-            let cut = Cut::new(f.n, c, tri.area);
+            let (want, cut) = scalar_cut(&mut f, tri);
             assert!(cut.points[..2].iter().all(|(_, n)| *n == Vec3A::ZERO));
-            let at = cut.points.map(|(x, n)| f.facing_limit(x, n, tri.ng));
-            let want = cut.value(c, &at);
             let got = Vec3A::from(cut_lanes(&k, m, &[t as u32]).as_vec3());
             let scale = kernel.eval_a(0.0) * tri.area;
             assert!(
