@@ -562,19 +562,19 @@ unsafe fn cut_lanes_avx2(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
     cut_lanes(k, m, crossed)
 }
 
-/// [`Cut`] and its rule, a triangle a lane, branch-free. `N . n` is linear over the triangle, so
-/// the domain's edge cuts the two sides at the corner alone on its side of it ("lone",
-/// `P0`; `P1`, `P2` the next two in order) at fractions `tj`, `tk` of their lengths, and the
-/// facing part is the triangle `P0, cj, ck` where the lone corner faces P (area `tj tk A`), else
-/// the quadrilateral `P1, P2, ck, cj`, as the triangles `P1, P2, ck` (`(1 - tk) A`) and
-/// `P1, ck, cj` (`tk (1 - tj) A`). Each is integrated by the degree-2 rule of the adaptive one,
-/// `A (3/4 f(centroid) + 1/4 mean f(corners))`, with the integrand's limit from the facing side
-/// ([`Integrand::facing_limit`]: it is 0 on the edge only through `N . Nx`, which the limit
-/// floors at 0). The corners are the side test's of the sweep (the same products in the same
-/// order), so every triangle here has one or two corners facing; all three (a rounding) is
-/// the whole triangle, none is nothing, as [`Cut`] does. The per-triangle values are summed in
-/// lanes, then in double. The same values as [`Cut`]'s to rounding (test
-/// `lane_cuts_are_the_cut_rule`).
+/// [`Cut`] and its rule, a triangle a lane: which corner is alone is chosen lane by lane, and the
+/// cuts, the points and their evaluations run on all eight. `N . n` is linear over the triangle, so
+/// the domain's edge cuts the two sides at the corner alone on its side of it ("lone", `P0`; `P1`,
+/// `P2` the next two in order) at fractions `tj`, `tk` of their lengths, and the facing part is the
+/// triangle `P0, cj, ck` where the lone corner faces P (area `tj tk A`), else the quadrilateral
+/// `P1, P2, ck, cj`, as the triangles `P1, P2, ck` (`(1 - tk) A`) and `P1, ck, cj` (`tk (1 - tj)
+/// A`). Each is integrated by the degree-2 rule of the adaptive one, `A (3/4 f(centroid) + 1/4 mean
+/// f(corners))`, with the integrand's limit from the facing side ([`Integrand::facing_limit`]: it
+/// is 0 on the edge only through `N . Nx`, which the limit floors at 0). The corners' sides are
+/// tested as the sweep tests them (the same products in the same order), so every triangle here has
+/// one or two corners facing; all three (a rounding) is the whole triangle, none is nothing, as
+/// [`Cut`] does. The per-triangle values are summed in lanes, then in double. The same values as
+/// [`Cut`]'s to rounding (test `lane_cuts_are_the_cut_rule`).
 #[inline(always)]
 fn cut_lanes(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
     let mut acc = [[0.0f32; W]; 3];
