@@ -90,6 +90,13 @@ pub(super) struct Consts {
 }
 
 impl Consts {
+    /// `N . (x, y, z)`, summed in one fixed order: the sweep's side test of a corner and the
+    /// lane cut's fractions along its sides must agree exactly on which corners face P.
+    #[inline(always)]
+    fn n_dot(&self, x: f32, y: f32, z: f32) -> f32 {
+        self.n[0] * x + self.n[1] * y + self.n[2] * z
+    }
+
     pub(super) fn new(f: &Integrand) -> Consts {
         let record = f.leaves.is_some();
         Consts {
@@ -420,7 +427,7 @@ fn midpoint_sums(
             let axis = |a: usize| lanes_of(&m.corner_n[3 * c + a], t0);
             let (ax, ay, az) = (axis(0), axis(1), axis(2));
             for l in 0..W {
-                inside[l] += (k.n[0] * ax[l] + k.n[1] * ay[l] + k.n[2] * az[l] > 0.0) as u32;
+                inside[l] += (k.n_dot(ax[l], ay[l], az[l]) > 0.0) as u32;
             }
         }
         // Lanes past the chunk's end hold the next subtree's triangles or the padding (finite,
@@ -571,7 +578,7 @@ unsafe fn cut_lanes_avx2(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
 /// A`). Each is integrated by the degree-2 rule of the adaptive one, `A (3/4 f(centroid) + 1/4 mean
 /// f(corners))`, with the integrand's limit from the facing side ([`Integrand::facing_limit`]: it
 /// is 0 on the edge only through `N . Nx`, which the limit floors at 0). The corners' sides are
-/// tested as the sweep tests them (the same products in the same order), so every triangle here has
+/// tested as the sweep tests them ([`Consts::n_dot`]), so every triangle here has
 /// one or two corners facing; all three (a rounding) is the whole triangle, none is nothing, as
 /// [`Cut`] does. The per-triangle values are summed in lanes, then in double. The same values as
 /// [`Cut`]'s to rounding (test `lane_cuts_are_the_cut_rule`).
@@ -612,7 +619,7 @@ fn cut_lanes(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
         let mut d = [[0.0f32; W]; 3];
         for c in 0..3 {
             for l in 0..W {
-                d[c][l] = k.n[0] * cn[c][0][l] + k.n[1] * cn[c][1][l] + k.n[2] * cn[c][2][l];
+                d[c][l] = k.n_dot(cn[c][0][l], cn[c][1][l], cn[c][2][l]);
             }
         }
         // The lone corner and the two after it, by lane.
@@ -792,11 +799,11 @@ fn at_lanes<const LIMIT: bool>(
         // the geometric normal.
         let ok = inv.is_finite() & (inv > 0.0);
         let nx: [f32; 3] = std::array::from_fn(|a| if ok { nr[a][l] * inv } else { ng[a][l] });
-        let facing = k.n[0] * nx[0] + k.n[1] * nx[1] + k.n[2] * nx[2];
+        let facing = k.n_dot(nx[0], nx[1], nx[2]);
         let facing = if LIMIT { facing.max(0.0) } else { facing };
         let valid = (d2 <= k.r_max2) & (LIMIT || facing > k.lo);
         let r = d2.sqrt();
-        let along = k.n[0] * d[0] + k.n[1] * d[1] + k.n[2] * d[2];
+        let along = k.n_dot(d[0], d[1], d[2]);
         let n_l = if r > 0.0 { -along / r } else { 0.0 };
         #[allow(clippy::manual_clamp)]
         let ca = (1.0 - (1.0 - facing) * (1.0 - n_l) * 0.5).max(0.0).min(1.0);
@@ -850,7 +857,7 @@ mod tests {
             let k = Consts::new(&f);
             let side = |t: usize, c: usize| {
                 let n = |a: usize| m.corner_n[3 * c + a][t];
-                k.n[0] * n(0) + k.n[1] * n(1) + k.n[2] * n(2) > 0.0
+                k.n_dot(n(0), n(1), n(2)) > 0.0
             };
             let crossed: Vec<u32> = (0..m.slot.len())
                 .filter(|&t| {
