@@ -132,7 +132,7 @@ mod tests {
         assert_eq!(status(&write), EXIT_IO);
         let read = SkinError::Io {
             path: "in.glb".into(),
-            source: std::io::Error::other("missing"),
+            error: std::io::Error::other("missing"),
         };
         assert_eq!(status(&read), EXIT_BAD_INPUT);
         assert_eq!(exit_status(std::iter::empty(), none), EXIT_BAD_INPUT);

@@ -5,10 +5,12 @@ use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SkinError {
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
+    // `error`, not `source`: the message already says it (a `source` would print twice under
+    // `{:#}`: "x.glb: No such file or directory (os error 2): No such file or directory").
     Io {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// An output could not be written (disk full, no permission, no such folder). The previous
     /// file, if any, is untouched (see [`crate::atomic`]).

@@ -290,7 +290,7 @@ impl Scene {
     pub fn load(path: &Path) -> Result<Scene, SkinError> {
         let text = std::fs::read_to_string(path).map_err(|e| SkinError::Io {
             path: path.to_path_buf(),
-            source: e,
+            error: e,
         })?;
         Scene::from_toml(&text, path)
     }

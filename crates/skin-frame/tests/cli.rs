@@ -204,6 +204,15 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
     let o = out.to_str().unwrap();
     let c = cache.to_str().unwrap();
 
+    // A mesh that is not there: its path and the system's reason, each said once (the reason
+    // was printed twice, as the message and again as its cause).
+    let missing = dir.path().join("missing.glb");
+    let e = run_err(&["--cache", c, "--mesh", missing.to_str().unwrap(), "-o", o]);
+    assert!(
+        e.matches("missing.glb").count() == 1 && e.matches("os error").count() == 1,
+        "{e}"
+    );
+
     // A mesh with another UV layout.
     let other = dir.path().join("other.glb");
     skin_fixtures::glb::write_glb(&shapes::uv_sphere(1.0, 40, 20), &other).unwrap();

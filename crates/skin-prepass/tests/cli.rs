@@ -136,6 +136,11 @@ fn bad_input_is_a_clear_error_and_writes_nothing() {
 
     let e = run_err(&["/nonexistent/head.glb", "-o", o]);
     assert!(e.contains("/nonexistent/head.glb"), "{e}");
+    assert_eq!(
+        e.matches("os error").count(),
+        1,
+        "the reason said once: {e}"
+    );
 
     let good = write_mesh(dir.path(), "good.glb", &shapes::plane(1.0, 4));
     let bytes = std::fs::read(&good).unwrap();

@@ -203,7 +203,7 @@ pub(crate) fn read_limited(
 ) -> Result<Vec<u8>, SkinError> {
     let io = |e: std::io::Error| SkinError::Io {
         path: file.to_path_buf(),
-        source: e,
+        error: e,
     };
     let len = std::fs::metadata(file).map_err(io)?.len();
     if len > limit {

@@ -47,14 +47,14 @@ impl Cache {
     pub fn open(path: &Path) -> Result<Cache, SkinError> {
         let file = std::fs::File::open(path).map_err(|e| SkinError::Io {
             path: path.to_path_buf(),
-            source: e,
+            error: e,
         })?;
         // SAFETY: the map is read-only, and skin-prepass never writes a cache in place (it renames
         // a new file over the old one), so the bytes cannot change while mapped. Another program
         // truncating the file in place could still fault the reader; that is outside our contract.
         let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|e| SkinError::Io {
             path: path.to_path_buf(),
-            source: e,
+            error: e,
         })?;
         Ok(Cache {
             path: path.to_path_buf(),
