@@ -203,7 +203,13 @@ pub fn rasterize(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32
 /// bands of [`DEPTH_BAND`] rows, each band rasterised by one task over only its own triangles,
 /// with edge functions and depth stepped incrementally along each row. Same coverage rule as
 /// [`rasterize`] (pixel centres, inclusive edges, near-plane clipping), so a shadow map agrees
-/// with the G-buffer's depth to rounding.
+/// with the G-buffer's depth to rounding. Each band draws the triangles facing the view first,
+/// then the others only where they are not hidden behind what is drawn (the map is a minimum,
+/// the same bit for bit in any order and with the hidden parts skipped: test
+/// `culled_depth_maps_are_the_whole_rasters`). From the frame bench's two shadowed lights,
+/// LeePerrySmith's far side is 46% and 66% of its triangles; skipping it took the 2048 x 2048
+/// map from 7.46 to 5.89 ms and the fitted 1024 x 1024 one from 2.76 to 2.19 ms (medians of
+/// 60 alternating rounds, 2 threads).
 ///
 /// The map is written into `buffer` (cleared and resized: pass a previous map to recycle its
 /// memory). Where no triangle reaches the view the buffer comes back empty (length 0), which
@@ -215,11 +221,23 @@ pub fn rasterize_depth(
     height: u32,
     buffer: Vec<f32>,
 ) -> Vec<f32> {
+    rasterize_depth_culling(clip, depth, width, height, buffer, true).0
+}
+
+/// [`rasterize_depth`], skipping the hidden triangles or not (`cull`), and how many it skipped.
+fn rasterize_depth_culling(
+    clip: &[[Vec4; 3]],
+    depth: &[[f32; 3]],
+    width: u32,
+    height: u32,
+    buffer: Vec<f32>,
+    cull: bool,
+) -> (Vec<f32>, usize) {
     let setups = setups(clip, depth, width, height);
     let mut out = buffer;
     if setups.is_empty() {
         out.clear();
-        return out;
+        return (out, 0);
     }
     let bins = bin_bands(&setups, height, DEPTH_BAND);
     let wpx = width as usize;
@@ -234,16 +252,20 @@ pub fn rasterize_depth(
     }
     // Each band clears its own rows and rasterises into them while they are in cache: one pass
     // over the map's memory instead of two, on every core.
-    out.par_chunks_mut(DEPTH_BAND * wpx)
+    let culled = out
+        .par_chunks_mut(DEPTH_BAND * wpx)
         .zip(bins.par_iter())
         .enumerate()
-        .for_each(|(band, (dep, bin))| {
+        .map(|(band, (dep, bin))| {
             dep.fill(f32::INFINITY);
             let by0 = (band * DEPTH_BAND) as i32;
             let by1 = by0 + (dep.len() / wpx) as i32 - 1;
-            scan::depth_band(&setups, bin, by0, by1, width, dep);
-        });
-    out
+            let mut culled = 0;
+            scan::depth_band(&setups, bin, by0, by1, width, dep, cull, &mut culled);
+            culled as usize
+        })
+        .sum();
+    (out, culled)
 }
 
 /// The setups that reach each band of `band` rows, in setup order (so that where two triangles
@@ -483,6 +505,87 @@ mod tests {
                 "the sheet covers too little to prove anything"
             );
             assert!(g_cov.abs_diff(d_cov) <= 20, "coverage {g_cov} vs {d_cov}");
+        }
+    }
+
+    /// Skipping a depth map's hidden triangles changes no texel. Random triangle soups (every
+    /// orientation and size, interpenetrating, slivers among them) and a closed sphere, in an
+    /// orthographic and a perspective view, are rasterised with and without the skipping and
+    /// compared bit for bit; on the sphere the skipping must take most of the far side, or the
+    /// comparison would prove nothing.
+    #[test]
+    fn culled_depth_maps_are_the_whole_rasters() {
+        let unit = |i: u32| {
+            let h = i.wrapping_mul(0x9E37_79B9) ^ (i >> 15);
+            let h = h.wrapping_mul(0x85EB_CA6B) ^ (h >> 13);
+            (h.wrapping_mul(0xC2B2_AE35) >> 8) as f32 / (1 << 24) as f32
+        };
+        let views = [
+            View {
+                view: look_at(Vec3::new(0.3, 0.2, 4.0), Vec3::ZERO, Vec3::Y),
+                proj: orthographic(-1.6, 1.6, -1.6, 1.6, 0.0, 8.0),
+                width: 256,
+                height: 224,
+            },
+            View {
+                view: look_at(Vec3::new(-0.5, 0.4, 3.5), Vec3::ZERO, Vec3::Y),
+                proj: perspective(1.0, 1.0, 0.5, 10.0),
+                width: 240,
+                height: 256,
+            },
+        ];
+        let sphere = skin_fixtures::shapes::uv_sphere(1.0, 96, 48);
+        for (seed, view) in (0..6).zip(views.iter().cycle()) {
+            let mut positions = Vec::new();
+            for t in 0..3000u32 {
+                let k = seed * 100_000 + t * 10;
+                let c = Vec3::new(unit(k), unit(k + 1), unit(k + 2)) * 2.4 - 1.2;
+                let size = 0.02 + 0.4 * unit(k + 3).powi(3);
+                for v in 0..3 {
+                    let j = k + 4 + v * 2;
+                    let d = Vec3::new(unit(j) - 0.5, unit(j + 1) - 0.5, unit(j + 5) - 0.5);
+                    positions.push(c + d * size);
+                }
+                if t % 7 == 0 {
+                    // A sliver: its third corner almost on the line of the first two.
+                    let n = positions.len();
+                    positions[n - 1] =
+                        positions[n - 3].lerp(positions[n - 2], unit(k + 9)) + Vec3::splat(1e-4);
+                }
+            }
+            let triangles: Vec<[u32; 3]> =
+                (0..3000).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
+            let (clip, depth) = view.project(&positions, &triangles);
+            let (w, h) = (view.width, view.height);
+            let (whole, none) = rasterize_depth_culling(&clip, &depth, w, h, Vec::new(), false);
+            let (culled, _) = rasterize_depth_culling(&clip, &depth, w, h, Vec::new(), true);
+            assert_eq!(none, 0);
+            assert!(whole.iter().filter(|d| d.is_finite()).count() > 10_000);
+            let differ = whole
+                .iter()
+                .zip(&culled)
+                .filter(|(a, b)| a.to_bits() != b.to_bits());
+            assert_eq!(
+                differ.count(),
+                0,
+                "soup {seed}: the skipping changed texels"
+            );
+        }
+        for view in &views {
+            // Fine enough texels that the tiles along the rim (never all nearer) are few.
+            let view = &View {
+                width: 1024,
+                height: 1024,
+                ..*view
+            };
+            let (clip, depth) = view.project(&sphere.positions, &sphere.triangles);
+            let (w, h) = (view.width, view.height);
+            let (whole, _) = rasterize_depth_culling(&clip, &depth, w, h, Vec::new(), false);
+            let (culled, skipped) = rasterize_depth_culling(&clip, &depth, w, h, Vec::new(), true);
+            assert!(whole == culled, "the sphere's map changed");
+            // Half the sphere faces away; all but its rim should be skipped.
+            let n = sphere.triangles.len();
+            assert!(skipped * 5 > n * 2, "skipped {skipped} of {n} triangles");
         }
     }
 

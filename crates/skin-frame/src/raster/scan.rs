@@ -3,7 +3,9 @@
 //! CPU has it (checked once per band) and for the baseline target elsewhere.
 //!
 //! Both loops narrow each row to the span the three edge functions leave open ([`row_span`])
-//! and decide each pixel there by the exact inclusive test, so they cover the same pixels.
+//! and decide each pixel there by the exact inclusive test, so they cover the same pixels. The
+//! depth loop also skips what is hidden: it draws the triangles facing the view first, then
+//! each other one only over the tiles of the band that are not already nearer ([`unhidden`]).
 
 use super::{ceil_clamped, edge, floor_clamped, Setup};
 use glam::Vec2;
@@ -31,7 +33,16 @@ macro_rules! widest_simd_fn {
 
 widest_simd_fn! {
     /// The band's triangles (`bin`, indices into `setups`) into its rows of a depth map (`dep`,
-    /// starting at row `by0`).
+    /// starting at row `by0`), in two passes: first the triangles that face the view, then the
+    /// others, each skipped where the band's map is already nearer, everywhere its box reaches,
+    /// than any depth it could write ([`hidden`]), when `cull` is set. A depth map is the
+    /// minimum over the triangles whatever their order, so the passes and the skipping leave it
+    /// the same bit for bit. The triangles skipped are counted into `culled`.
+    ///
+    /// Why: seen from a light, a head's far side lies behind its near side, and drawing both
+    /// doubled the map's work (LeePerrySmith from the bench's two shadowed lights: 1.79 M texels
+    /// drawn for 0.80 M covered, twice over the 2048 x 2048 map).
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn depth_band(
         setups: &[Setup],
         bin: &[u32],
@@ -39,19 +50,166 @@ widest_simd_fn! {
         by1: i32,
         width: u32,
         dep: &mut [f32],
+        cull: bool,
+        culled: &mut u32,
     ) {
+        // Front faces: counter-clockwise in glTF's convention, which the screen's y axis (down)
+        // turns into a negative screen area.
+        let all = (0, width as i32 - 1);
         for &i in bin {
             let st = &setups[i as usize];
-            let (y0, y1) = (by0.max(st.y0), by1.min(st.y1));
-            // An orthographic face (directional lights) has w = 1 at every corner: its depth
-            // is linear in screen space and needs no per-pixel division.
-            if st.inv_w[0] == st.inv_w[1] && st.inv_w[1] == st.inv_w[2] {
-                scan_depth::<false>(st, y0, y1, width, dep, by0);
+            if edge(st.s[0], st.s[1], st.s[2]) < 0.0 {
+                depth_triangle(st, (by0.max(st.y0), by1.min(st.y1)), all, by0, width, dep);
+            }
+        }
+        // Each tile's greatest depth, found when first asked ([`unhidden`]); NaN: not yet.
+        let mut tiles = Tiles {
+            max: if cull {
+                vec![f32::NAN; (width as usize).div_ceil(TILE_W) * (by1 - by0 + 1).max(0) as usize]
             } else {
-                scan_depth::<true>(st, y0, y1, width, dep, by0);
+                Vec::new()
+            },
+            across: (width as usize).div_ceil(TILE_W),
+        };
+        for &i in bin {
+            let st = &setups[i as usize];
+            if edge(st.s[0], st.s[1], st.s[2]) >= 0.0 {
+                let rows = (by0.max(st.y0), by1.min(st.y1));
+                if !cull {
+                    depth_triangle(st, rows, all, by0, width, dep);
+                    continue;
+                }
+                match unhidden(st, rows, by0, width, dep, &mut tiles) {
+                    Some((rows, window)) => depth_triangle(st, rows, window, by0, width, dep),
+                    None => *culled += 1,
+                }
             }
         }
     }
+}
+
+/// One triangle into a depth band's rows (from `by0`), within rows `[y0, y1]` and columns
+/// `window`.
+#[inline(always)]
+fn depth_triangle(
+    st: &Setup,
+    (y0, y1): (i32, i32),
+    window: (i32, i32),
+    by0: i32,
+    width: u32,
+    dep: &mut [f32],
+) {
+    // An orthographic face (directional lights) has w = 1 at every corner: its depth is linear
+    // in screen space and needs no per-pixel division.
+    if st.inv_w[0] == st.inv_w[1] && st.inv_w[1] == st.inv_w[2] {
+        scan_depth::<false>(st, y0, y1, window, width, dep, by0);
+    } else {
+        scan_depth::<true>(st, y0, y1, window, width, dep, by0);
+    }
+}
+
+/// A depth band's tiles of [`TILE_H`] rows by [`TILE_W`] columns: each tile's greatest depth,
+/// found when [`unhidden`] first asks (NaN until then).
+struct Tiles {
+    max: Vec<f32>,
+    /// Tiles across the band.
+    across: usize,
+}
+
+const TILE_W: usize = 32;
+const TILE_H: usize = 8;
+
+/// The part of triangle `st`'s rows `[y0, y1]` (in the band from row `by0`) and of its pixel
+/// box's columns where it might still write: the tiles there whose depths are not all nearer
+/// than a lower bound of any depth it would write, as rows and a column window; `None` where
+/// there is no such tile. The bound is the nearest corner's depth less a margin (a thousandth
+/// of the corners' depth range and a ten-thousandth of the depth), far wider than the rounding
+/// of an interpolated depth: a convex combination of the corners' depths whose weights (the
+/// edge functions, non-negative where the triangle covers) are good to about 1e-6 for a
+/// triangle filling at least 1/32 of its box. A sliver, whose edge functions run larger and
+/// rounder across its box, keeps its whole box. Depths only decrease as triangles are drawn,
+/// so a tile's maximum found earlier stays an upper bound.
+#[inline(always)]
+fn unhidden(
+    st: &Setup,
+    (y0, y1): (i32, i32),
+    by0: i32,
+    width: u32,
+    dep: &[f32],
+    tiles: &mut Tiles,
+) -> Option<((i32, i32), (i32, i32))> {
+    let all = Some(((y0, y1), (0, width as i32 - 1)));
+    let [a, b, c] = st.s;
+    let xmin = a.x.min(b.x).min(c.x);
+    let xmax = a.x.max(b.x).max(c.x);
+    let ymin = a.y.min(b.y).min(c.y);
+    let ymax = a.y.max(b.y).max(c.y);
+    let area = edge(a, b, c).abs();
+    let x0 = ceil_clamped(xmin - 0.5, 0.0, width as f32);
+    let x1 = floor_clamped(xmax - 0.5, -1.0, width as f32 - 1.0);
+    // False for a NaN area too: such a triangle keeps its box.
+    let well_shaped = area * 32.0 >= (xmax - xmin + 1.0) * (ymax - ymin + 1.0);
+    if !well_shaped || x1 < x0 || y1 < y0 {
+        return all;
+    }
+    let dmin = st.d[0].min(st.d[1]).min(st.d[2]);
+    let dmax = st.d[0].max(st.d[1]).max(st.d[2]);
+    let bound = dmin - 1e-3 * (dmax - dmin) - 1e-4 * dmin.abs();
+    let wpx = width as usize;
+    let (r0, r1) = ((y0 - by0) as usize / TILE_H, (y1 - by0) as usize / TILE_H);
+    let (t0, t1) = (x0 as usize / TILE_W, x1 as usize / TILE_W);
+    // The bounding range of the tiles not hidden.
+    let (mut rlo, mut rhi, mut tlo, mut thi) = (usize::MAX, 0, usize::MAX, 0);
+    for r in r0..=r1 {
+        for t in t0..=t1 {
+            let m = &mut tiles.max[r * tiles.across + t];
+            if m.is_nan() {
+                let (c0, c1) = (t * TILE_W, ((t + 1) * TILE_W).min(wpx));
+                let rows = r * TILE_H..((r + 1) * TILE_H).min(dep.len() / wpx);
+                *m = greatest(dep, rows, c0..c1, wpx);
+            }
+            // False for a NaN bound: it hides nothing.
+            let hidden = bound > *m;
+            if !hidden {
+                (rlo, rhi, tlo, thi) = (rlo.min(r), rhi.max(r), tlo.min(t), thi.max(t));
+            }
+        }
+    }
+    if rlo > rhi {
+        return None;
+    }
+    let rows = (
+        y0.max(by0 + (rlo * TILE_H) as i32),
+        y1.min(by0 + ((rhi + 1) * TILE_H) as i32 - 1),
+    );
+    let window = ((tlo * TILE_W) as i32, ((thi + 1) * TILE_W) as i32 - 1);
+    Some((rows, window))
+}
+
+/// The greatest value of `dep`'s `rows` (of `wpx`) over `cols`, eight lanes at a time (a depth
+/// map holds no NaN, so a plain comparison is `max`, and vectorises where `f32::max` did not).
+#[inline(always)]
+fn greatest(
+    dep: &[f32],
+    rows: std::ops::Range<usize>,
+    cols: std::ops::Range<usize>,
+    wpx: usize,
+) -> f32 {
+    let mut most = [f32::NEG_INFINITY; 8];
+    for row in rows {
+        let line = &dep[row * wpx + cols.start..row * wpx + cols.end];
+        let mut chunks = line.chunks_exact(8);
+        for chunk in &mut chunks {
+            for (m, &d) in most.iter_mut().zip(chunk) {
+                *m = if d > *m { d } else { *m };
+            }
+        }
+        for (m, &d) in most.iter_mut().zip(chunks.remainder()) {
+            *m = if d > *m { d } else { *m };
+        }
+    }
+    most.iter()
+        .fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a })
 }
 
 widest_simd_fn! {
@@ -223,6 +381,7 @@ fn scan_depth<const PERSPECTIVE: bool>(
     st: &Setup,
     y0: i32,
     y1: i32,
+    (wx0, wx1): (i32, i32),
     width: u32,
     out: &mut [f32],
     y_base: i32,
@@ -244,6 +403,9 @@ fn scan_depth<const PERSPECTIVE: bool>(
         let Some((ka, kb)) = row_span(l0, step, inv_step, x1 - x0) else {
             continue;
         };
+        // Only the window's columns, stepped from the box's left column as ever: a pixel's
+        // depth does not depend on the window.
+        let (ka, kb) = (ka.max(wx0 - x0), kb.min(wx1 - x0));
         // Eight pixels at a time: the edge functions and depth terms at x0 + ka + j are the row
         // start plus j steps (a form the compiler vectorises), the depth test a masked minimum.
         let row = &mut out[(y - y_base) as usize * wpx..];
