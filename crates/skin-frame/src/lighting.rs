@@ -14,7 +14,7 @@
 //! nothing here.
 
 use crate::lanes::W as LANES;
-use crate::raster::{look_at, orthographic, perspective, rasterize_depth, View};
+use crate::raster::{look_at, orthographic, perspective, rasterize_depth, DepthMap, View};
 use glam::Vec3;
 use rayon::prelude::*;
 use skin_core::mesh::Mesh;
@@ -30,7 +30,7 @@ struct ShadowFace {
     view_proj: glam::Mat4,
     /// The view matrix's z row: linear depth is `-(z_row . (x, 1))`.
     z_row: glam::Vec4,
-    depth: Vec<f32>,
+    depth: DepthMap,
     /// World size of one texel: at unit depth for a perspective face, absolute for orthographic.
     texel: f32,
     ortho: bool,
@@ -39,7 +39,7 @@ struct ShadowFace {
 impl ShadowFace {
     /// Rasterise `mesh` into a face, into `buffer` (a previous frame's map, recycled: a fresh
     /// 16 MB allocation costs more in page faults than rasterising it).
-    fn render(spec: FaceSpec, mesh: &Mesh, buffer: Vec<f32>) -> ShadowFace {
+    fn render(spec: FaceSpec, mesh: &Mesh, buffer: DepthMap) -> ShadowFace {
         let FaceSpec { view, texel, ortho } = spec;
         let (clip, depth) = view.project(&mesh.positions, &mesh.triangles);
         let depth = rasterize_depth(&clip, &depth, view.width, view.height, buffer);
@@ -65,7 +65,8 @@ impl ShadowFace {
     /// are lit (nothing there could shadow them: the map covers the whole mesh), and so is every
     /// point of a face nothing was drawn into (its map is empty).
     fn visibility(&self, x: Vec3, n: Vec3, cos: f32) -> f32 {
-        if self.depth.is_empty() {
+        let depth = &self.depth.texels;
+        if depth.is_empty() {
             return 1.0;
         }
         let cos = cos.clamp(1e-4, 1.0);
@@ -90,7 +91,7 @@ impl ShadowFace {
         let xs = [-1, 0, 1].map(|dx| (px + dx).clamp(0, w - 1) as usize);
         let mut lit = 0u32;
         for dy in -1..=1 {
-            let row = &self.depth[(py + dy).clamp(0, h - 1) as usize * w as usize..];
+            let row = &depth[(py + dy).clamp(0, h - 1) as usize * w as usize..];
             for &sx in &xs {
                 lit += (d - bias <= row[sx]) as u32;
             }

@@ -211,17 +211,39 @@ pub fn rasterize(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32
 /// map from 7.46 to 5.89 ms and the fitted 1024 x 1024 one from 2.76 to 2.19 ms (medians of
 /// 60 alternating rounds, 2 threads).
 ///
-/// The map is written into `buffer` (cleared and resized: pass a previous map to recycle its
-/// memory). Where no triangle reaches the view the buffer comes back empty (length 0), which
-/// callers read as "nothing drawn", without clearing megabytes for nothing.
+/// The map is written into `buffer` (pass a previous map to recycle its memory). Where no
+/// triangle reaches the view the map comes back empty (no texels), which callers read as
+/// "nothing drawn", without clearing megabytes for nothing.
 pub fn rasterize_depth(
     clip: &[[Vec4; 3]],
     depth: &[[f32; 3]],
     width: u32,
     height: u32,
-    buffer: Vec<f32>,
-) -> Vec<f32> {
+    buffer: DepthMap,
+) -> DepthMap {
     rasterize_depth_culling(clip, depth, width, height, buffer, true).0
+}
+
+/// A depth map ([`rasterize_depth`]): its texels, row-major, and where it drew.
+#[derive(Default)]
+pub struct DepthMap {
+    pub texels: Vec<f32>,
+    /// Per band of [`DEPTH_BAND`] rows, the columns `[lo, hi]` that any of its triangles' pixel
+    /// boxes reached (`lo > hi`: none); every other texel of the band is infinite. Empty where
+    /// that is not known (a buffer from elsewhere). A recycled map clears only these columns:
+    /// a head fills a fifth of its light's map, and clearing the whole 16 MB of a 2048 x 2048
+    /// map was a sixth of its raster.
+    drawn: Vec<(u32, u32)>,
+}
+
+impl DepthMap {
+    /// A map of `texels` whose drawn part is not known (the next raster into it clears it all).
+    pub fn from_texels(texels: Vec<f32>) -> DepthMap {
+        DepthMap {
+            texels,
+            drawn: Vec::new(),
+        }
+    }
 }
 
 /// [`rasterize_depth`], skipping the hidden triangles or not (`cull`), and how many it skipped.
@@ -230,21 +252,30 @@ fn rasterize_depth_culling(
     depth: &[[f32; 3]],
     width: u32,
     height: u32,
-    buffer: Vec<f32>,
+    buffer: DepthMap,
     cull: bool,
-) -> (Vec<f32>, usize) {
+) -> (DepthMap, usize) {
     let setups = setups(clip, depth, width, height);
-    let mut out = buffer;
+    let DepthMap {
+        texels: mut out,
+        drawn: before,
+    } = buffer;
     if setups.is_empty() {
         out.clear();
-        return (out, 0);
+        return (DepthMap::from_texels(out), 0);
     }
     let bins = bin_bands(&setups, height, DEPTH_BAND);
     let wpx = width as usize;
     let n = wpx * height as usize;
-    // A recycled map is used as it is, resized within its capacity (its stale depths are
-    // overwritten below). A new one comes zeroed from the OS, untouched: its pages fault in
+    // A recycled map of this size that says where it drew is cleared there only; any other is
+    // cleared whole. A recycled buffer is resized within its capacity (its stale depths are
+    // overwritten below); a new one comes zeroed from the OS, untouched: its pages fault in
     // inside the parallel band tasks, not in a serial memset here.
+    let before = if out.len() == n && before.len() == bins.len() {
+        before
+    } else {
+        vec![(0, width - 1); bins.len()]
+    };
     if out.capacity() >= n {
         out.resize(n, 0.0);
     } else {
@@ -252,20 +283,26 @@ fn rasterize_depth_culling(
     }
     // Each band clears its own rows and rasterises into them while they are in cache: one pass
     // over the map's memory instead of two, on every core.
-    let culled = out
+    let (drawn, culled): (Vec<(u32, u32)>, Vec<u32>) = out
         .par_chunks_mut(DEPTH_BAND * wpx)
         .zip(bins.par_iter())
+        .zip(before.par_iter())
         .enumerate()
-        .map(|(band, (dep, bin))| {
-            dep.fill(f32::INFINITY);
+        .map(|(band, ((dep, bin), &(lo, hi)))| {
+            if lo <= hi {
+                for row in dep.chunks_mut(wpx) {
+                    row[lo as usize..=hi as usize].fill(f32::INFINITY);
+                }
+            }
             let by0 = (band * DEPTH_BAND) as i32;
             let by1 = by0 + (dep.len() / wpx) as i32 - 1;
             let mut culled = 0;
             scan::depth_band(&setups, bin, by0, by1, width, dep, cull, &mut culled);
-            culled as usize
+            (scan::columns_reached(&setups, bin, width), culled)
         })
-        .sum();
-    (out, culled)
+        .unzip();
+    let culled = culled.iter().map(|&c| c as usize).sum();
+    (DepthMap { texels: out, drawn }, culled)
 }
 
 /// The setups that reach each band of `band` rows, in setup order (so that where two triangles
@@ -480,12 +517,16 @@ mod tests {
             };
             let (clip, depth) = view.project(&positions, &triangles);
             let g = rasterize(&clip, &depth, view.width, view.height);
-            let d = rasterize_depth(&clip, &depth, view.width, view.height, Vec::new());
+            let d = rasterize_depth(&clip, &depth, view.width, view.height, DepthMap::default());
             // A recycled buffer (a previous frame's map; here all -1, nearer than anything
             // drawn) gives the same map bit for bit: no stale depth survives.
-            let again =
-                rasterize_depth(&clip, &depth, view.width, view.height, vec![-1.0; d.len()]);
-            assert!(again == d, "a recycled buffer changed the map");
+            let buffer = DepthMap::from_texels(vec![-1.0; d.texels.len()]);
+            let again = rasterize_depth(&clip, &depth, view.width, view.height, buffer);
+            assert!(
+                again.texels == d.texels,
+                "a recycled buffer changed the map"
+            );
+            let d = d.texels;
             let mut covered = 0;
             for (k, (&gd, &dd)) in g.depth.iter().zip(&d).enumerate() {
                 // Stepping may round a pixel exactly on an edge to the other side: allow a
@@ -557,8 +598,10 @@ mod tests {
                 (0..3000).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
             let (clip, depth) = view.project(&positions, &triangles);
             let (w, h) = (view.width, view.height);
-            let (whole, none) = rasterize_depth_culling(&clip, &depth, w, h, Vec::new(), false);
-            let (culled, _) = rasterize_depth_culling(&clip, &depth, w, h, Vec::new(), true);
+            let fresh = DepthMap::default;
+            let (whole, none) = rasterize_depth_culling(&clip, &depth, w, h, fresh(), false);
+            let (culled, _) = rasterize_depth_culling(&clip, &depth, w, h, fresh(), true);
+            let (whole, culled) = (whole.texels, culled.texels);
             assert_eq!(none, 0);
             assert!(whole.iter().filter(|d| d.is_finite()).count() > 10_000);
             let differ = whole
@@ -580,12 +623,49 @@ mod tests {
             };
             let (clip, depth) = view.project(&sphere.positions, &sphere.triangles);
             let (w, h) = (view.width, view.height);
-            let (whole, _) = rasterize_depth_culling(&clip, &depth, w, h, Vec::new(), false);
-            let (culled, skipped) = rasterize_depth_culling(&clip, &depth, w, h, Vec::new(), true);
-            assert!(whole == culled, "the sphere's map changed");
+            let (whole, _) =
+                rasterize_depth_culling(&clip, &depth, w, h, DepthMap::default(), false);
+            let (culled, skipped) =
+                rasterize_depth_culling(&clip, &depth, w, h, DepthMap::default(), true);
+            assert!(whole.texels == culled.texels, "the sphere's map changed");
             // Half the sphere faces away; all but its rim should be skipped.
             let n = sphere.triangles.len();
             assert!(skipped * 5 > n * 2, "skipped {skipped} of {n} triangles");
+        }
+    }
+
+    /// A map recycled from another frame clears only the columns that frame drew, and keeps no
+    /// stale depth: a sphere's map drawn into the map of a plane that filled the view (and the
+    /// plane's into the sphere's) is the map drawn into a fresh buffer, bit for bit.
+    #[test]
+    fn a_recycled_map_keeps_no_stale_depth() {
+        let view = View {
+            view: look_at(Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, Vec3::Y),
+            proj: orthographic(-1.5, 1.5, -1.5, 1.5, 0.0, 8.0),
+            width: 200,
+            height: 180,
+        };
+        let plane = skin_fixtures::shapes::plane(1.4, 8);
+        let mut sphere = skin_fixtures::shapes::uv_sphere(0.3, 24, 12);
+        for p in &mut sphere.positions {
+            *p += Vec3::new(0.8, -0.7, 0.5);
+        }
+        let map = |m: &skin_core::mesh::Mesh, buffer| {
+            let (c, d) = view.project(&m.positions, &m.triangles);
+            rasterize_depth(&c, &d, view.width, view.height, buffer)
+        };
+        for (first, then) in [(&plane, &sphere), (&sphere, &plane)] {
+            let fresh = map(then, DepthMap::default());
+            let recycled = map(then, map(first, DepthMap::default()));
+            assert!(fresh.texels.iter().any(|d| d.is_finite()));
+            assert!(
+                fresh
+                    .texels
+                    .iter()
+                    .zip(&recycled.texels)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "a stale depth survived"
+            );
         }
     }
 
@@ -635,7 +715,7 @@ mod tests {
             g.tri.iter().all(|&t| t != 1),
             "the triangle beyond the edge drew"
         );
-        let depth = rasterize_depth(&c, &d, 16, 16, Vec::new());
-        assert!(depth[8 * 16 + 8].is_finite());
+        let depth = rasterize_depth(&c, &d, 16, 16, DepthMap::default());
+        assert!(depth.texels[8 * 16 + 8].is_finite());
     }
 }

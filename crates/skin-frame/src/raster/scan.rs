@@ -88,6 +88,18 @@ widest_simd_fn! {
     }
 }
 
+/// The columns `[lo, hi]` that the pixel boxes of the band's triangles reach (`lo > hi`: none):
+/// a triangle writes nowhere else.
+pub(super) fn columns_reached(setups: &[Setup], bin: &[u32], width: u32) -> (u32, u32) {
+    let (mut lo, mut hi) = (u32::MAX, 0);
+    for &i in bin {
+        if let Some((x0, x1, _)) = columns(&setups[i as usize], width) {
+            (lo, hi) = (lo.min(x0 as u32), hi.max(x1 as u32));
+        }
+    }
+    (lo, hi)
+}
+
 /// One triangle into a depth band's rows (from `by0`), within rows `[y0, y1]` and columns
 /// `window`.
 #[inline(always)]
