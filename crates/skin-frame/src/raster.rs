@@ -101,73 +101,81 @@ fn setups(clip: &[[Vec4; 3]], depth: &[[f32; 3]], width: u32, height: u32) -> Ve
 #[inline]
 fn setup_triangle(t: usize, c: &[Vec4; 3], d: &[f32; 3], w: f32, h: f32, out: &mut Vec<Setup>) {
     // Outside one clip plane at all three corners (clip coordinates are linear in the
-    // position, so the whole triangle is): no pixel centre, and no clipping or setup.
-    // Most of a point light's cube faces see little of the mesh.
-    let all = |f: fn(&Vec4) -> bool| c.iter().all(f);
-    if all(|v| v.x > v.w)
-        || all(|v| v.x < -v.w)
-        || all(|v| v.y > v.w)
-        || all(|v| v.y < -v.w)
-        || all(|v| v.z < 0.0)
-    {
+    // position, so the whole triangle is): no pixel centre, and no clipping or setup. Most of
+    // a point light's cube faces see little of the mesh. Written out plane by plane: the
+    // `iter().all` of a function pointer per plane, and the near-plane clip of a triangle it
+    // does not cut (nearly all of them), were a fifth of a fitted shadow map's raster.
+    let [c0, c1, c2] = *c;
+    let outside = (c0.x > c0.w && c1.x > c1.w && c2.x > c2.w)
+        | (c0.x < -c0.w && c1.x < -c1.w && c2.x < -c2.w)
+        | (c0.y > c0.w && c1.y > c1.w && c2.y > c2.w)
+        | (c0.y < -c0.w && c1.y < -c1.w && c2.y < -c2.w)
+        | (c0.z < 0.0 && c1.z < 0.0 && c2.z < 0.0);
+    if outside {
         return;
     }
     let verts = [
         ClipVert {
-            c: c[0],
+            c: c0,
             b: Vec3::X,
             d: d[0],
         },
         ClipVert {
-            c: c[1],
+            c: c1,
             b: Vec3::Y,
             d: d[1],
         },
         ClipVert {
-            c: c[2],
+            c: c2,
             b: Vec3::Z,
             d: d[2],
         },
     ];
+    if c0.z >= 0.0 && c1.z >= 0.0 && c2.z >= 0.0 {
+        // In front of the near plane: the clip would return the corners as they are.
+        push_setup(t, verts, w, h, out);
+        return;
+    }
     let mut poly = [verts[0]; 4];
     let n = clip_near(verts, &mut poly);
     if n >= 3 {
         for k in 0..n - 2 {
-            let tri = [poly[0], poly[k + 1], poly[k + 2]];
-            let mut s = [Vec2::ZERO; 3];
-            let mut inv_w = [0.0; 3];
-            let mut ok = true;
-            for j in 0..3 {
-                let cw = tri[j].c.w;
-                if cw <= 1e-12 || !tri[j].c.is_finite() {
-                    ok = false;
-                    break;
-                }
-                inv_w[j] = 1.0 / cw;
-                let ndc = tri[j].c.truncate() * inv_w[j];
-                s[j] = Vec2::new((ndc.x * 0.5 + 0.5) * w, (0.5 - ndc.y * 0.5) * h);
-            }
-            if !ok {
-                continue;
-            }
-            let ymin = s[0].y.min(s[1].y).min(s[2].y);
-            let ymax = s[0].y.max(s[1].y).max(s[2].y);
-            let y0 = ceil_clamped(ymin - 0.5, 0.0, h - 1.0);
-            let y1 = floor_clamped(ymax - 0.5, -1.0, h - 1.0);
-            if y1 < y0 {
-                continue;
-            }
-            out.push(Setup {
-                s,
-                inv_w,
-                b: [tri[0].b, tri[1].b, tri[2].b],
-                d: [tri[0].d, tri[1].d, tri[2].d],
-                tri: t as u32,
-                y0,
-                y1,
-            });
+            push_setup(t, [poly[0], poly[k + 1], poly[k + 2]], w, h, out);
         }
     }
+}
+
+/// The setup of one (clipped) triangle `tri` of triangle `t`, pushed onto `out` unless a corner
+/// is at or behind the eye or not finite, or it covers no pixel row.
+#[inline(always)]
+fn push_setup(t: usize, tri: [ClipVert; 3], w: f32, h: f32, out: &mut Vec<Setup>) {
+    let mut s = [Vec2::ZERO; 3];
+    let mut inv_w = [0.0; 3];
+    for j in 0..3 {
+        let cw = tri[j].c.w;
+        if cw <= 1e-12 || !tri[j].c.is_finite() {
+            return;
+        }
+        inv_w[j] = 1.0 / cw;
+        let ndc = tri[j].c.truncate() * inv_w[j];
+        s[j] = Vec2::new((ndc.x * 0.5 + 0.5) * w, (0.5 - ndc.y * 0.5) * h);
+    }
+    let ymin = s[0].y.min(s[1].y).min(s[2].y);
+    let ymax = s[0].y.max(s[1].y).max(s[2].y);
+    let y0 = ceil_clamped(ymin - 0.5, 0.0, h - 1.0);
+    let y1 = floor_clamped(ymax - 0.5, -1.0, h - 1.0);
+    if y1 < y0 {
+        return;
+    }
+    out.push(Setup {
+        s,
+        inv_w,
+        b: [tri[0].b, tri[1].b, tri[2].b],
+        d: [tri[0].d, tri[1].d, tri[2].d],
+        tri: t as u32,
+        y0,
+        y1,
+    });
 }
 
 /// Rasterise triangles given in clip space (`clip[t]`, e.g. `proj * view * p`) with a linear
