@@ -34,14 +34,15 @@ macro_rules! widest_simd_fn {
 widest_simd_fn! {
     /// The band's triangles (`bin`, indices into `setups`) into its rows of a depth map (`dep`,
     /// starting at row `by0`), in two passes: first the triangles that face the view, then the
-    /// others, each skipped where the band's map is already nearer, everywhere its box reaches,
-    /// than any depth it could write ([`hidden`]), when `cull` is set. A depth map is the
-    /// minimum over the triangles whatever their order, so the passes and the skipping leave it
-    /// the same bit for bit. The triangles skipped are counted into `culled`.
+    /// others, each drawn (when `cull` is set) only over the tiles of the band where the map
+    /// is not already nearer than any depth it could write ([`unhidden`]), and skipped where
+    /// there are none. A depth map is the minimum over the triangles whatever their order, so
+    /// the passes and the skipping leave it the same bit for bit. The triangles skipped whole
+    /// are counted into `culled`.
     ///
     /// Why: seen from a light, a head's far side lies behind its near side, and drawing both
-    /// doubled the map's work (LeePerrySmith from the bench's two shadowed lights: 1.79 M texels
-    /// drawn for 0.80 M covered, twice over the 2048 x 2048 map).
+    /// doubled the map's work (LeePerrySmith in the bench's key light's 2048 x 2048 map: 1.79 M
+    /// texels drawn for 0.80 M covered).
     #[allow(clippy::too_many_arguments)]
     pub(super) fn depth_band(
         setups: &[Setup],
@@ -62,15 +63,7 @@ widest_simd_fn! {
                 depth_triangle(st, (by0.max(st.y0), by1.min(st.y1)), all, by0, width, dep);
             }
         }
-        // Each tile's greatest depth, found when first asked ([`unhidden`]); NaN: not yet.
-        let mut tiles = Tiles {
-            max: if cull {
-                vec![f32::NAN; (width as usize).div_ceil(TILE_W) * (by1 - by0 + 1).max(0) as usize]
-            } else {
-                Vec::new()
-            },
-            across: (width as usize).div_ceil(TILE_W),
-        };
+        let mut tiles = Tiles::new(width, by0, by1, cull);
         for &i in bin {
             let st = &setups[i as usize];
             if edge(st.s[0], st.s[1], st.s[2]) >= 0.0 {
@@ -126,6 +119,23 @@ struct Tiles {
     max: Vec<f32>,
     /// Tiles across the band.
     across: usize,
+}
+
+impl Tiles {
+    /// The tiles of a band of `width` columns and rows `[by0, by1]`, none computed yet (no tiles
+    /// at all when not `cull`).
+    fn new(width: u32, by0: i32, by1: i32, cull: bool) -> Tiles {
+        let across = (width as usize).div_ceil(TILE_W);
+        let down = ((by1 - by0 + 1).max(0) as usize).div_ceil(TILE_H);
+        Tiles {
+            max: if cull {
+                vec![f32::NAN; across * down]
+            } else {
+                Vec::new()
+            },
+            across,
+        }
+    }
 }
 
 const TILE_W: usize = 32;
