@@ -242,6 +242,8 @@ pub struct DepthMap {
     /// a head fills a fifth of its light's map, and clearing the whole 16 MB of a 2048 x 2048
     /// map was a sixth of its raster.
     drawn: Vec<(u32, u32)>,
+    /// The width and height `drawn` is of.
+    size: (u32, u32),
 }
 
 impl DepthMap {
@@ -250,6 +252,7 @@ impl DepthMap {
         DepthMap {
             texels,
             drawn: Vec::new(),
+            size: (0, 0),
         }
     }
 }
@@ -267,6 +270,7 @@ fn rasterize_depth_culling(
     let DepthMap {
         texels: mut out,
         drawn: before,
+        size,
     } = buffer;
     if setups.is_empty() {
         out.clear();
@@ -275,11 +279,11 @@ fn rasterize_depth_culling(
     let bins = bin_bands(&setups, height, DEPTH_BAND);
     let wpx = width as usize;
     let n = wpx * height as usize;
-    // A recycled map of this size that says where it drew is cleared there only; any other is
-    // cleared whole. A recycled buffer is resized within its capacity (its stale depths are
+    // A recycled map of this width and height that says where it drew is cleared there only;
+    // any other is cleared whole. A recycled buffer is resized within its capacity (its stale depths are
     // overwritten below); a new one comes zeroed from the OS, untouched: its pages fault in
     // inside the parallel band tasks, not in a serial memset here.
-    let before = if out.len() == n && before.len() == bins.len() {
+    let before = if size == (width, height) && out.len() == n && before.len() == bins.len() {
         before
     } else {
         vec![(0, width - 1); bins.len()]
@@ -310,7 +314,15 @@ fn rasterize_depth_culling(
         })
         .unzip();
     let culled = culled.iter().map(|&c| c as usize).sum();
-    (DepthMap { texels: out, drawn }, culled)
+    let size = (width, height);
+    (
+        DepthMap {
+            texels: out,
+            drawn,
+            size,
+        },
+        culled,
+    )
 }
 
 /// The setups that reach each band of `band` rows, in setup order (so that where two triangles
@@ -644,7 +656,9 @@ mod tests {
 
     /// A map recycled from another frame clears only the columns that frame drew, and keeps no
     /// stale depth: a sphere's map drawn into the map of a plane that filled the view (and the
-    /// plane's into the sphere's) is the map drawn into a fresh buffer, bit for bit.
+    /// plane's into the sphere's) is the map drawn into a fresh buffer, bit for bit; and so is
+    /// one drawn into a map of another shape with as many texels and bands (whose drawn
+    /// columns say nothing of this shape's).
     #[test]
     fn a_recycled_map_keeps_no_stale_depth() {
         let view = View {
@@ -658,23 +672,42 @@ mod tests {
         for p in &mut sphere.positions {
             *p += Vec3::new(0.8, -0.7, 0.5);
         }
-        let map = |m: &skin_core::mesh::Mesh, buffer| {
+        let map = |m: &skin_core::mesh::Mesh, view: View, buffer| {
             let (c, d) = view.project(&m.positions, &m.triangles);
             rasterize_depth(&c, &d, view.width, view.height, buffer)
         };
-        for (first, then) in [(&plane, &sphere), (&sphere, &plane)] {
-            let fresh = map(then, DepthMap::default());
-            let recycled = map(then, map(first, DepthMap::default()));
-            assert!(fresh.texels.iter().any(|d| d.is_finite()));
-            assert!(
-                fresh
-                    .texels
+        let same = |a: &DepthMap, b: &DepthMap| {
+            a.texels.len() == b.texels.len()
+                && a.texels
                     .iter()
-                    .zip(&recycled.texels)
-                    .all(|(a, b)| a.to_bits() == b.to_bits()),
-                "a stale depth survived"
-            );
+                    .zip(&b.texels)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+        };
+        for (first, then) in [(&plane, &sphere), (&sphere, &plane)] {
+            let fresh = map(then, view, DepthMap::default());
+            let recycled = map(then, view, map(first, view, DepthMap::default()));
+            assert!(fresh.texels.iter().any(|d| d.is_finite()));
+            assert!(same(&fresh, &recycled), "a stale depth survived");
         }
+        // A map of another shape with as many texels and bands: its columns are not these.
+        let (wide, tall) = (
+            View {
+                width: 60,
+                height: 40,
+                ..view
+            },
+            View {
+                width: 50,
+                height: 48,
+                ..view
+            },
+        );
+        let fresh = map(&sphere, tall, DepthMap::default());
+        let recycled = map(&sphere, tall, map(&plane, wide, DepthMap::default()));
+        assert!(
+            same(&fresh, &recycled),
+            "a stale depth survived a change of shape"
+        );
     }
 
     #[test]
