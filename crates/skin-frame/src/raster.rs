@@ -279,10 +279,10 @@ fn rasterize_depth_culling(
     let bins = bin_bands(&setups, height, DEPTH_BAND);
     let wpx = width as usize;
     let n = wpx * height as usize;
-    // A recycled map of this width and height that says where it drew is cleared there only;
-    // any other is cleared whole. A recycled buffer is resized within its capacity (its stale depths are
-    // overwritten below); a new one comes zeroed from the OS, untouched: its pages fault in
-    // inside the parallel band tasks, not in a serial memset here.
+    // A recycled map of this width and height that says where it drew is cleared there only,
+    // any other whole (below, band by band). A recycled buffer is resized within its capacity;
+    // a new one comes zeroed from the OS, untouched: its pages fault in inside the parallel
+    // band tasks, not in a serial memset here.
     let before = if size == (width, height) && out.len() == n && before.len() == bins.len() {
         before
     } else {
