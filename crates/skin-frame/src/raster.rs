@@ -236,8 +236,8 @@ pub fn rasterize_depth(
 #[derive(Default)]
 pub struct DepthMap {
     pub texels: Vec<f32>,
-    /// Per band of [`DEPTH_BAND`] rows, the columns `[lo, hi]` that any of its triangles' pixel
-    /// boxes reached (`lo > hi`: none); every other texel of the band is infinite. Empty where
+    /// Per band of [`DEPTH_BAND`] rows, the columns `[lo, hi]` its triangles were drawn over
+    /// (`lo > hi`: none); every other texel of the band is infinite. Empty where
     /// that is not known (a buffer from elsewhere). A recycled map clears only these columns:
     /// a head fills a fifth of its light's map, and clearing the whole 16 MB of a 2048 x 2048
     /// map was a sixth of its raster.
@@ -308,9 +308,19 @@ fn rasterize_depth_culling(
             }
             let by0 = (band * DEPTH_BAND) as i32;
             let by1 = by0 + (dep.len() / wpx) as i32 - 1;
-            let mut culled = 0;
-            scan::depth_band(&setups, bin, by0, by1, width, dep, cull, &mut culled);
-            (scan::columns_reached(&setups, bin, width), culled)
+            let (mut culled, mut drawn) = (0, (u32::MAX, 0));
+            scan::depth_band(
+                &setups,
+                bin,
+                by0,
+                by1,
+                width,
+                dep,
+                cull,
+                &mut culled,
+                &mut drawn,
+            );
+            (drawn, culled)
         })
         .unzip();
     let culled = culled.iter().map(|&c| c as usize).sum();

@@ -38,7 +38,8 @@ widest_simd_fn! {
     /// is not already nearer than any depth it could write ([`unhidden`]), and skipped where
     /// there are none. A depth map is the minimum over the triangles whatever their order, so
     /// the passes and the skipping leave it the same bit for bit. The triangles skipped whole
-    /// are counted into `culled`.
+    /// are counted into `culled`, and the columns the others were scanned over (the only ones
+    /// written) are `drawn`, `[lo, hi]` (`lo > hi`: none).
     ///
     /// Why: seen from a light, a head's far side lies behind its near side, and drawing both
     /// doubled the map's work (LeePerrySmith in the bench's key light's 2048 x 2048 map: 1.79 M
@@ -53,14 +54,21 @@ widest_simd_fn! {
         dep: &mut [f32],
         cull: bool,
         culled: &mut u32,
+        drawn: &mut (u32, u32),
     ) {
+        *drawn = (u32::MAX, 0);
+        let mut draw = |st: &Setup, rows, window, dep: &mut [f32]| {
+            if let Some((x0, x1)) = depth_triangle(st, rows, window, by0, width, dep) {
+                *drawn = (drawn.0.min(x0 as u32), drawn.1.max(x1 as u32));
+            }
+        };
         // Front faces: counter-clockwise in glTF's convention, which the screen's y axis (down)
         // turns into a negative screen area.
         let all = (0, width as i32 - 1);
         for &i in bin {
             let st = &setups[i as usize];
             if edge(st.s[0], st.s[1], st.s[2]) < 0.0 {
-                depth_triangle(st, (by0.max(st.y0), by1.min(st.y1)), all, by0, width, dep);
+                draw(st, (by0.max(st.y0), by1.min(st.y1)), all, dep);
             }
         }
         let mut tiles = Tiles::new(width, by0, by1, cull);
@@ -69,11 +77,11 @@ widest_simd_fn! {
             if edge(st.s[0], st.s[1], st.s[2]) >= 0.0 {
                 let rows = (by0.max(st.y0), by1.min(st.y1));
                 if !cull {
-                    depth_triangle(st, rows, all, by0, width, dep);
+                    draw(st, rows, all, dep);
                     continue;
                 }
                 match unhidden(st, rows, by0, width, dep, &mut tiles) {
-                    Some((rows, window)) => depth_triangle(st, rows, window, by0, width, dep),
+                    Some((rows, window)) => draw(st, rows, window, dep),
                     None => *culled += 1,
                 }
             }
@@ -81,20 +89,8 @@ widest_simd_fn! {
     }
 }
 
-/// The columns `[lo, hi]` that the pixel boxes of the band's triangles reach (`lo > hi`: none):
-/// a triangle writes nowhere else.
-pub(super) fn columns_reached(setups: &[Setup], bin: &[u32], width: u32) -> (u32, u32) {
-    let (mut lo, mut hi) = (u32::MAX, 0);
-    for &i in bin {
-        if let Some((x0, x1, _)) = columns(&setups[i as usize], width) {
-            (lo, hi) = (lo.min(x0 as u32), hi.max(x1 as u32));
-        }
-    }
-    (lo, hi)
-}
-
 /// One triangle into a depth band's rows (from `by0`), within rows `[y0, y1]` and columns
-/// `window`.
+/// `window`; the columns it was scanned over (`None`: no pixel box).
 #[inline(always)]
 fn depth_triangle(
     st: &Setup,
@@ -103,13 +99,13 @@ fn depth_triangle(
     by0: i32,
     width: u32,
     dep: &mut [f32],
-) {
+) -> Option<(i32, i32)> {
     // An orthographic face (directional lights) has w = 1 at every corner: its depth is linear
     // in screen space and needs no per-pixel division.
     if st.inv_w[0] == st.inv_w[1] && st.inv_w[1] == st.inv_w[2] {
-        scan_depth::<false>(st, y0, y1, window, width, dep, by0);
+        scan_depth::<false>(st, y0, y1, window, width, dep, by0)
     } else {
-        scan_depth::<true>(st, y0, y1, window, width, dep, by0);
+        scan_depth::<true>(st, y0, y1, window, width, dep, by0)
     }
 }
 
@@ -161,17 +157,17 @@ fn unhidden(
     tiles: &mut Tiles,
 ) -> Option<((i32, i32), (i32, i32))> {
     let all = Some(((y0, y1), (0, width as i32 - 1)));
+    // No pixel box: the scan draws nothing anyway.
+    let Some((x0, x1, inv_area)) = columns(st, width) else {
+        return all;
+    };
     let [a, b, c] = st.s;
     let xmin = a.x.min(b.x).min(c.x);
     let xmax = a.x.max(b.x).max(c.x);
     let ymin = a.y.min(b.y).min(c.y);
     let ymax = a.y.max(b.y).max(c.y);
-    let area = edge(a, b, c).abs();
-    let x0 = ceil_clamped(xmin - 0.5, 0.0, width as f32);
-    let x1 = floor_clamped(xmax - 0.5, -1.0, width as f32 - 1.0);
-    // False for a NaN area too: such a triangle keeps its box.
-    let well_shaped = area * 32.0 >= (xmax - xmin + 1.0) * (ymax - ymin + 1.0);
-    if !well_shaped || x1 < x0 || y1 < y0 {
+    let well_shaped = 32.0 >= inv_area.abs() * (xmax - xmin + 1.0) * (ymax - ymin + 1.0);
+    if !well_shaped || y1 < y0 {
         return all;
     }
     let dmin = st.d[0].min(st.d[1]).min(st.d[2]);
@@ -407,10 +403,8 @@ fn scan_depth<const PERSPECTIVE: bool>(
     width: u32,
     out: &mut [f32],
     y_base: i32,
-) {
-    let Some((x0, x1, inv_area)) = columns(st, width) else {
-        return;
-    };
+) -> Option<(i32, i32)> {
+    let (x0, x1, inv_area) = columns(st, width)?;
     let wpx = width as usize;
     let dw = [
         st.d[0] * st.inv_w[0],
@@ -479,4 +473,6 @@ fn scan_depth<const PERSPECTIVE: bool>(
             k += 8;
         }
     }
+    // Every pixel written lies in the box and the window.
+    Some((x0.max(wx0), x1.min(wx1)))
 }

@@ -346,9 +346,9 @@ fn by_root(leaves: &mut [Leaf], roots: usize, s: &mut Scratch) {
 /// The integral of the integrand over subtree `i`, which the far-field rule takes whole
 /// ([`super::FarField`]): the edge-midpoint rule over its triangles, eight at a time. A triangle
 /// the domain's edge crosses adds only its proposal here: its place in the table is appended
-/// to `s.crossed`,
-/// for the caller to cut ([`Cut`], [`cut_crossed`]). Where leaves are recorded, the subtree is
-/// one, with its triangles' proposal masses (`Integrand::subtree_leaf`); whether it was.
+/// to `s.crossed`, for the caller to cut ([`Cut`], [`cut_crossed`]). Where leaves are recorded,
+/// the subtree is one, with its triangles' proposal masses (`Integrand::subtree_leaf`); whether
+/// it was.
 pub(super) fn subtree(
     f: &mut Integrand,
     k: &Consts,
@@ -528,11 +528,10 @@ fn add_cuts(f: &mut Integrand, k: &Consts, s: &mut Scratch, sum: &mut DVec3) {
 }
 
 /// The mass of whole triangles (`s.crossed`, places in the far-field table, which the sweeps
-/// appended) the domain's edge
-/// crosses in subtrees the far-field rule took: each cut at the edge and its facing part
-/// integrated, as the adaptive rule does a crossed triangle it does not split ([`Cut`]; the far
-/// field's integrand is below [`super::CROSSING_LEVEL`]). Mass only: their proposal is their
-/// subtree's leaf.
+/// appended) the domain's edge crosses in subtrees the far-field rule took: each cut at the edge
+/// and its facing part integrated, as the adaptive rule does a crossed triangle it does not
+/// split ([`Cut`]; the far field's integrand is below [`super::CROSSING_LEVEL`]). Mass only:
+/// their proposal is their subtree's leaf.
 ///
 /// Eight triangles at a time, the cut itself in lanes ([`cut_lanes`]). On LeePerrySmith the
 /// scan's bumpy normals leave some 620 such triangles a point, and cutting them one at a time
