@@ -10,18 +10,15 @@
 //! SIMD: 8-wide AVX2 in a copy compiled for it and chosen at run time where the CPU has it, 4-wide
 //! SSE2 (the x86-64 baseline) otherwise, scalar elsewhere. No allocation, no intrinsics.
 //!
-//! Samples whose irradiance is evaluated rather than interpolated
-//! ([`crate::scatter::SampleIrradiance`]) take one of two side paths: with no shadow lookup (a
-//! terminator's triangles, a near back hit) the lanes that need it are evaluated together after
-//! the gather, eight lanes at once
-//! ([`crate::lighting::Lighting::irradiance_known_lanes`]); across a shadow edge,
-//! one sample at a time while gathering. An interpolated normal that vanishes is handled apart,
-//! after the lanes, with the triangle's geometric normal, as
+//! A sample on a terminator's triangle adds the triangle's correction to its interpolated
+//! irradiance while gathering ([`crate::scatter::Terminator`]); one across a shadow edge is
+//! evaluated at the sample with its shadow lookups, also while gathering
+//! ([`crate::scatter::SampleIrradiance`]). An interpolated normal that vanishes is handled
+//! apart, after the lanes, with the triangle's geometric normal, as
 //! [`skin_core::mesh::Mesh::shading_normal`] does.
 
 use crate::packed::{HotSample, PackedVertex};
-use crate::scatter::{FrameSurface, SampleIrradiance};
-use bytemuck::Zeroable;
+use crate::scatter::FrameSurface;
 use glam::{Mat4, Vec3, Vec3A, Vec4};
 use skin_core::fastmath::exp1;
 #[cfg(target_arch = "x86_64")]
@@ -59,8 +56,6 @@ struct Lanes {
     /// 1 where `e` is interpolated (and is renormalised with the normal), 0 where it was
     /// evaluated at the sample.
     interp: [f32; W],
-    /// The triangle's signature, in the lanes evaluated eight at a time.
-    sig: [u32; W],
 }
 
 /// Sum over `samples` of `E(x) R(|P - x|) Ca(P, x) dA'/dUV / pdf_uv` (paper 3.1; divide by K for
@@ -83,135 +78,45 @@ unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame
 }
 
 /// The baseline copy (and, inlined into [`front_sum_avx2`], the AVX2 one).
-///
-/// Samples whose irradiance is evaluated eight lanes at a time are set aside as the chunks reach
-/// them and summed in chunks of their own once eight are waiting (and at the end): evaluated in
-/// place, the lights ran for all eight lanes of nearly every chunk, since a sixth of
-/// LeePerrySmith's triangles cross a terminator and a chunk holds eight samples of thousands of
-/// triangles.
 #[inline(always)]
 fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
     // R(0) per channel, once: evaluated inside `accumulate`, its `exp` ran for every chunk.
     let norm = fr.kernel.eval(0.0);
     let mut acc = [[0.0f32; W]; 3];
     let mut lanes = Lanes::default();
-    // The set-aside lanes, moved here as gathered, and their samples (for their triangles).
-    let mut waiting = Lanes::default();
-    let mut waiting_samples = [HotSample::zeroed(); W];
-    let mut n_waiting = 0;
     for chunk in samples.chunks(W) {
-        let mut set_aside = gather(&mut lanes, chunk, pt, fr);
-        while set_aside != 0 {
-            let i = set_aside.trailing_zeros() as usize;
-            set_aside &= set_aside - 1;
-            waiting.take_lane(n_waiting, &lanes, i);
-            waiting_samples[n_waiting] = chunk[i];
-            lanes.w[i] = 0.0; // summed with the waiting lanes instead
-            n_waiting += 1;
-            if n_waiting == W {
-                n_waiting = 0;
-                chunk_sum(
-                    &mut acc,
-                    &mut waiting,
-                    u32::MAX >> (32 - W),
-                    &waiting_samples,
-                    pt,
-                    fr,
-                    norm,
-                );
+        gather(&mut lanes, chunk, pt, fr);
+        let mut bad = accumulate(&mut acc, &lanes, pt, fr.kernel, norm, fr.surf.ambient_e);
+        // Lanes whose normal vanished, done apart with the triangle's geometric normal.
+        while bad != 0 {
+            let i = bad.trailing_zeros() as usize;
+            bad &= bad - 1;
+            if lanes.w[i] > 0.0 {
+                let g = fr.surf.face_normal[chunk[i].tri as usize];
+                let c = degenerate_lane(&lanes, i, pt, fr.kernel, g);
+                for (k, a) in acc.iter_mut().enumerate() {
+                    a[i] += c[k];
+                }
             }
         }
-        chunk_sum(&mut acc, &mut lanes, 0, chunk, pt, fr, norm);
-    }
-    if n_waiting > 0 {
-        for j in n_waiting..W {
-            waiting.clear_lane(j);
-        }
-        let evaluated = (1u32 << n_waiting) - 1;
-        let rest = &waiting_samples[..n_waiting];
-        chunk_sum(&mut acc, &mut waiting, evaluated, rest, pt, fr, norm);
     }
     let sum = |c: usize| acc[c].iter().sum::<f32>();
     Vec3::new(sum(0), sum(1), sum(2))
 }
 
-impl Lanes {
-    /// An unused lane: weight 0 and harmless finite values, so it computes no NaN.
-    #[inline(always)]
-    fn clear_lane(&mut self, i: usize) {
-        self.w[i] = 0.0;
-        self.interp[i] = 0.0;
-        for k in 0..3 {
-            self.x[k][i] = 0.0;
-            self.m[k][i] = 1.0;
-            self.e[k][i] = 0.0;
-        }
-    }
-
-    /// Lane `j` of `from`, gathered and waiting for its irradiance, into lane `i`.
-    #[inline(always)]
-    fn take_lane(&mut self, i: usize, from: &Lanes, j: usize) {
-        self.w[i] = from.w[j];
-        self.interp[i] = 0.0;
-        self.sig[i] = from.sig[j];
-        for k in 0..3 {
-            self.x[k][i] = from.x[k][j];
-            self.m[k][i] = from.m[k][j];
-        }
-    }
-}
-
-/// One gathered chunk into `acc`: the lanes in `evaluated` get their irradiance first, then the
-/// per-sample formula runs on all eight, and lanes whose normal vanished are done apart.
-#[inline(always)]
-fn chunk_sum(
-    acc: &mut [[f32; W]; 3],
-    lanes: &mut Lanes,
-    evaluated: u32,
-    chunk: &[HotSample],
-    pt: &FrontPoint,
-    fr: &FrontFrame,
-    norm: Vec3,
-) {
-    if evaluated != 0 {
-        evaluate_lanes(
-            &lanes.x,
-            &lanes.m,
-            &lanes.sig,
-            evaluated,
-            &mut lanes.e,
-            fr.surf,
-            chunk,
-        );
-    }
-    let mut bad = accumulate(acc, lanes, pt, fr.kernel, norm, fr.surf.ambient_e);
-    while bad != 0 {
-        let i = bad.trailing_zeros() as usize;
-        bad &= bad - 1;
-        if lanes.w[i] > 0.0 {
-            let g = fr.surf.face_normal[chunk[i].tri as usize];
-            let c = degenerate_lane(lanes, i, pt, fr.kernel, g);
-            for (k, a) in acc.iter_mut().enumerate() {
-                a[i] += c[k];
-            }
-        }
-    }
-}
-
 /// Fill the lanes from up to eight samples (unused lanes get weight 0). The corners are
 /// interpolated here, one SIMD register per attribute (positions, normals and irradiance sit in
-/// `Vec3A`s), and only the results are spread into lanes, by transposes ([`spread`]). Returns
-/// the lanes whose irradiance is to be evaluated eight at a time ([`evaluate_lanes`]); a lane
+/// `Vec3A`s), and only the results are spread into lanes, by transposes ([`spread`]). A sample
+/// across a terminator adds its triangle's correction ([`crate::scatter::Terminator`]); one
 /// across a shadow edge is evaluated here.
 #[inline(always)]
-fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) -> u32 {
-    let mut evaluated = 0;
+fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) {
     // Position, normal and irradiance of each sample as a row, spread into lanes by transposes.
     let mut rows = [[Vec4::ZERO; W]; 3];
     #[allow(clippy::needless_range_loop)] // one index over the lanes and the rows
     for i in 0..W {
         let Some(s) = chunk.get(i) else {
-            // An unused lane (see `Lanes::clear_lane`).
+            // An unused lane: weight 0 and harmless finite values, so it computes no NaN.
             l.w[i] = 0.0;
             l.interp[i] = 0.0;
             rows[1][i] = Vec4::ONE;
@@ -227,16 +132,11 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
         let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
         let tw = fr.tri_w[s.tri as usize];
         l.w[i] = tw.abs() * s.inv_pdf;
-        let interpolated = !tw.is_sign_negative();
-        l.interp[i] = if interpolated { 1.0 } else { 0.0 };
-        let e = if interpolated {
-            a.e * b0 + b.e * s.b1 + c.e * s.b2
-        } else if fr.surf.sample_e[s.tri as usize] == SampleIrradiance::Evaluated {
-            evaluated |= 1 << i;
-            l.sig[i] = fr.surf.tri_sig[s.tri as usize];
-            Vec3A::ZERO
-        } else {
-            exact_irradiance(l, i, s, x, m, pt, fr)
+        let e = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
+        l.interp[i] = if e.is_some() { 1.0 } else { 0.0 };
+        let e = match e {
+            Some(e) => e,
+            None => exact_irradiance(l, i, s, x, m, pt, fr),
         };
         rows[0][i] = x.extend(0.0);
         rows[1][i] = m.extend(0.0);
@@ -245,7 +145,28 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
     spread(&rows[0], &mut l.x);
     spread(&rows[1], &mut l.m);
     spread(&rows[2], &mut l.e);
-    evaluated
+}
+
+/// A sample's irradiance from its corners (before the renormalisation the lanes do), with its
+/// triangle's terminator correction where it has one; None where it is to be evaluated at the
+/// sample (a shadow edge: [`crate::scatter::SampleIrradiance::LookedUp`]). `tw` is the
+/// triangle's weight, whose sign bit says it is not plainly interpolated.
+#[inline(always)]
+fn interpolated_e(
+    surf: &FrameSurface,
+    s: &HotSample,
+    b0: f32,
+    tw: f32,
+    [a, b, c]: [&PackedVertex; 3],
+) -> Option<Vec3A> {
+    let e = a.e * b0 + b.e * s.b1 + c.e * s.b2;
+    if !tw.is_sign_negative() {
+        return Some(e);
+    }
+    let t = surf
+        .terminators
+        .get(surf.terminator_of[s.tri as usize] as usize)?;
+    Some(e + t.correction(Vec4::new(b0, s.b1, s.b2, 0.0)))
 }
 
 /// Eight rows (a sample's x, y, z and a spare) into three lanes of eight, four rows at a time
@@ -260,51 +181,6 @@ fn spread(rows: &[Vec4; W], lanes: &mut [[f32; W]; 3]) {
         lanes[0][4 * h..4 * h + 4].copy_from_slice(&t.x_axis.to_array());
         lanes[1][4 * h..4 * h + 4].copy_from_slice(&t.y_axis.to_array());
         lanes[2][4 * h..4 * h + 4].copy_from_slice(&t.z_axis.to_array());
-    }
-}
-
-/// The irradiance of the lanes in `mask` evaluated at their samples, with no shadow lookup
-/// ([`SampleIrradiance::Evaluated`]): eight lanes at once, from the positions `x` and the
-/// un-normalised normals `m`. A lane whose normal vanishes takes the scalar path (its triangle's
-/// geometric normal, as `Mesh::shading_normal` does).
-#[inline(always)]
-fn evaluate_lanes(
-    x: &[[f32; W]; 3],
-    m: &[[f32; W]; 3],
-    sig: &[u32; W],
-    mask: u32,
-    e: &mut [[f32; W]; 3],
-    surf: &FrameSurface,
-    chunk: &[HotSample],
-) {
-    // Vec3A::try_normalize, lane by lane, without branches (a `&&` or a bit set inside this
-    // loop kept it scalar); a vanished lane's values are garbage and left out of the mask.
-    let mut rcp = [0.0f32; W];
-    for j in 0..W {
-        rcp[j] = 1.0 / (m[0][j] * m[0][j] + m[1][j] * m[1][j] + m[2][j] * m[2][j]).sqrt();
-    }
-    let mut n = [[0.0f32; W]; 3];
-    for k in 0..3 {
-        for j in 0..W {
-            n[k][j] = m[k][j] * rcp[j];
-        }
-    }
-    let mut vanished = 0u32;
-    for (j, r) in rcp.iter().enumerate() {
-        vanished |= (!((*r <= f32::MAX) & (*r > 0.0)) as u32) << j;
-    }
-    surf.lighting
-        .irradiance_known_lanes(x, &n, sig, mask & !vanished, e);
-    let mut left = mask & vanished;
-    while left != 0 {
-        let j = left.trailing_zeros() as usize;
-        left &= left - 1;
-        let t = chunk[j].tri as usize;
-        let xj = Vec3::new(x[0][j], x[1][j], x[2][j]);
-        let ej = surf.irradiance_at(t, xj, surf.face_normal[t]);
-        for k in 0..3 {
-            e[k][j] = ej[k];
-        }
     }
 }
 
@@ -418,8 +294,6 @@ pub struct BackFrame<'a> {
     pub neg_s: Vec3,
     /// Reweighted by the Jacobian of the rest density (else the paper's plain mean).
     pub reweighted: bool,
-    /// Vertex mode: hits nearer than three edges get exact irradiance.
-    pub thin: bool,
 }
 
 /// Eight back hits, struct of arrays.
@@ -433,8 +307,6 @@ struct BackLanes {
     m: [[f32; W]; 3],
     interp: [f32; W],
     e: [[f32; W]; 3],
-    /// The hit triangle's signature, in the lanes evaluated eight at a time.
-    sig: [u32; W],
     /// The hit triangle's geometric normal, and its longest edge at the rest tessellation's
     /// scale (the contact floor's unit).
     g: [[f32; W]; 3],
@@ -468,7 +340,6 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
     let mut l = BackLanes::default();
     let p = Vec3A::from(pt.p);
     for chunk in samples.chunks(W) {
-        let mut evaluated = 0u32;
         // Hit point, normal, irradiance and geometric normal as rows, spread into lanes by
         // transposes (as the front's `gather`).
         let mut rows = [[Vec4::ZERO; W]; 4];
@@ -491,21 +362,14 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
             let b0 = 1.0 - s.b1 - s.b2;
             let x = a.p * b0 + b.p * s.b1 + c.p * s.b2;
             let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
-            let dv = x - p;
             let t = s.tri as usize;
             let geo = fr.tri_geo[t];
             let tw = fr.tri_w[t];
-            let near = fr.thin && dv.length() < 3.0 * geo.w;
-            let interpolated = !(tw.is_sign_negative() || near);
-            l.interp[i] = if interpolated { 1.0 } else { 0.0 };
-            let e = if interpolated {
-                a.e * b0 + b.e * s.b1 + c.e * s.b2
-            } else if fr.surf.sample_e[t] != SampleIrradiance::LookedUp {
-                evaluated |= 1 << i;
-                l.sig[i] = fr.surf.tri_sig[t];
-                Vec3A::ZERO
-            } else {
-                looked_up_irradiance(fr.surf, t, x, m)
+            let e = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
+            l.interp[i] = if e.is_some() { 1.0 } else { 0.0 };
+            let e = match e {
+                Some(e) => e,
+                None => looked_up_irradiance(fr.surf, t, x, m),
             };
             l.w[i] = if fr.reweighted {
                 tw.abs() * s.inv_pdf
@@ -526,9 +390,6 @@ fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec
             for i in 0..W {
                 l.d[k][i] = l.x[k][i] - p[k];
             }
-        }
-        if evaluated != 0 {
-            evaluate_lanes(&l.x, &l.m, &l.sig, evaluated, &mut l.e, fr.surf, chunk);
         }
         back_accumulate(&mut acc, &l, pt, fr);
     }

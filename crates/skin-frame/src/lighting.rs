@@ -13,7 +13,6 @@
 //! Only lights with `shadows = true` get a map, so a scene without shadowed lights rasterises
 //! nothing here.
 
-use crate::lanes::W as LANES;
 use crate::raster::{look_at, orthographic, perspective, rasterize_depth, DepthMap, View};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -365,7 +364,7 @@ impl Lighting {
     /// visibility that vertex interpolation reproduces; any other triangle straddles a shadow
     /// edge ([`Self::triangle_signature`]). The facing mask has bit `i` set where light `i` (the
     /// first 32 lights, shadowed or not) reaches x with `N.L > 0` inside its cone: three vertices
-    /// with different masks straddle a terminator ([`Self::crosses_terminator`]).
+    /// with different masks straddle a terminator ([`Self::terminators`]).
     pub fn irradiance_and_signature(&self, x: Vec3, n: Vec3) -> (Vec3, u32, u32) {
         let mut direct = Vec3::ZERO;
         let (mut sig, mut facing) = (0u32, 0u32);
@@ -403,19 +402,20 @@ impl Lighting {
         )
     }
 
-    /// Whether a triangle whose vertices have these facing masks
-    /// ([`Self::irradiance_and_signature`]) straddles the terminator or the cone edge of a light
-    /// that lights it (`sig` its [`Self::triangle_signature`]: a shadowed light its corners agree
+    /// The lights (bit `i` for light `i`, the first 32) whose terminator or cone edge crosses a
+    /// triangle whose vertices have these facing masks ([`Self::irradiance_and_signature`]) and
+    /// that light it (`sig` its [`Self::triangle_signature`]: a shadowed light its corners agree
     /// is unlit gives no light on either side). There `max(0, N.L)` has a kink inside the
     /// triangle, and interpolating its values at the corners overestimates the light on the lit
-    /// side of the kink and puts light on the dark side, where there is none. On the densely
-    /// scanned LeePerrySmith head under the bench's three lights, about a third of the triangles
-    /// straddle one. Lights past the 32nd are not in the mask: their terminators are
-    /// interpolated.
-    pub fn crosses_terminator(&self, f: [u32; 3], sig: u32) -> bool {
+    /// side of the kink and puts light on the dark side, where there is none (the scatter
+    /// interpolates such a light's signed cosine instead and clamps it at the sample,
+    /// [`Self::signed_cosine`]). On the densely scanned LeePerrySmith head under the bench's
+    /// three lights, about a sixth of the triangles straddle one. Lights past the 32nd are not in
+    /// the mask: their terminators are interpolated.
+    pub fn terminators(&self, f: [u32; 3], sig: u32) -> u32 {
         let differ = (f[0] ^ f[1]) | (f[1] ^ f[2]);
         if differ == 0 {
-            return false;
+            return 0;
         }
         let mut k = 0;
         let mut unlit = 0u32;
@@ -427,7 +427,21 @@ impl Lighting {
                 k += 1;
             }
         }
-        differ & !unlit != 0
+        differ & !unlit
+    }
+
+    /// Light `i`'s signed cosine at `x` (shading normal `n`): its spot factor times `N.L`, not
+    /// clamped at 0, so that across a terminator it varies linearly (exactly so for a
+    /// directional light: interpolated over a triangle it is `m.L`, `m` the interpolated
+    /// normal) where its clamped value has a kink.
+    pub fn signed_cosine(&self, i: usize, x: Vec3, n: Vec3) -> f32 {
+        let (l, spot) = self.lights[i].toward(x);
+        spot * n.dot(l)
+    }
+
+    /// `kd Lp` of light `i`: its diffuse irradiance per unit of (unshadowed) cosine.
+    pub fn diffuse_radiance(&self, i: usize) -> Vec3 {
+        self.lights[i].radiance * self.kd
     }
 
     /// The number of shadowed lights: past 16 a signature has no bits for them, and
@@ -441,7 +455,7 @@ impl Lighting {
     /// away from the light (3) says nothing of visibility and is left out of the agreement: a
     /// triangle across a terminator with its lit vertices fully lit is fully lit (the light goes
     /// to zero there through `N.L`, as it does for an unshadowed light; the scatter evaluates
-    /// such a triangle's irradiance at each sample, [`Self::crosses_terminator`]), and one
+    /// such a triangle's terminators at each sample, [`Self::terminators`]), and one
     /// turned away at all three vertices is unlit. Only a real shadow edge
     /// (lit against shadowed, or partly lit) is looked up. With it [`Self::irradiance_known`]
     /// looks up only the lights whose shadow edge crosses the triangle, however many others
@@ -480,9 +494,8 @@ impl Lighting {
     /// E(x) with each shadowed light's visibility taken from a triangle's signature
     /// ([`Self::triangle_signature`]) where it says fully lit or unlit, and looked up in the
     /// shadow map only where it says partly lit: the lights whose shadow edge crosses the
-    /// triangle. On a triangle with no shadow edge the irradiance varies over it through `N.L`
-    /// and the spot factor, not through visibility; the back hits near P (a thin ear) use it so,
-    /// with no shadow lookups at all. A light the vertices agree is unlit costs nothing, not even
+    /// triangle (and on a triangle crossed by more than two terminators, none). A light the
+    /// vertices agree is unlit costs nothing, not even
     /// its direction: the rim light behind a face is unlit over most of it (LeePerrySmith,
     /// 12-frame sequence, scatter medians of 6 alternating runs: 32 -> 26.5 ms, images the same
     /// bit for bit).
@@ -514,99 +527,6 @@ impl Lighting {
             }
         }
         skin_core::model::illumination(self.ka, self.ambient, self.kd, direct)
-    }
-
-    /// [`Self::irradiance_known`] on eight lanes, for the scatter's samples on triangles with no
-    /// shadow edge (no light of the signature partly lit, at most 16 shadowed lights): `x` the
-    /// sample points, `n` their unit shading normals, `sig` their triangles' signatures, all
-    /// component by component; E into `e`. The same formula in the same order, so it agrees with
-    /// the scalar function to rounding; written as plain loops over the lanes, inlined into the
-    /// scatter's loops and compiled with them (AVX2 where the CPU has it, see
-    /// [`crate::lanes`]). Only the lanes in `mask` are meaningful; the others compute harmless
-    /// values and are left as they were.
-    #[inline(always)]
-    pub fn irradiance_known_lanes(
-        &self,
-        x: &[[f32; LANES]; 3],
-        n: &[[f32; LANES]; 3],
-        sig: &[u32; LANES],
-        mask: u32,
-        e: &mut [[f32; LANES]; 3],
-    ) {
-        // Plain f32 arrays and selects, one loop per light kind: a `Vec3` or a branch on the
-        // kind inside the lane loop kept it scalar.
-        let mut direct = [[0.0f32; LANES]; 3];
-        let mut k = 0;
-        for s in &self.lights {
-            // The lane's visibility from its signature: 1 fully lit (2), else 0 (unlit agreed:
-            // 0; a lane with a partly lit light is not passed here).
-            let mut on = [1.0f32; LANES];
-            if !s.shadow.is_empty() {
-                let shift = 2 * k;
-                k += 1;
-                let mut lit = 0u32;
-                for (j, g) in sig.iter().enumerate() {
-                    lit |= (((g >> shift) & 3 == 2) as u32) << j;
-                }
-                if lit & mask == 0 {
-                    continue; // unlit in every lane asked for (a rim light behind the face)
-                }
-                for (j, o) in on.iter_mut().enumerate() {
-                    *o = if (lit >> j) & 1 != 0 { 1.0 } else { 0.0 };
-                }
-            }
-            let mut w = [0.0f32; LANES];
-            let [dx, dy, dz] = s.dir.to_array();
-            match s.light.kind {
-                LightKind::Directional => {
-                    for j in 0..LANES {
-                        let cos = -(n[0][j] * dx + n[1][j] * dy + n[2][j] * dz);
-                        w[j] = if cos > 0.0 { on[j] * cos } else { 0.0 };
-                    }
-                }
-                LightKind::Point | LightKind::Spot => {
-                    let [px, py, pz] = s.light.position;
-                    let spot_light = s.light.kind == LightKind::Spot;
-                    let (outer, width) = (s.cos_outer, (s.cos_inner - s.cos_outer).max(1e-6));
-                    for j in 0..LANES {
-                        // Vec3::normalize_or_zero, lane by lane.
-                        let (lx, ly, lz) = (px - x[0][j], py - x[1][j], pz - x[2][j]);
-                        let rcp = 1.0 / (lx * lx + ly * ly + lz * lz).sqrt();
-                        let rcp = if (rcp <= f32::MAX) & (rcp > 0.0) {
-                            rcp
-                        } else {
-                            0.0
-                        };
-                        let (lx, ly, lz) = (lx * rcp, ly * rcp, lz * rcp);
-                        let t = ((-(lx * dx + ly * dy + lz * dz) - outer) / width).clamp(0.0, 1.0);
-                        let spot = if spot_light {
-                            t * t * (3.0 - 2.0 * t)
-                        } else {
-                            1.0
-                        };
-                        let cos = n[0][j] * lx + n[1][j] * ly + n[2][j] * lz;
-                        w[j] = if (spot > 0.0) & (cos > 0.0) {
-                            on[j] * spot * cos
-                        } else {
-                            0.0
-                        };
-                    }
-                }
-            }
-            let r = s.radiance;
-            for j in 0..LANES {
-                direct[0][j] += r.x * w[j];
-                direct[1][j] += r.y * w[j];
-                direct[2][j] += r.z * w[j];
-            }
-        }
-        let a = self.ambient * self.ka;
-        for c in 0..3 {
-            for j in 0..LANES {
-                let v = a[c] + direct[c][j] * self.kd;
-                e[c][j] = if (mask >> j) & 1 != 0 { v } else { e[c][j] };
-            }
-        }
     }
 
     /// E(x) = ka La + kd sum_l Lp_l V_l max(0, N.L_l) (the paper's ambient and diffuse functions).

@@ -25,14 +25,14 @@
 //! subdivided frame floors the same contacts at the same distance as the pre-pass did.
 //!
 //! Irradiance at the samples ([`IrradianceMode::Vertex`], the default): E from the frame's
-//! vertices, interpolated, except where interpolation is poor, where E is evaluated at the
-//! sample itself ([`SampleIrradiance`]): on triangles that straddle a shadow edge (their
-//! vertices see a shadowed light differently, or partly) or a terminator (a light's `N.L`, or a
-//! spot's cone, changes sign across them), for front and back; and for back hits closer to P'
-//! than three of their triangle's edge lengths (a thin ear, where the far side's E is what back
-//! scatter shows). Evaluated at a sample, each shadowed light whose visibility the triangle's
-//! three vertices agree on (all unlit or all fully lit) keeps it, and only the others are looked
-//! up in their shadow maps: a key light's shadow edge costs the key's lookups, not the rim's too.
+//! vertices, interpolated ([`SampleIrradiance`]). On triangles that straddle a shadow edge
+//! (their vertices see a shadowed light differently, or partly) E is evaluated at the sample
+//! itself: each shadowed light whose visibility the triangle's three vertices agree on (all
+//! unlit or all fully lit) keeps it, and only the others are looked up in their shadow maps (a
+//! key light's shadow edge costs the key's lookups, not the rim's too). On triangles that
+//! straddle a terminator (a light's `N.L`, or a spot's cone, changes sign across them) the
+//! terminator's light is taken apart: its signed cosine is interpolated and clamped at the
+//! sample ([`Terminator`]), which for a directional light is E evaluated at the sample.
 //!
 //! Interpolated E is renormalised with the shading normal: `E = A + (sum b_i E_i - A) / |m|`,
 //! `A = ka La` the ambient term and `m = sum b_i N_i` the interpolated normal before its
@@ -48,7 +48,7 @@ use crate::lighting::Lighting;
 use crate::packed::PackedSamples;
 use crate::resolve::{Resolution, Resolved};
 use crate::texture::Texture;
-use glam::{Vec2, Vec3, Vec4};
+use glam::{Vec2, Vec3, Vec3A, Vec4};
 use rayon::prelude::*;
 use skin_core::cache::{CacheView, NormRecord};
 use skin_core::kernel::KernelProfile;
@@ -72,13 +72,46 @@ pub enum IrradianceMode {
 pub enum SampleIrradiance {
     /// Interpolated from the corners and renormalised (see the module comment).
     Interpolated,
-    /// Evaluated at the sample without shadow lookups, each shadowed light's visibility taken
-    /// from the corners, which agree on it: a triangle across a terminator, or a near back hit.
-    /// Eight samples at a time ([`Lighting::irradiance_known`] and its lane form).
-    Evaluated,
-    /// Evaluated at the sample with lookups in the shadow maps of the lights whose shadow edge
-    /// crosses the triangle (or of every shadowed light past the 16th): one sample at a time.
+    /// Interpolated, with the light of each terminator that crosses the triangle (one or two)
+    /// taken apart: its signed cosine interpolated and clamped at the sample ([`Terminator`]).
+    /// A triangle across a terminator with no shadow edge.
+    Terminator,
+    /// Evaluated at the sample, with lookups in the shadow maps of the lights whose shadow edge
+    /// crosses the triangle (or of every shadowed light past the 16th), and with none on a
+    /// triangle crossed by more than two terminators: one sample at a time.
     LookedUp,
+}
+
+/// No [`Terminator`] record: [`FrameSurface::terminator_of`] of a triangle that is not
+/// [`SampleIrradiance::Terminator`].
+pub const NO_TERMINATOR: u32 = u32::MAX;
+
+/// The terminators that cross one triangle, as the scatter corrects its interpolated E: for up
+/// to two lights, the light's signed cosine at the three corners (`u[k]`, corners in x, y, z,
+/// w = 0; [`Lighting::signed_cosine`]) and its `kd Lp` (`r[k]`). An unused slot is zero.
+///
+/// Why: the corners' E hold each light's `kd Lp max(0, u_i)`, whose interpolation spreads light
+/// past the terminator's kink; the sample's own is `kd Lp max(0, sum b_i u_i)` (before the
+/// renormalisation by `1 / |m|` that all interpolated E gets). For a directional light that is
+/// E evaluated at the sample exactly, `m.L / |m|`; for a point or spot light it leaves out only
+/// the light direction's and the spot factor's variation over the triangle, second order in its
+/// size, as the interpolation does everywhere else. Evaluating every light at the sample
+/// instead, eight samples at a time, was half the scatter's time on LeePerrySmith.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(64))]
+pub struct Terminator {
+    pub u: [Vec4; 2],
+    pub r: [Vec3A; 2],
+}
+
+impl Terminator {
+    /// What to add to interpolated E at barycentrics `b` (corners 0, 1, 2 in x, y, z; w = 0):
+    /// per light `kd Lp (max(0, sum b_i u_i) - sum b_i max(0, u_i))`.
+    #[inline(always)]
+    pub fn correction(&self, b: Vec4) -> Vec3A {
+        let d = |u: Vec4| u.dot(b).max(0.0) - u.max(Vec4::ZERO).dot(b);
+        self.r[0] * d(self.u[0]) + self.r[1] * d(self.u[1])
+    }
 }
 
 /// How back hits are weighted under deformation (see the module comment).
@@ -108,6 +141,10 @@ pub struct FrameSurface<'a> {
     /// Per triangle, the light signature its vertices agree on ([`Lighting::triangle_signature`]):
     /// which shadowed lights an exact evaluation on it must look up.
     pub tri_sig: Vec<u32>,
+    /// Per triangle, its place in `terminators` ([`NO_TERMINATOR`] unless
+    /// [`SampleIrradiance::Terminator`]).
+    pub terminator_of: Vec<u32>,
+    pub terminators: Vec<Terminator>,
     pub lighting: &'a Lighting,
     pub mode: IrradianceMode,
     /// E at every vertex, in the vertex modes.
@@ -133,41 +170,73 @@ impl<'a> FrameSurface<'a> {
                 )
             })
             .collect();
-        let (vertex_e, sample_e, tri_sig) = match mode {
-            IrradianceMode::Exact => (None, vec![SampleIrradiance::LookedUp; nt], vec![0; nt]),
-            IrradianceMode::Vertex | IrradianceMode::VertexOnly => {
-                let es: Vec<(Vec3, u32, u32)> = mesh
-                    .positions
-                    .par_iter()
-                    .with_min_len(1024)
-                    .zip(&mesh.normals)
-                    .map(|(p, n)| lighting.irradiance_and_signature(*p, *n))
-                    .collect();
-                let only = mode == IrradianceMode::VertexOnly;
+        let none = || vec![NO_TERMINATOR; nt];
+        let (vertex_e, sample_e, tri_sig, terminator_of, terminators) = match mode {
+            IrradianceMode::Exact => (
+                None,
+                vec![SampleIrradiance::LookedUp; nt],
+                vec![0; nt],
+                none(),
+                Vec::new(),
+            ),
+            IrradianceMode::VertexOnly => (
+                Some(
+                    vertex_irradiance(mesh, lighting)
+                        .into_iter()
+                        .map(|x| x.0)
+                        .collect(),
+                ),
+                vec![SampleIrradiance::Interpolated; nt],
+                vec![0; nt],
+                none(),
+                Vec::new(),
+            ),
+            IrradianceMode::Vertex => {
+                let es = vertex_irradiance(mesh, lighting);
                 let past_signature = lighting.shadowed_lights() > 16;
-                let (sig, how): (Vec<u32>, Vec<SampleIrradiance>) = mesh
+                // Per triangle its signature, and the lights whose terminator crosses it.
+                let (sig, crossing): (Vec<u32>, Vec<u32>) = mesh
                     .triangles
                     .par_iter()
                     .with_min_len(4096)
                     .map(|t| {
                         let sig = Lighting::triangle_signature(t.map(|v| es[v as usize].1));
-                        let how = if only {
-                            SampleIrradiance::Interpolated
-                        } else if Lighting::signature_has_edge(sig) {
-                            SampleIrradiance::LookedUp
-                        } else if lighting.crosses_terminator(t.map(|v| es[v as usize].2), sig) {
-                            if past_signature {
-                                SampleIrradiance::LookedUp
-                            } else {
-                                SampleIrradiance::Evaluated
-                            }
-                        } else {
-                            SampleIrradiance::Interpolated
-                        };
-                        (sig, how)
+                        (sig, lighting.terminators(t.map(|v| es[v as usize].2), sig))
                     })
                     .unzip();
-                (Some(es.into_iter().map(|x| x.0).collect()), how, sig)
+                let mut how = Vec::with_capacity(nt);
+                let mut terminator_of = Vec::with_capacity(nt);
+                let mut crossed = Vec::new();
+                for (t, (&sig, &lights)) in sig.iter().zip(&crossing).enumerate() {
+                    let h = if Lighting::signature_has_edge(sig) {
+                        SampleIrradiance::LookedUp
+                    } else if lights == 0 {
+                        SampleIrradiance::Interpolated
+                    } else if lights.count_ones() > 2 || past_signature {
+                        SampleIrradiance::LookedUp
+                    } else {
+                        SampleIrradiance::Terminator
+                    };
+                    terminator_of.push(if h == SampleIrradiance::Terminator {
+                        crossed.push(t as u32);
+                        crossed.len() as u32 - 1
+                    } else {
+                        NO_TERMINATOR
+                    });
+                    how.push(h);
+                }
+                let terminators = crossed
+                    .par_iter()
+                    .with_min_len(1024)
+                    .map(|&t| terminator(mesh, lighting, t as usize, crossing[t as usize]))
+                    .collect();
+                (
+                    Some(es.into_iter().map(|x| x.0).collect()),
+                    how,
+                    sig,
+                    terminator_of,
+                    terminators,
+                )
             }
         };
         FrameSurface {
@@ -178,6 +247,8 @@ impl<'a> FrameSurface<'a> {
             sample_e,
             ambient_e: lighting.ambient * lighting.ka,
             tri_sig,
+            terminator_of,
+            terminators,
             lighting,
             mode,
             vertex_e,
@@ -204,20 +275,23 @@ impl<'a> FrameSurface<'a> {
         (self.mesh.point_at(t, b), self.mesh.shading_normal(t, b))
     }
 
-    /// E at a sample; `exact` asks for evaluation at the sample in the vertex modes. Where the
-    /// triangle says so ([`SampleIrradiance`]), or when asked, E is evaluated at the sample
-    /// ([`Self::irradiance_at`]); else it is interpolated and renormalised (the module comment).
+    /// E at a sample ([`SampleIrradiance`]): evaluated at the sample where the triangle says so
+    /// ([`Self::irradiance_at`]); else interpolated, corrected for the terminators that cross
+    /// the triangle ([`Terminator`]) and renormalised (the module comment).
     #[inline]
-    pub fn irradiance(&self, r: Resolved, x: Vec3, n: Vec3, exact: bool) -> Vec3 {
+    pub fn irradiance(&self, r: Resolved, x: Vec3, n: Vec3) -> Vec3 {
         let t = r.tri as usize;
         match &self.vertex_e {
-            Some(_) if exact || self.sample_e[t] != SampleIrradiance::Interpolated => {
+            Some(_) if self.sample_e[t] == SampleIrradiance::LookedUp => {
                 self.irradiance_at(t, x, n)
             }
             Some(e) => {
                 let [i, j, k] = self.mesh.triangles[t];
                 let b = r.bary();
-                let e = e[i as usize] * b.x + e[j as usize] * b.y + e[k as usize] * b.z;
+                let mut e = e[i as usize] * b.x + e[j as usize] * b.y + e[k as usize] * b.z;
+                if let Some(term) = self.terminators.get(self.terminator_of[t] as usize) {
+                    e += Vec3::from(term.correction(b.extend(0.0)));
+                }
                 let m = self.mesh.normals[i as usize] * b.x
                     + self.mesh.normals[j as usize] * b.y
                     + self.mesh.normals[k as usize] * b.z;
@@ -233,6 +307,34 @@ impl<'a> FrameSurface<'a> {
             None => self.lighting.irradiance(x, n),
         }
     }
+}
+
+/// E, light signature and facing mask at every vertex ([`Lighting::irradiance_and_signature`]).
+fn vertex_irradiance(mesh: &Mesh, lighting: &Lighting) -> Vec<(Vec3, u32, u32)> {
+    mesh.positions
+        .par_iter()
+        .with_min_len(1024)
+        .zip(&mesh.normals)
+        .map(|(p, n)| lighting.irradiance_and_signature(*p, *n))
+        .collect()
+}
+
+/// Triangle `t`'s [`Terminator`] record for the (one or two) lights in `lights`.
+fn terminator(mesh: &Mesh, lighting: &Lighting, t: usize, lights: u32) -> Terminator {
+    let corners = mesh.triangles[t].map(|v| v as usize);
+    let mut rec = Terminator::default();
+    let mut left = lights;
+    for k in 0..2 {
+        if left == 0 {
+            break;
+        }
+        let i = left.trailing_zeros() as usize;
+        left &= left - 1;
+        let u = corners.map(|v| lighting.signed_cosine(i, mesh.positions[v], mesh.normals[v]));
+        rec.u[k] = Vec4::new(u[0], u[1], u[2], 0.0);
+        rec.r[k] = lighting.diffuse_radiance(i).into();
+    }
+    rec
 }
 
 /// front and back of one shading point, as the model defines them: before tints and mix, back
@@ -330,7 +432,6 @@ pub fn scatter_points_plain(
     let s = params.s;
     let kernel = KernelProfile::new(s);
     let cone = params.back_cone;
-    let thin = surf.mode == IrradianceMode::Vertex;
     let (front_set, back_set) = (res.samples(cache, false), res.samples(cache, true));
     cache
         .points
@@ -363,15 +464,8 @@ pub fn scatter_points_plain(
                         continue; // outside the domain on this frame: skip the lighting too
                     }
                     let w = surf.area_per_uv[tri as usize] * f.inv_pdf[j];
-                    front += front_scatter_sample(
-                        p,
-                        n,
-                        x,
-                        nx,
-                        surf.irradiance(r, x, nx, false),
-                        &kernel,
-                        w,
-                    );
+                    front +=
+                        front_scatter_sample(p, n, x, nx, surf.irradiance(r, x, nx), &kernel, w);
                 }
                 front *= scale.0;
             }
@@ -406,9 +500,7 @@ pub fn scatter_points_plain(
                         }
                         BackWeighting::Plain => 1.0,
                     };
-                    let d = p.distance(x);
-                    let near = thin && d < 3.0 * surf.edge[tri as usize];
-                    back += back_scatter_sample(p, x, surf.irradiance(r, x, nx, near), s) * w;
+                    back += back_scatter_sample(p, x, surf.irradiance(r, x, nx), s) * w;
                 }
                 let kb = params.blocking * params.blocking_map.map_or(1.0, |t| t.sample(uv).x);
                 back *= scale.1 * kb;
@@ -458,7 +550,6 @@ pub fn scatter_points(
     let k = cache.header.front_probes;
     let m = cache.header.back_rays;
     let kernel = KernelProfile::new(params.s);
-    let thin = surf.mode == IrradianceMode::Vertex;
     let verts = packed.vertices(surf.mesh, surf.vertex_e.as_deref());
     let tri_w = triangle_weights(surf);
     let tri_geo: Vec<Vec4> = surf
@@ -476,7 +567,6 @@ pub fn scatter_points(
         cone: params.back_cone,
         neg_s: -params.s,
         reweighted: params.back_weighting == BackWeighting::Reweighted,
-        thin,
     };
     let front_frame = crate::lanes::FrontFrame {
         kernel: &kernel,

@@ -154,7 +154,7 @@ fn optimised_against_plain(quantised: bool) {
         if mode == IrradianceMode::Vertex {
             let (edges, terminators) = (
                 count(SampleIrradiance::LookedUp),
-                count(SampleIrradiance::Evaluated),
+                count(SampleIrradiance::Terminator),
             );
             assert!(edges > 50, "the lights must make shadow edges for the looked-up path to be tested ({edges} triangles)");
             assert!(terminators > 50, "the lights must make terminators for the evaluated path to be tested ({terminators} triangles)");
@@ -313,10 +313,10 @@ fn the_vertex_renumbering_is_the_sequential_first_use_order() {
 
 /// Vertex irradiance (the default) against irradiance evaluated at every sample, on the same
 /// samples of a bulged bust under a shadowed key, a shadowed point and a spot whose cone edge
-/// crosses it: the interpolation is renormalised with the shading normal and a terminator's
-/// triangles are evaluated at the samples (`skin_frame::scatter`'s module comment), so the two
-/// differ only where the point light's and the spot's second-order variation over a triangle
-/// goes uninterpolated. The same samples on both sides: no Monte Carlo noise in the difference.
+/// crosses it, front and back: the interpolation is renormalised with the shading normal and a
+/// terminator's light is interpolated signed and clamped at the samples (`skin_frame::scatter`'s
+/// module comment), so the two differ only where the point light's and the spot's second-order
+/// variation over a triangle goes uninterpolated. The same samples on both sides: no Monte Carlo noise in the difference.
 #[test]
 fn vertex_irradiance_agrees_with_evaluating_every_sample() {
     let rest = shapes::bust();
@@ -336,33 +336,45 @@ fn vertex_irradiance_agrees_with_evaluating_every_sample() {
     let packed = PackedSamples::new(&cache, &res, &frame);
     let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 1024);
     let params = scatter_params(&scene, &cache, 0.8, BackWeighting::Reweighted);
-    let front = |mode| -> Vec<Vec3> {
+    let scatter = |mode| -> (Vec<Vec3>, Vec<Vec3>) {
         let surf = FrameSurface::new(&frame, &lighting, mode);
         scatter_points(&cache, &res, &packed, &surf, &params, None)
             .iter()
-            .map(|p| p.front)
-            .collect()
+            .map(|p| (p.front, p.back))
+            .unzip()
     };
-    let exact = front(IrradianceMode::Exact);
-    let rel = |x: &[Vec3]| {
+    let exact = scatter(IrradianceMode::Exact);
+    let rel = |x: &[Vec3], exact: &[Vec3]| {
         let se: f64 = x
             .iter()
-            .zip(&exact)
+            .zip(exact)
             .map(|(a, b)| (*a - *b).length_squared() as f64)
             .sum();
         let ss: f64 = exact.iter().map(|b| b.length_squared() as f64).sum();
         (se / ss).sqrt()
     };
-    let vertex = rel(&front(IrradianceMode::Vertex));
-    let only = rel(&front(IrradianceMode::VertexOnly));
-    println!("front against every sample evaluated: vertex {vertex:.2e}, vertex-only {only:.2e}");
-    // Measured: 1.15e-3 (vertex-only 2.4e-2, which interpolates across the shadow edges too).
-    // The plain interpolation this replaced gave 3.9e-3: biased low by 1/|m| wherever the
+    let (vf, vb) = scatter(IrradianceMode::Vertex);
+    let (of, ob) = scatter(IrradianceMode::VertexOnly);
+    let (vertex, only) = (rel(&vf, &exact.0), rel(&of, &exact.0));
+    let (vertex_back, only_back) = (rel(&vb, &exact.1), rel(&ob, &exact.1));
+    println!("against every sample evaluated: front vertex {vertex:.2e}, vertex-only {only:.2e}; back vertex {vertex_back:.2e}, vertex-only {only_back:.2e}");
+    // Measured: front 1.28e-3, back 1.90e-3 (vertex-only 2.4e-2 and 9.8e-2: it interpolates
+    // across the shadow edges too). Until 2026-12-22 a terminator's samples evaluated every
+    // light, and back hits nearer than three edges were evaluated too: front 1.32e-3, back
+    // 3.3e-4. What the back lost is the point light's and the spot's variation over the
+    // triangles of the nearest hits, large here (lights 4 units from a bust 2 units across),
+    // not on LeePerrySmith, whose back moved from 1.04e-3 to 1.06e-3 and front from 7.77e-4 to
+    // 7.84e-4 (K = 64, M = 32), each a hundredth of the Monte Carlo error at that K. The plain
+    // interpolation before renormalisation gave 3.9e-3 front: biased low by 1/|m| wherever the
     // corners' normals disagree, and high across terminators. Deterministic (the same samples
-    // both sides), so the bound only needs room for rounding.
+    // both sides), so the bounds only need room for rounding.
     assert!(
         vertex < 2e-3,
         "vertex irradiance is {vertex:.3e} from evaluating every sample (vertex-only {only:.3e})"
+    );
+    assert!(
+        vertex_back < 3e-3,
+        "back: vertex irradiance is {vertex_back:.3e} from evaluating every sample (vertex-only {only_back:.3e})"
     );
     assert!(
         only > 10.0 * vertex,

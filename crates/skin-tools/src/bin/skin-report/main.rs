@@ -23,7 +23,7 @@
 //! `--reference-k`
 //! (default 4096), full precision, shaded with exact irradiance: exact irradiance is the
 //! estimator's definition of E at a sample, so every mode is measured against the truth, and the
-//! `cached` (default, vertex-interpolated away from shadow edges and near back hits) against
+//! `cached` (default, vertex-interpolated away from shadow edges, terminators corrected) against
 //! `cached-exact` rows show what the interpolation costs. Its back rays are 16 times the most any
 //! method uses (K/2 at the largest K), and at least K/4, so its own back noise is a quarter of
 //! the best method's or less. Errors: relative
