@@ -56,6 +56,35 @@ struct Lanes {
     /// 1 where `e` is interpolated (and is renormalised with the normal), 0 where it was
     /// evaluated at the sample.
     interp: [f32; W],
+    /// The sample's frame triangle.
+    tri: [u32; W],
+}
+
+impl Lanes {
+    /// An unused lane: weight 0 and harmless finite values, so it computes no NaN.
+    #[inline(always)]
+    fn clear_lane(&mut self, i: usize) {
+        self.w[i] = 0.0;
+        self.interp[i] = 0.0;
+        self.tri[i] = 0;
+        for k in 0..3 {
+            self.x[k][i] = 0.0;
+            self.m[k][i] = 1.0;
+            self.e[k][i] = 0.0;
+        }
+    }
+
+    /// Lane `j` of `from`, gathered and waiting for its lookups, into lane `i`.
+    #[inline(always)]
+    fn take_lane(&mut self, i: usize, from: &Lanes, j: usize) {
+        self.w[i] = from.w[j];
+        self.interp[i] = 0.0;
+        self.tri[i] = from.tri[j];
+        for k in 0..3 {
+            self.x[k][i] = from.x[k][j];
+            self.m[k][i] = from.m[k][j];
+        }
+    }
 }
 
 /// Sum over `samples` of `E(x) R(|P - x|) Ca(P, x) dA'/dUV / pdf_uv` (paper 3.1; divide by K for
@@ -78,47 +107,130 @@ unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame
 }
 
 /// The baseline copy (and, inlined into [`front_sum_avx2`], the AVX2 one).
+///
+/// Samples across a shadow edge are set aside as the chunks reach them and summed in chunks of
+/// their own once eight are waiting (and at the end), their lookups eight lanes at once
+/// ([`look_up`]): they are 5% of LeePerrySmith's samples, a lane or two of the chunks that have
+/// any, and one at a time their lookups took a quarter of the front's time.
 #[inline(always)]
 fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
     // R(0) per channel, once: evaluated inside `accumulate`, its `exp` ran for every chunk.
     let norm = fr.kernel.eval(0.0);
     let mut acc = [[0.0f32; W]; 3];
     let mut lanes = Lanes::default();
+    let mut waiting = Lanes::default();
+    let mut n_waiting = 0;
     for chunk in samples.chunks(W) {
-        gather(&mut lanes, chunk, pt, fr);
-        let mut bad = accumulate(&mut acc, &lanes, pt, fr.kernel, norm, fr.surf.ambient_e);
-        // Lanes whose normal vanished, done apart with the triangle's geometric normal.
-        while bad != 0 {
-            let i = bad.trailing_zeros() as usize;
-            bad &= bad - 1;
-            if lanes.w[i] > 0.0 {
-                let g = fr.surf.face_normal[chunk[i].tri as usize];
-                let c = degenerate_lane(&lanes, i, pt, fr.kernel, g);
-                for (k, a) in acc.iter_mut().enumerate() {
-                    a[i] += c[k];
-                }
+        let mut set_aside = gather(&mut lanes, chunk, pt, fr);
+        while set_aside != 0 {
+            let i = set_aside.trailing_zeros() as usize;
+            set_aside &= set_aside - 1;
+            waiting.take_lane(n_waiting, &lanes, i);
+            lanes.w[i] = 0.0; // summed with the waiting lanes instead
+            n_waiting += 1;
+            if n_waiting == W {
+                n_waiting = 0;
+                look_up(&mut waiting, u32::MAX >> (32 - W), fr.surf);
+                chunk_sum(&mut acc, &waiting, pt, fr, norm);
             }
         }
+        chunk_sum(&mut acc, &lanes, pt, fr, norm);
+    }
+    if n_waiting > 0 {
+        for j in n_waiting..W {
+            waiting.clear_lane(j);
+        }
+        look_up(&mut waiting, (1 << n_waiting) - 1, fr.surf);
+        chunk_sum(&mut acc, &waiting, pt, fr, norm);
     }
     let sum = |c: usize| acc[c].iter().sum::<f32>();
     Vec3::new(sum(0), sum(1), sum(2))
 }
 
+/// One gathered chunk into `acc`: the per-sample formula on all eight lanes, then the lanes
+/// whose normal vanished, apart with the triangle's geometric normal.
+#[inline(always)]
+fn chunk_sum(acc: &mut [[f32; W]; 3], l: &Lanes, pt: &FrontPoint, fr: &FrontFrame, norm: Vec3) {
+    let mut bad = accumulate(acc, l, pt, fr.kernel, norm, fr.surf.ambient_e);
+    while bad != 0 {
+        let i = bad.trailing_zeros() as usize;
+        bad &= bad - 1;
+        if l.w[i] > 0.0 {
+            let g = fr.surf.face_normal[l.tri[i] as usize];
+            let c = degenerate_lane(l, i, pt, fr.kernel, g);
+            for (k, a) in acc.iter_mut().enumerate() {
+                a[i] += c[k];
+            }
+        }
+    }
+}
+
+/// The irradiance of the lanes in `mask` evaluated at their samples with their shadow lookups
+/// ([`crate::lighting::Lighting::irradiance_known_lanes`]), from their positions and their
+/// un-normalised normals: a vanished normal is the triangle's geometric normal, as
+/// `Mesh::shading_normal` has it.
+#[inline(always)]
+fn look_up(l: &mut Lanes, mask: u32, surf: &FrameSurface) {
+    let n = shading_normals(&l.m, &l.tri, mask, surf);
+    let sig = l.tri.map(|t| surf.tri_sig[t as usize]);
+    surf.lighting
+        .irradiance_known_lanes(&l.x, &n, &sig, mask, &mut l.e);
+}
+
+/// The unit normals of the lanes in `mask` (`m` normalised, or the triangle's geometric normal
+/// where `m` vanishes, as `Vec3A::try_normalize` decides it); the other lanes' are garbage.
+#[inline(always)]
+fn shading_normals(
+    m: &[[f32; W]; 3],
+    tri: &[u32; W],
+    mask: u32,
+    surf: &FrameSurface,
+) -> [[f32; W]; 3] {
+    // Without branches (a `&&` or a bit set inside this loop kept it scalar).
+    let mut rcp = [0.0f32; W];
+    for j in 0..W {
+        rcp[j] = 1.0 / (m[0][j] * m[0][j] + m[1][j] * m[1][j] + m[2][j] * m[2][j]).sqrt();
+    }
+    let mut n = [[0.0f32; W]; 3];
+    for k in 0..3 {
+        for j in 0..W {
+            n[k][j] = m[k][j] * rcp[j];
+        }
+    }
+    let mut vanished = 0u32;
+    for (j, r) in rcp.iter().enumerate() {
+        vanished |= (!((*r <= f32::MAX) & (*r > 0.0)) as u32) << j;
+    }
+    let mut left = mask & vanished;
+    while left != 0 {
+        let j = left.trailing_zeros() as usize;
+        left &= left - 1;
+        let g = surf.face_normal[tri[j] as usize];
+        for k in 0..3 {
+            n[k][j] = g[k];
+        }
+    }
+    n
+}
+
 /// Fill the lanes from up to eight samples (unused lanes get weight 0). The corners are
 /// interpolated here, one SIMD register per attribute (positions, normals and irradiance sit in
 /// `Vec3A`s), and only the results are spread into lanes, by transposes ([`spread`]). A sample
-/// across a terminator adds its triangle's correction ([`crate::scatter::Terminator`]); one
-/// across a shadow edge is evaluated here.
+/// across a terminator adds its triangle's correction ([`crate::scatter::Terminator`]). Returns
+/// the lanes across a shadow edge, whose irradiance is to be looked up ([`look_up`]); those
+/// outside the domain get weight 0 instead.
 #[inline(always)]
-fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) {
+fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) -> u32 {
+    let mut set_aside = 0;
     // Position, normal and irradiance of each sample as a row, spread into lanes by transposes.
     let mut rows = [[Vec4::ZERO; W]; 3];
     #[allow(clippy::needless_range_loop)] // one index over the lanes and the rows
     for i in 0..W {
         let Some(s) = chunk.get(i) else {
-            // An unused lane: weight 0 and harmless finite values, so it computes no NaN.
+            // An unused lane (see `Lanes::clear_lane`).
             l.w[i] = 0.0;
             l.interp[i] = 0.0;
+            l.tri[i] = 0;
             rows[1][i] = Vec4::ONE;
             continue;
         };
@@ -132,11 +244,19 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
         let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
         let tw = fr.tri_w[s.tri as usize];
         l.w[i] = tw.abs() * s.inv_pdf;
+        l.tri[i] = s.tri;
         let e = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
         l.interp[i] = if e.is_some() { 1.0 } else { 0.0 };
         let e = match e {
             Some(e) => e,
-            None => exact_irradiance(l, i, s, x, m, pt, fr),
+            None => {
+                if faces_away(pt, m, s, fr.surf) {
+                    l.w[i] = 0.0; // outside the domain: no lighting needed
+                } else {
+                    set_aside |= 1 << i;
+                }
+                Vec3A::ZERO
+            }
         };
         rows[0][i] = x.extend(0.0);
         rows[1][i] = m.extend(0.0);
@@ -145,6 +265,19 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
     spread(&rows[0], &mut l.x);
     spread(&rows[1], &mut l.m);
     spread(&rows[2], &mut l.e);
+    set_aside
+}
+
+/// Whether a sample whose irradiance would be looked up faces away from P (`N . Nx <= 0`:
+/// outside the domain, no contribution), with its shading normal (the geometric normal where the
+/// interpolated one vanishes).
+#[cold]
+#[inline(never)]
+fn faces_away(pt: &FrontPoint, m: Vec3A, s: &HotSample, surf: &FrameSurface) -> bool {
+    let nx = m
+        .try_normalize()
+        .unwrap_or_else(|| Vec3A::from(surf.face_normal[s.tri as usize]));
+    Vec3A::from(pt.n).dot(nx) <= 0.0
 }
 
 /// A sample's irradiance from its corners (before the renormalisation the lanes do), with its
@@ -166,7 +299,7 @@ fn interpolated_e(
     let t = surf
         .terminators
         .get(surf.terminator_of[s.tri as usize] as usize)?;
-    Some(e + t.correction(Vec4::new(b0, s.b1, s.b2, 0.0)))
+    Some(e + t.correction(b0, s.b1, s.b2))
 }
 
 /// Eight rows (a sample's x, y, z and a spare) into three lanes of eight, four rows at a time
@@ -182,29 +315,6 @@ fn spread(rows: &[Vec4; W], lanes: &mut [[f32; W]; 3]) {
         lanes[1][4 * h..4 * h + 4].copy_from_slice(&t.y_axis.to_array());
         lanes[2][4 * h..4 * h + 4].copy_from_slice(&t.z_axis.to_array());
     }
-}
-
-/// The irradiance of a lane across a shadow edge, evaluated at the sample with its lookups (see
-/// the module comment).
-#[cold]
-#[inline(never)]
-fn exact_irradiance(
-    l: &mut Lanes,
-    i: usize,
-    s: &HotSample,
-    x: Vec3A,
-    m: Vec3A,
-    pt: &FrontPoint,
-    fr: &FrontFrame,
-) -> Vec3A {
-    let nx = m
-        .try_normalize()
-        .unwrap_or_else(|| Vec3A::from(fr.surf.face_normal[s.tri as usize]));
-    if Vec3A::from(pt.n).dot(nx) <= 0.0 {
-        l.w[i] = 0.0; // outside the domain: no lighting needed
-        return Vec3A::ZERO;
-    }
-    Vec3A::from(fr.surf.irradiance_at(s.tri as usize, x.into(), nx.into()))
 }
 
 /// The contribution of lane `i` computed on its own, with the triangle's geometric normal: for a
@@ -313,6 +423,8 @@ struct BackLanes {
     edge: [f32; W],
     /// `dA'/dUV / pdf_uv` (reweighted) or 1 (plain); 0 in an unused lane.
     w: [f32; W],
+    /// The hit's frame triangle.
+    tri: [u32; W],
 }
 
 /// Sum over a point's cached back hits of `E(x) exp(-s |P - x|) w` (paper 3.2; times Kb / M
@@ -334,77 +446,140 @@ unsafe fn back_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) 
     back_sum_lanes(pt, samples, fr)
 }
 
+/// The baseline copy (and, inlined into [`back_sum_avx2`], the AVX2 one). Hits across a
+/// shadow edge wait for their lookups as the front's samples do ([`front_sum_lanes`]).
 #[inline(always)]
 fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
     let mut acc = [[0.0f32; W]; 3];
     let mut l = BackLanes::default();
-    let p = Vec3A::from(pt.p);
+    let mut waiting = BackLanes::default();
+    let mut n_waiting = 0;
     for chunk in samples.chunks(W) {
-        // Hit point, normal, irradiance and geometric normal as rows, spread into lanes by
-        // transposes (as the front's `gather`).
-        let mut rows = [[Vec4::ZERO; W]; 4];
-        #[allow(clippy::needless_range_loop)] // one index over the lanes and the rows
-        for i in 0..W {
-            let Some(s) = chunk.get(i) else {
-                // An unused lane: weight 0 and harmless finite values (`x - P` of length 1).
-                l.w[i] = 0.0;
-                l.interp[i] = 0.0;
-                l.edge[i] = 0.0;
-                rows[0][i] = (p + Vec3A::X).extend(0.0);
-                rows[1][i] = Vec4::ONE;
-                continue;
-            };
-            let (a, b, c) = (
-                &fr.verts[s.v[0] as usize],
-                &fr.verts[s.v[1] as usize],
-                &fr.verts[s.v[2] as usize],
-            );
-            let b0 = 1.0 - s.b1 - s.b2;
-            let x = a.p * b0 + b.p * s.b1 + c.p * s.b2;
-            let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
-            let t = s.tri as usize;
-            let geo = fr.tri_geo[t];
-            let tw = fr.tri_w[t];
-            let e = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
-            l.interp[i] = if e.is_some() { 1.0 } else { 0.0 };
-            let e = match e {
-                Some(e) => e,
-                None => looked_up_irradiance(fr.surf, t, x, m),
-            };
-            l.w[i] = if fr.reweighted {
-                tw.abs() * s.inv_pdf
-            } else {
-                1.0
-            };
-            rows[0][i] = x.extend(0.0);
-            rows[1][i] = m.extend(0.0);
-            rows[2][i] = e.extend(0.0);
-            rows[3][i] = geo;
-            l.edge[i] = geo.w * s.floor_scale;
-        }
-        spread(&rows[0], &mut l.x);
-        spread(&rows[1], &mut l.m);
-        spread(&rows[2], &mut l.e);
-        spread(&rows[3], &mut l.g);
-        for k in 0..3 {
-            for i in 0..W {
-                l.d[k][i] = l.x[k][i] - p[k];
+        let mut set_aside = back_gather(&mut l, chunk, pt, fr);
+        while set_aside != 0 {
+            let i = set_aside.trailing_zeros() as usize;
+            set_aside &= set_aside - 1;
+            waiting.take_lane(n_waiting, &l, i);
+            l.w[i] = 0.0; // summed with the waiting lanes instead
+            n_waiting += 1;
+            if n_waiting == W {
+                n_waiting = 0;
+                back_look_up(&mut waiting, u32::MAX >> (32 - W), fr.surf);
+                back_accumulate(&mut acc, &waiting, pt, fr);
             }
         }
         back_accumulate(&mut acc, &l, pt, fr);
+    }
+    if n_waiting > 0 {
+        for j in n_waiting..W {
+            waiting.clear_lane(j);
+        }
+        back_look_up(&mut waiting, (1 << n_waiting) - 1, fr.surf);
+        back_accumulate(&mut acc, &waiting, pt, fr);
     }
     let sum = |c: usize| acc[c].iter().sum::<f32>();
     Vec3::new(sum(0), sum(1), sum(2))
 }
 
-/// The irradiance of a back hit across a shadow edge, evaluated at the hit with its lookups.
-#[cold]
-#[inline(never)]
-fn looked_up_irradiance(surf: &FrameSurface, t: usize, x: Vec3A, m: Vec3A) -> Vec3A {
-    let nx = m
-        .try_normalize()
-        .unwrap_or_else(|| Vec3A::from(surf.face_normal[t]));
-    Vec3A::from(surf.irradiance_at(t, x.into(), nx.into()))
+impl BackLanes {
+    /// An unused lane: weight 0 and harmless finite values (`x - P` of length 1).
+    #[inline(always)]
+    fn clear_lane(&mut self, i: usize) {
+        self.w[i] = 0.0;
+        self.interp[i] = 0.0;
+        self.edge[i] = 0.0;
+        self.tri[i] = 0;
+        for k in 0..3 {
+            self.x[k][i] = 0.0;
+            self.d[k][i] = if k == 0 { 1.0 } else { 0.0 };
+            self.m[k][i] = 1.0;
+            self.e[k][i] = 0.0;
+            self.g[k][i] = 0.0;
+        }
+    }
+
+    /// Lane `j` of `from`, gathered and waiting for its lookups, into lane `i`.
+    #[inline(always)]
+    fn take_lane(&mut self, i: usize, from: &BackLanes, j: usize) {
+        self.w[i] = from.w[j];
+        self.interp[i] = 0.0;
+        self.edge[i] = from.edge[j];
+        self.tri[i] = from.tri[j];
+        for k in 0..3 {
+            self.x[k][i] = from.x[k][j];
+            self.d[k][i] = from.d[k][j];
+            self.m[k][i] = from.m[k][j];
+            self.g[k][i] = from.g[k][j];
+        }
+    }
+}
+
+/// Fill the lanes from up to eight hits, as the front's [`gather`]: hit point, normal,
+/// irradiance and geometric normal as rows, spread into lanes by transposes. Returns the lanes
+/// across a shadow edge, whose irradiance is to be looked up ([`back_look_up`]).
+#[inline(always)]
+fn back_gather(l: &mut BackLanes, chunk: &[HotSample], pt: &FrontPoint, fr: &BackFrame) -> u32 {
+    let p = Vec3A::from(pt.p);
+    let mut set_aside = 0;
+    let mut rows = [[Vec4::ZERO; W]; 4];
+    #[allow(clippy::needless_range_loop)] // one index over the lanes and the rows
+    for i in 0..W {
+        let Some(s) = chunk.get(i) else {
+            // An unused lane (see `BackLanes::clear_lane`).
+            l.w[i] = 0.0;
+            l.interp[i] = 0.0;
+            l.edge[i] = 0.0;
+            l.tri[i] = 0;
+            rows[0][i] = (p + Vec3A::X).extend(0.0);
+            rows[1][i] = Vec4::ONE;
+            continue;
+        };
+        let (a, b, c) = (
+            &fr.verts[s.v[0] as usize],
+            &fr.verts[s.v[1] as usize],
+            &fr.verts[s.v[2] as usize],
+        );
+        let b0 = 1.0 - s.b1 - s.b2;
+        let x = a.p * b0 + b.p * s.b1 + c.p * s.b2;
+        let m = a.n * b0 + b.n * s.b1 + c.n * s.b2;
+        let t = s.tri as usize;
+        let geo = fr.tri_geo[t];
+        let tw = fr.tri_w[t];
+        l.tri[i] = s.tri;
+        let e = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
+        l.interp[i] = if e.is_some() { 1.0 } else { 0.0 };
+        set_aside |= (e.is_none() as u32) << i;
+        l.w[i] = if fr.reweighted {
+            tw.abs() * s.inv_pdf
+        } else {
+            1.0
+        };
+        rows[0][i] = x.extend(0.0);
+        rows[1][i] = m.extend(0.0);
+        rows[2][i] = e.unwrap_or(Vec3A::ZERO).extend(0.0);
+        rows[3][i] = geo;
+        l.edge[i] = geo.w * s.floor_scale;
+    }
+    spread(&rows[0], &mut l.x);
+    spread(&rows[1], &mut l.m);
+    spread(&rows[2], &mut l.e);
+    spread(&rows[3], &mut l.g);
+    for k in 0..3 {
+        for i in 0..W {
+            l.d[k][i] = l.x[k][i] - p[k];
+        }
+    }
+    set_aside
+}
+
+/// The irradiance of the back lanes in `mask` at their hits with their shadow lookups, as the
+/// front's [`look_up`].
+#[inline(always)]
+fn back_look_up(l: &mut BackLanes, mask: u32, surf: &FrameSurface) {
+    let n = shading_normals(&l.m, &l.tri, mask, surf);
+    let sig = l.tri.map(|t| surf.tri_sig[t as usize]);
+    surf.lighting
+        .irradiance_known_lanes(&l.x, &n, &sig, mask, &mut l.e);
 }
 
 /// [`BackCone::hit_density`], [`BackCone::keeps`] and [`skin_core::model::back_scatter_sample`]

@@ -13,6 +13,7 @@
 //! Only lights with `shadows = true` get a map, so a scene without shadowed lights rasterises
 //! nothing here.
 
+use crate::lanes::W as LANES;
 use crate::raster::{look_at, orthographic, perspective, rasterize_depth, DepthMap, View};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -25,10 +26,11 @@ pub const DEFAULT_SHADOW_RES: u32 = 2048;
 
 struct ShadowFace {
     view: View,
-    /// `view.view_proj()`, kept: a lookup runs per vertex and per exactly lit sample.
-    view_proj: glam::Mat4,
+    /// Rows 0, 1 and 3 of `view.view_proj()`, kept: a lookup runs per vertex and per exactly lit
+    /// sample, and needs the clip x, y and w.
+    clip_rows: [[f32; 4]; 3],
     /// The view matrix's z row: linear depth is `-(z_row . (x, 1))`.
-    z_row: glam::Vec4,
+    z_row: [f32; 4],
     depth: DepthMap,
     /// World size of one texel: at unit depth for a perspective face, absolute for orthographic.
     texel: f32,
@@ -42,16 +44,18 @@ impl ShadowFace {
         let FaceSpec { view, texel, ortho } = spec;
         let (clip, depth) = view.project(&mesh.positions, &mesh.triangles);
         let depth = rasterize_depth(&clip, &depth, view.width, view.height, buffer);
+        let vp = view.view_proj();
         ShadowFace {
             view,
-            view_proj: view.view_proj(),
-            z_row: view.view.row(2),
+            clip_rows: [0, 1, 3].map(|r| vp.row(r).to_array()),
+            z_row: view.view.row(2).to_array(),
             depth,
             texel,
             ortho,
         }
     }
 
+    #[inline(always)]
     fn texel_at(&self, depth: f32) -> f32 {
         if self.ortho {
             self.texel
@@ -64,35 +68,91 @@ impl ShadowFace {
     /// are lit (nothing there could shadow them: the map covers the whole mesh), and so is every
     /// point of a face nothing was drawn into (its map is empty).
     fn visibility(&self, x: Vec3, n: Vec3, cos: f32) -> f32 {
-        let depth = &self.depth.texels;
-        if depth.is_empty() {
+        if self.depth.texels.is_empty() {
             return 1.0;
         }
+        let (px, py, reference, inside) = self.probe(x.to_array(), n.to_array(), cos);
+        if inside {
+            self.pcf(px, py, reference)
+        } else {
+            1.0
+        }
+    }
+
+    /// [`Self::visibility`] on the lanes in `need` (the others are left as they were): the
+    /// probes' arithmetic eight lanes at once, then each lane's texels.
+    #[inline(always)]
+    fn visibility_lanes(
+        &self,
+        x: &[[f32; LANES]; 3],
+        n: &[[f32; LANES]; 3],
+        cos: &[f32; LANES],
+        need: u32,
+        v: &mut [f32; LANES],
+    ) {
+        let empty = self.depth.texels.is_empty();
+        let (mut px, mut py, mut reference) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
+        let mut inside = [0u32; LANES];
+        for j in 0..LANES {
+            let (a, b, r, i) = self.probe(
+                [x[0][j], x[1][j], x[2][j]],
+                [n[0][j], n[1][j], n[2][j]],
+                cos[j],
+            );
+            (px[j], py[j], reference[j], inside[j]) = (a, b, r, i as u32);
+        }
+        let mut left = need;
+        while left != 0 {
+            let j = left.trailing_zeros() as usize;
+            left &= left - 1;
+            v[j] = if inside[j] != 0 && !empty {
+                self.pcf(px[j], py[j], reference[j])
+            } else {
+                1.0
+            };
+        }
+    }
+
+    /// Where a lookup of `x` (normal `n`, `cos` its `N.L`) reads the map: the texel column and
+    /// row (floored), the depth it compares with the texels (offset along the normal and biased
+    /// by the slope, both in texels), and whether it reads the map at all (in front of the
+    /// light, within a texel of the map). Plain arithmetic with no branch, written out in one
+    /// order, so that [`Self::visibility_lanes`] vectorises it and agrees with
+    /// [`Self::visibility`] bit for bit.
+    #[inline(always)]
+    fn probe(&self, x: [f32; 3], n: [f32; 3], cos: f32) -> (f32, f32, f32, bool) {
         let cos = cos.clamp(1e-4, 1.0);
         let sin = (1.0 - cos * cos).sqrt();
         let slope = (sin / cos).min(10.0);
-        let d0 = -self.z_row.dot(x.extend(1.0));
-        let t = self.texel_at(d0);
-        let x = x + n * (t * (1.0 + sin));
-        let q = self.view_proj * x.extend(1.0);
-        if q.w <= 0.0 {
-            return 1.0;
-        }
-        let ndc = q.truncate() / q.w;
-        let (w, h) = (self.view.width as i64, self.view.height as i64);
-        let px = ((ndc.x * 0.5 + 0.5) * w as f32).floor() as i64;
-        let py = ((0.5 - ndc.y * 0.5) * h as f32).floor() as i64;
-        if px < -1 || py < -1 || px > w || py > h {
-            return 1.0;
-        }
-        let d = -self.z_row.dot(x.extend(1.0));
+        let z = &self.z_row;
+        let d0 = -(z[0] * x[0] + z[1] * x[1] + z[2] * x[2] + z[3]);
+        let off = self.texel_at(d0) * (1.0 + sin);
+        let y = [x[0] + n[0] * off, x[1] + n[1] * off, x[2] + n[2] * off];
+        let row = |r: &[f32; 4]| r[0] * y[0] + r[1] * y[1] + r[2] * y[2] + r[3];
+        let [rx, ry, rw] = &self.clip_rows;
+        let (qx, qy, qw) = (row(rx), row(ry), row(rw));
+        let (w, h) = (self.view.width as f32, self.view.height as f32);
+        let px = ((qx / qw * 0.5 + 0.5) * w).floor();
+        let py = ((0.5 - qy / qw * 0.5) * h).floor();
+        let inside = (qw > 0.0) & !((px < -1.0) | (py < -1.0) | (px > w) | (py > h));
+        let d = -(z[0] * y[0] + z[1] * y[1] + z[2] * y[2] + z[3]);
         let bias = (1.5 + slope) * self.texel_at(d);
+        (px, py, d - bias, inside)
+    }
+
+    /// The 3 x 3 percentage-closer filter around texel (`px`, `py`), clamped to the map: the
+    /// fraction of texels no nearer to the light than `reference`.
+    #[inline]
+    fn pcf(&self, px: f32, py: f32, reference: f32) -> f32 {
+        let depth = &self.depth.texels;
+        let (w, h) = (self.view.width as i64, self.view.height as i64);
+        let (px, py) = (px as i64, py as i64);
         let xs = [-1, 0, 1].map(|dx| (px + dx).clamp(0, w - 1) as usize);
         let mut lit = 0u32;
         for dy in -1..=1 {
             let row = &depth[(py + dy).clamp(0, h - 1) as usize * w as usize..];
             for &sx in &xs {
-                lit += (d - bias <= row[sx]) as u32;
+                lit += (reference <= row[sx]) as u32;
             }
         }
         lit as f32 / 9.0
@@ -484,6 +544,10 @@ impl Lighting {
         sig
     }
 
+    /// The signature that says every shadowed light is partly lit: with it
+    /// [`Self::irradiance_known`] looks every one of them up, as [`Self::irradiance`] does.
+    pub const LOOK_UP_ALL: u32 = 0x5555_5555;
+
     /// Whether a signature from [`Self::irradiance_and_signature`] has a partly lit light.
     pub fn signature_has_edge(sig: u32) -> bool {
         // A light's two bits are 01 (partly lit): low bit set, high bit clear.
@@ -527,6 +591,128 @@ impl Lighting {
             }
         }
         skin_core::model::illumination(self.ka, self.ambient, self.kd, direct)
+    }
+
+    /// [`Self::irradiance_known`] on eight lanes, its shadow lookups included: the scatter's
+    /// samples across a shadow edge, queued until eight are waiting. `x` the sample points, `n`
+    /// their unit shading normals, `sig` their triangles' signatures, all component by component;
+    /// E into `e`, in the lanes in `mask` only. The light directions, cosines and the lookups'
+    /// arithmetic run lane-parallel (plain loops over the lanes, inlined into the scatter's
+    /// loops and compiled with them: AVX2 where the CPU has it, see [`crate::lanes`]); each
+    /// lookup's nine texels are read lane by lane, and a cube map's face is chosen lane by lane.
+    /// One sample at a time this path took a quarter of the front scatter's time on
+    /// LeePerrySmith for its 5% of the samples.
+    #[inline(always)]
+    pub fn irradiance_known_lanes(
+        &self,
+        x: &[[f32; LANES]; 3],
+        n: &[[f32; LANES]; 3],
+        sig: &[u32; LANES],
+        mask: u32,
+        e: &mut [[f32; LANES]; 3],
+    ) {
+        // Plain f32 arrays and selects, one loop per light kind: a `Vec3` or a branch on the
+        // kind inside the lane loop kept it scalar.
+        let mut direct = [[0.0f32; LANES]; 3];
+        let mut k = 0;
+        for (i, s) in self.lights.iter().enumerate() {
+            // Per lane, as the scalar's classes: fully lit (every unshadowed light), partly lit
+            // (looked up), or unlit where the triangle's vertices agree.
+            let (mut lit, mut part) = (mask, 0u32);
+            if !s.shadow.is_empty() {
+                lit = 0;
+                for (j, g) in sig.iter().enumerate() {
+                    let c = if k < 16 { (g >> (2 * k)) & 3 } else { 1 };
+                    lit |= ((c == 2) as u32) << j;
+                    part |= ((c == 1) as u32) << j;
+                }
+                k += 1;
+                (lit, part) = (lit & mask, part & mask);
+                if lit | part == 0 {
+                    continue; // unlit in every lane asked for (a rim light behind the face)
+                }
+            }
+            let mut on = [0.0f32; LANES];
+            for (j, o) in on.iter_mut().enumerate() {
+                *o = if (lit >> j) & 1 != 0 { 1.0 } else { 0.0 };
+            }
+            // Spot factor times N.L where the light reaches the lane (0 elsewhere), N.L, and the
+            // unit direction to the light.
+            let (mut w, mut cos) = ([0.0f32; LANES], [0.0f32; LANES]);
+            let mut l = [[0.0f32; LANES]; 3];
+            let [dx, dy, dz] = s.dir.to_array();
+            match s.light.kind {
+                LightKind::Directional => {
+                    for j in 0..LANES {
+                        cos[j] = -(n[0][j] * dx + n[1][j] * dy + n[2][j] * dz);
+                        w[j] = if cos[j] > 0.0 { cos[j] } else { 0.0 };
+                    }
+                    l = [[-dx; LANES], [-dy; LANES], [-dz; LANES]];
+                }
+                LightKind::Point | LightKind::Spot => {
+                    let [px, py, pz] = s.light.position;
+                    let spot_light = s.light.kind == LightKind::Spot;
+                    let (outer, width) = (s.cos_outer, (s.cos_inner - s.cos_outer).max(1e-6));
+                    for j in 0..LANES {
+                        // Vec3::normalize_or_zero, lane by lane.
+                        let (lx, ly, lz) = (px - x[0][j], py - x[1][j], pz - x[2][j]);
+                        let rcp = 1.0 / (lx * lx + ly * ly + lz * lz).sqrt();
+                        let rcp = if (rcp <= f32::MAX) & (rcp > 0.0) {
+                            rcp
+                        } else {
+                            0.0
+                        };
+                        let (lx, ly, lz) = (lx * rcp, ly * rcp, lz * rcp);
+                        let t = ((-(lx * dx + ly * dy + lz * dz) - outer) / width).clamp(0.0, 1.0);
+                        let spot = if spot_light {
+                            t * t * (3.0 - 2.0 * t)
+                        } else {
+                            1.0
+                        };
+                        cos[j] = n[0][j] * lx + n[1][j] * ly + n[2][j] * lz;
+                        w[j] = if (spot > 0.0) & (cos[j] > 0.0) {
+                            spot * cos[j]
+                        } else {
+                            0.0
+                        };
+                        (l[0][j], l[1][j], l[2][j]) = (lx, ly, lz);
+                    }
+                }
+            }
+            // The partly lit lanes the light reaches: their visibility from the map.
+            let mut need = 0u32;
+            for (j, w) in w.iter().enumerate() {
+                need |= ((*w > 0.0) as u32) << j;
+            }
+            need &= part;
+            if need != 0 {
+                if let [face] = s.shadow.as_slice() {
+                    face.visibility_lanes(x, n, &cos, need, &mut on);
+                } else {
+                    let mut left = need;
+                    while left != 0 {
+                        let j = left.trailing_zeros() as usize;
+                        left &= left - 1;
+                        let at = |a: &[[f32; LANES]; 3]| Vec3::new(a[0][j], a[1][j], a[2][j]);
+                        on[j] = self.visibility(i, at(x), at(n), at(&l));
+                    }
+                }
+            }
+            let r = s.radiance;
+            for j in 0..LANES {
+                let w = on[j] * w[j];
+                direct[0][j] += r.x * w;
+                direct[1][j] += r.y * w;
+                direct[2][j] += r.z * w;
+            }
+        }
+        let a = self.ambient * self.ka;
+        for c in 0..3 {
+            for j in 0..LANES {
+                let v = a[c] + direct[c][j] * self.kd;
+                e[c][j] = if (mask >> j) & 1 != 0 { v } else { e[c][j] };
+            }
+        }
     }
 
     /// E(x) = ka La + kd sum_l Lp_l V_l max(0, N.L_l) (the paper's ambient and diffuse functions).

@@ -48,7 +48,7 @@ use crate::lighting::Lighting;
 use crate::packed::PackedSamples;
 use crate::resolve::{Resolution, Resolved};
 use crate::texture::Texture;
-use glam::{Vec2, Vec3, Vec3A, Vec4};
+use glam::{Vec2, Vec3, Vec3A, Vec4, Vec4Swizzles};
 use rayon::prelude::*;
 use skin_core::cache::{CacheView, NormRecord};
 use skin_core::kernel::KernelProfile;
@@ -87,8 +87,8 @@ pub enum SampleIrradiance {
 pub const NO_TERMINATOR: u32 = u32::MAX;
 
 /// The terminators that cross one triangle, as the scatter corrects its interpolated E: for up
-/// to two lights, the light's signed cosine at the three corners (`u[k]`, corners in x, y, z,
-/// w = 0; [`Lighting::signed_cosine`]) and its `kd Lp` (`r[k]`). An unused slot is zero.
+/// to two lights, the light's signed cosine `u` at each corner ([`Lighting::signed_cosine`]) and
+/// its `kd Lp` (`r[k]`). An unused slot is zero.
 ///
 /// Why: the corners' E hold each light's `kd Lp max(0, u_i)`, whose interpolation spreads light
 /// past the terminator's kink; the sample's own is `kd Lp max(0, sum b_i u_i)` (before the
@@ -98,19 +98,23 @@ pub const NO_TERMINATOR: u32 = u32::MAX;
 /// size, as the interpolation does everywhere else. Evaluating every light at the sample
 /// instead, eight samples at a time, was half the scatter's time on LeePerrySmith.
 #[derive(Debug, Clone, Copy, Default)]
-#[repr(C, align(64))]
+#[repr(C)]
 pub struct Terminator {
-    pub u: [Vec4; 2],
+    /// Per corner `(u_0, u_1, max(0, u_0), max(0, u_1))` of the two lights: one interpolation
+    /// gives both sums of [`Self::correction`].
+    pub corner: [Vec4; 3],
     pub r: [Vec3A; 2],
 }
 
 impl Terminator {
-    /// What to add to interpolated E at barycentrics `b` (corners 0, 1, 2 in x, y, z; w = 0):
-    /// per light `kd Lp (max(0, sum b_i u_i) - sum b_i max(0, u_i))`.
+    /// What to add to interpolated E at barycentrics `b0, b1, b2`: per light
+    /// `kd Lp (max(0, sum b_i u_i) - sum b_i max(0, u_i))`.
     #[inline(always)]
-    pub fn correction(&self, b: Vec4) -> Vec3A {
-        let d = |u: Vec4| u.dot(b).max(0.0) - u.max(Vec4::ZERO).dot(b);
-        self.r[0] * d(self.u[0]) + self.r[1] * d(self.u[1])
+    pub fn correction(&self, b0: f32, b1: f32, b2: f32) -> Vec3A {
+        let c = &self.corner;
+        let sums = c[0] * b0 + c[1] * b1 + c[2] * b2;
+        let d = sums.max(Vec4::ZERO) - sums.zwxy();
+        self.r[0] * d.x + self.r[1] * d.y
     }
 }
 
@@ -139,7 +143,8 @@ pub struct FrameSurface<'a> {
     /// The ambient term `ka La` of E, which the renormalisation of interpolated E leaves alone.
     pub ambient_e: Vec3,
     /// Per triangle, the light signature its vertices agree on ([`Lighting::triangle_signature`]):
-    /// which shadowed lights an exact evaluation on it must look up.
+    /// which shadowed lights an exact evaluation on it must look up (every one in exact mode,
+    /// [`Lighting::LOOK_UP_ALL`]; unused where E is interpolated).
     pub tri_sig: Vec<u32>,
     /// Per triangle, its place in `terminators` ([`NO_TERMINATOR`] unless
     /// [`SampleIrradiance::Terminator`]).
@@ -175,7 +180,7 @@ impl<'a> FrameSurface<'a> {
             IrradianceMode::Exact => (
                 None,
                 vec![SampleIrradiance::LookedUp; nt],
-                vec![0; nt],
+                vec![Lighting::LOOK_UP_ALL; nt],
                 none(),
                 Vec::new(),
             ),
@@ -290,7 +295,7 @@ impl<'a> FrameSurface<'a> {
                 let b = r.bary();
                 let mut e = e[i as usize] * b.x + e[j as usize] * b.y + e[k as usize] * b.z;
                 if let Some(term) = self.terminators.get(self.terminator_of[t] as usize) {
-                    e += Vec3::from(term.correction(b.extend(0.0)));
+                    e += Vec3::from(term.correction(b.x, b.y, b.z));
                 }
                 let m = self.mesh.normals[i as usize] * b.x
                     + self.mesh.normals[j as usize] * b.y
@@ -330,8 +335,11 @@ fn terminator(mesh: &Mesh, lighting: &Lighting, t: usize, lights: u32) -> Termin
         }
         let i = left.trailing_zeros() as usize;
         left &= left - 1;
-        let u = corners.map(|v| lighting.signed_cosine(i, mesh.positions[v], mesh.normals[v]));
-        rec.u[k] = Vec4::new(u[0], u[1], u[2], 0.0);
+        for (c, &v) in corners.iter().enumerate() {
+            let u = lighting.signed_cosine(i, mesh.positions[v], mesh.normals[v]);
+            rec.corner[c][k] = u;
+            rec.corner[c][k + 2] = u.max(0.0);
+        }
         rec.r[k] = lighting.diffuse_radiance(i).into();
     }
     rec
