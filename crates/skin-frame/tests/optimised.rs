@@ -108,15 +108,21 @@ fn three_lights() -> Scene {
 /// In full precision, and quantised (the default), whose records the single frame decodes its
 /// own way (eight barycentric pairs at a time, `1 / pdf` by code: `packed::pack_quantised`)
 /// where the plain implementation decodes each sample through `Samples::bary` and `pdf`.
+///
+/// And with the point light moved in front of the face, inside the bust's bounding sphere, where
+/// its shadow map is a cube of six faces: the lane lookups choose each lane's face apart.
 #[test]
 fn optimised_scatter_matches_the_plain_implementation() {
-    optimised_against_plain(false);
-    optimised_against_plain(true);
+    optimised_against_plain(false, three_lights(), 2);
+    optimised_against_plain(true, three_lights(), 2);
+    let mut cube = three_lights();
+    cube.lights[1].position = [0.4, 0.3, 1.6];
+    optimised_against_plain(true, cube, 7);
 }
 
-fn optimised_against_plain(quantised: bool) {
+/// `faces`: the shadow map faces the scene's lights must have.
+fn optimised_against_plain(quantised: bool, scene: Scene, faces: usize) {
     let rest = shapes::bust();
-    let scene = three_lights();
     let buf = bust_cache(
         &rest,
         &PrepassParams {
@@ -142,6 +148,7 @@ fn optimised_against_plain(quantised: bool) {
     let packed = PackedSamples::new(&cache, &res, &frame);
     let lazy = PackedSamples::lazy(&cache, &res, &frame);
     let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 512);
+    assert_eq!(lighting.shadow_maps(), faces, "shadow map faces");
 
     let mut compared = 0;
     for mode in [
