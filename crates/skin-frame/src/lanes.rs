@@ -121,7 +121,7 @@ fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> V
     let mut waiting = Lanes::default();
     let mut n_waiting = 0;
     for chunk in samples.chunks(W) {
-        let mut set_aside = gather(&mut lanes, chunk, pt, fr);
+        let mut set_aside = gather(&mut lanes, chunk, fr);
         while set_aside != 0 {
             let i = set_aside.trailing_zeros() as usize;
             set_aside &= set_aside - 1;
@@ -217,10 +217,11 @@ fn shading_normals(
 /// interpolated here, one SIMD register per attribute (positions, normals and irradiance sit in
 /// `Vec3A`s), and only the results are spread into lanes, by transposes ([`spread`]). A sample
 /// across a terminator adds its triangle's correction ([`crate::scatter::Terminator`]). Returns
-/// the lanes across a shadow edge, whose irradiance is to be looked up ([`look_up`]); those
-/// outside the domain get weight 0 instead.
+/// the lanes across a shadow edge, whose irradiance is to be looked up ([`look_up`]). (Those
+/// outside the domain are looked up too, and weighted 0 with the others: testing each one's
+/// normalised normal here took more time than their lookups.)
 #[inline(always)]
-fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) -> u32 {
+fn gather(l: &mut Lanes, chunk: &[HotSample], fr: &FrontFrame) -> u32 {
     let mut set_aside = 0;
     // Position, normal and irradiance of each sample as a row, spread into lanes by transposes.
     let mut rows = [[Vec4::ZERO; W]; 3];
@@ -247,37 +248,15 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], pt: &FrontPoint, fr: &FrontFrame) 
         l.tri[i] = s.tri;
         let e = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
         l.interp[i] = if e.is_some() { 1.0 } else { 0.0 };
-        let e = match e {
-            Some(e) => e,
-            None => {
-                if faces_away(pt, m, s, fr.surf) {
-                    l.w[i] = 0.0; // outside the domain: no lighting needed
-                } else {
-                    set_aside |= 1 << i;
-                }
-                Vec3A::ZERO
-            }
-        };
+        set_aside |= (e.is_none() as u32) << i;
         rows[0][i] = x.extend(0.0);
         rows[1][i] = m.extend(0.0);
-        rows[2][i] = e.extend(0.0);
+        rows[2][i] = e.unwrap_or(Vec3A::ZERO).extend(0.0);
     }
     spread(&rows[0], &mut l.x);
     spread(&rows[1], &mut l.m);
     spread(&rows[2], &mut l.e);
     set_aside
-}
-
-/// Whether a sample whose irradiance would be looked up faces away from P (`N . Nx <= 0`:
-/// outside the domain, no contribution), with its shading normal (the geometric normal where the
-/// interpolated one vanishes).
-#[cold]
-#[inline(never)]
-fn faces_away(pt: &FrontPoint, m: Vec3A, s: &HotSample, surf: &FrameSurface) -> bool {
-    let nx = m
-        .try_normalize()
-        .unwrap_or_else(|| Vec3A::from(surf.face_normal[s.tri as usize]));
-    Vec3A::from(pt.n).dot(nx) <= 0.0
 }
 
 /// A sample's irradiance from its corners (before the renormalisation the lanes do), with its
