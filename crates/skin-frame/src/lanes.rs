@@ -11,11 +11,12 @@
 //! SSE2 (the x86-64 baseline) otherwise, scalar elsewhere. No allocation, no intrinsics.
 //!
 //! A sample on a terminator's triangle adds the triangle's correction to its interpolated
-//! irradiance while gathering ([`crate::scatter::Terminator`]); one across a shadow edge is
-//! evaluated at the sample with its shadow lookups, also while gathering
-//! ([`crate::scatter::SampleIrradiance`]). An interpolated normal that vanishes is handled
-//! apart, after the lanes, with the triangle's geometric normal, as
-//! [`skin_core::mesh::Mesh::shading_normal`] does.
+//! irradiance while gathering ([`crate::scatter::Terminator`]). One across a shadow edge
+//! ([`crate::scatter::SampleIrradiance::LookedUp`]) is set aside, and the set-aside samples are
+//! evaluated with their shadow lookups eight at a time
+//! ([`crate::lighting::Lighting::irradiance_known_lanes`]) and summed in chunks of their own. An
+//! interpolated normal that vanishes is handled apart, after the lanes, with the triangle's
+//! geometric normal, as [`skin_core::mesh::Mesh::shading_normal`] does.
 
 use crate::packed::{HotSample, PackedVertex};
 use crate::scatter::FrameSurface;

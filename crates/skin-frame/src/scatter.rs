@@ -95,8 +95,9 @@ pub const NO_TERMINATOR: u32 = u32::MAX;
 /// renormalisation by `1 / |m|` that all interpolated E gets). For a directional light that is
 /// E evaluated at the sample exactly, `m.L / |m|`; for a point or spot light it leaves out only
 /// the light direction's and the spot factor's variation over the triangle, second order in its
-/// size, as the interpolation does everywhere else. Evaluating every light at the sample
-/// instead, eight samples at a time, was half the scatter's time on LeePerrySmith.
+/// size, as the interpolation does everywhere else. It replaced evaluating every light at each
+/// such sample, eight samples at a time after a queue (the README's notes of 2026-12-21 give
+/// the times).
 #[derive(Debug, Clone, Copy, Default)]
 #[repr(C)]
 pub struct Terminator {
