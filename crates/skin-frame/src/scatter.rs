@@ -527,19 +527,22 @@ pub fn scatter_points_plain(
 }
 
 /// Per triangle, the front weight's triangle factor `dA'/dUV`, with the sign bit set where the
-/// sample's irradiance is evaluated rather than interpolated ([`SampleIrradiance`]; every
-/// triangle in exact mode): one load answers both.
-fn triangle_weights(surf: &FrameSurface) -> Vec<f32> {
+/// sample's irradiance is evaluated or corrected rather than plainly interpolated
+/// ([`SampleIrradiance`]; every triangle in exact mode), and its [`Terminator`] record's place:
+/// one 8-byte load answers all three.
+fn triangle_weights(surf: &FrameSurface) -> Vec<crate::lanes::TriangleWeight> {
     surf.area_per_uv
         .par_iter()
         .with_min_len(4096)
         .zip(&surf.sample_e)
-        .map(|(&a, &how)| {
-            if how != SampleIrradiance::Interpolated {
+        .zip(&surf.terminator_of)
+        .map(|((&a, &how), &terminator)| crate::lanes::TriangleWeight {
+            w: if how != SampleIrradiance::Interpolated {
                 -a.abs() - 0.0
             } else {
                 a
-            }
+            },
+            terminator,
         })
         .collect()
 }
