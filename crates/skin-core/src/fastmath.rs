@@ -77,6 +77,23 @@ pub fn has_avx2_fma() -> bool {
     *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
 }
 
+/// Whether the CPU has AVX-512 (F, VL, DQ, BW) besides AVX2 and FMA, asked once: the hot loops
+/// have a copy for it too. Their lanes stay eight wide, so every copy computes the same values
+/// bit for bit; what the copy gains is twice the vector registers (the lane loops hold more
+/// arrays live than AVX2's sixteen) and masked operations.
+#[cfg(target_arch = "x86_64")]
+pub fn has_avx512() -> bool {
+    use std::sync::OnceLock;
+    static HAS: OnceLock<bool> = OnceLock::new();
+    *HAS.get_or_init(|| {
+        has_avx2_fma()
+            && is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512vl")
+            && is_x86_feature_detected!("avx512dq")
+            && is_x86_feature_detected!("avx512bw")
+    })
+}
+
 /// `exp` of each of the three lanes.
 #[inline(always)]
 pub fn exp3a(x: Vec3A) -> Vec3A {

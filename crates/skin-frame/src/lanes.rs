@@ -23,7 +23,7 @@ use crate::scatter::FrameSurface;
 use glam::{Mat4, Vec3, Vec3A, Vec4};
 use skin_core::fastmath::exp1;
 #[cfg(target_arch = "x86_64")]
-use skin_core::fastmath::has_avx2_fma as avx2;
+use skin_core::fastmath::{has_avx2_fma as avx2, has_avx512 as avx512};
 use skin_core::kernel::KernelProfile;
 use skin_core::model::BackCone;
 
@@ -45,9 +45,9 @@ pub struct FrontFrame<'a> {
     pub surf: &'a FrameSurface<'a>,
 }
 
-/// A frame triangle as the gathers read it: `dA'/dUV`, its sign bit set where E is not plainly
-/// interpolated, and the place of its [`crate::scatter::Terminator`] record
-/// ([`crate::scatter::NO_TERMINATOR`] if none): one load where the weight and a second array's
+/// A frame triangle as the gathers read it: `dA'/dUV`, its sign bit set where E is looked up
+/// rather than interpolated, and the place of its [`crate::scatter::Terminator`] record (the
+/// zero record, [`crate::scatter::NO_TERMINATOR`], if none): one load where the weight and a second array's
 /// index were two (the scatter over every point 2% faster at 64/32, 5% at 512/64).
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(8))]
@@ -104,6 +104,10 @@ impl Lanes {
 pub fn front_sum(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
     #[cfg(target_arch = "x86_64")]
     {
+        if avx512() {
+            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
+            return unsafe { front_sum_avx512(pt, samples, fr) };
+        }
         if avx2() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             return unsafe { front_sum_avx2(pt, samples, fr) };
@@ -115,6 +119,12 @@ pub fn front_sum(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
+    front_sum_lanes(pt, samples, fr)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
+unsafe fn front_sum_avx512(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
     front_sum_lanes(pt, samples, fr)
 }
 
@@ -258,12 +268,12 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], fr: &FrontFrame) -> u32 {
         let tw = fr.tri_w[s.tri as usize];
         l.w[i] = tw.w.abs() * s.inv_pdf;
         l.tri[i] = s.tri;
-        let e = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
-        l.interp[i] = if e.is_some() { 1.0 } else { 0.0 };
-        set_aside |= (e.is_none() as u32) << i;
+        let (e, looked_up) = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
+        l.interp[i] = if looked_up { 0.0 } else { 1.0 };
+        set_aside |= (looked_up as u32) << i;
         rows[0][i] = x.extend(0.0);
         rows[1][i] = m.extend(0.0);
-        rows[2][i] = e.unwrap_or(Vec3A::ZERO).extend(0.0);
+        rows[2][i] = e.extend(0.0);
     }
     spread(&rows[0], &mut l.x);
     spread(&rows[1], &mut l.m);
@@ -272,9 +282,10 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], fr: &FrontFrame) -> u32 {
 }
 
 /// A sample's irradiance from its corners (before the renormalisation the lanes do), with its
-/// triangle's terminator correction where it has one; None where it is to be evaluated at the
-/// sample (a shadow edge: [`crate::scatter::SampleIrradiance::LookedUp`]). `tw` is the
-/// sample's triangle's [`TriangleWeight`].
+/// triangle's terminator correction (zero on a triangle without one, [`crate::scatter::NO_TERMINATOR`]), and
+/// whether it is to be evaluated at the sample instead (a shadow edge:
+/// [`crate::scatter::SampleIrradiance::LookedUp`]; its E here is finite and unused). No
+/// branch: `tw` is the sample's triangle's [`TriangleWeight`].
 #[inline(always)]
 fn interpolated_e(
     surf: &FrameSurface,
@@ -282,13 +293,10 @@ fn interpolated_e(
     b0: f32,
     tw: TriangleWeight,
     [a, b, c]: [&PackedVertex; 3],
-) -> Option<Vec3A> {
-    let e = a.e * b0 + b.e * s.b1 + c.e * s.b2;
-    if !tw.w.is_sign_negative() {
-        return Some(e);
-    }
-    let t = surf.terminators.get(tw.terminator as usize)?;
-    Some(e + t.correction(b0, s.b1, s.b2))
+) -> (Vec3A, bool) {
+    let t = &surf.terminators[tw.terminator as usize];
+    let e = a.e * b0 + b.e * s.b1 + c.e * s.b2 + t.correction(b0, s.b1, s.b2);
+    (e, tw.w.is_sign_negative())
 }
 
 /// Eight rows (a sample's x, y, z and a spare) into three lanes of eight, four rows at a time
@@ -421,6 +429,10 @@ struct BackLanes {
 pub fn back_sum(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
     #[cfg(target_arch = "x86_64")]
     {
+        if avx512() {
+            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
+            return unsafe { back_sum_avx512(pt, samples, fr) };
+        }
         if avx2() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             return unsafe { back_sum_avx2(pt, samples, fr) };
@@ -432,6 +444,12 @@ pub fn back_sum(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn back_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
+    back_sum_lanes(pt, samples, fr)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
+unsafe fn back_sum_avx512(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
     back_sum_lanes(pt, samples, fr)
 }
 
@@ -535,9 +553,9 @@ fn back_gather(l: &mut BackLanes, chunk: &[HotSample], pt: &FrontPoint, fr: &Bac
         let geo = fr.tri_geo[t];
         let tw = fr.tri_w[t];
         l.tri[i] = s.tri;
-        let e = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
-        l.interp[i] = if e.is_some() { 1.0 } else { 0.0 };
-        set_aside |= (e.is_none() as u32) << i;
+        let (e, looked_up) = interpolated_e(fr.surf, s, b0, tw, [a, b, c]);
+        l.interp[i] = if looked_up { 0.0 } else { 1.0 };
+        set_aside |= (looked_up as u32) << i;
         l.w[i] = if fr.reweighted {
             tw.w.abs() * s.inv_pdf
         } else {
@@ -545,7 +563,7 @@ fn back_gather(l: &mut BackLanes, chunk: &[HotSample], pt: &FrontPoint, fr: &Bac
         };
         rows[0][i] = x.extend(0.0);
         rows[1][i] = m.extend(0.0);
-        rows[2][i] = e.unwrap_or(Vec3A::ZERO).extend(0.0);
+        rows[2][i] = e.extend(0.0);
         rows[3][i] = geo;
         l.edge[i] = geo.w * s.floor_scale;
     }

@@ -76,10 +76,10 @@ struct Args {
     /// CSV of every shading point: u,v,x,y,z,front_r,front_g,front_b,back_r,back_g,back_b.
     #[arg(long)]
     dump_points: Option<PathBuf>,
-    /// E at sample points: `vertex` (at mesh vertices, interpolated; exact where that is poor:
-    /// across shadow edges and terminators, and for back hits close to P), `exact` (at every
-    /// sample, with every shadow lookup; within 0.003 of `vertex` in the image), or
-    /// `vertex-only` (interpolated everywhere, for comparison).
+    /// E at sample points: `vertex` (at mesh vertices, interpolated; a terminator's light
+    /// clamped at the sample, and the shadow maps looked up for samples on triangles a shadow
+    /// edge crosses), `exact` (at every sample, with every shadow lookup; within 0.003 of
+    /// `vertex` in the image), or `vertex-only` (interpolated everywhere, for comparison).
     #[arg(long, default_value = "vertex")]
     irradiance: String,
     /// Shade with the plain estimator even where the cache has the ratio estimator's

@@ -82,9 +82,12 @@ pub enum SampleIrradiance {
     LookedUp,
 }
 
-/// No [`Terminator`] record: [`FrameSurface::terminator_of`] of a triangle that is not
-/// [`SampleIrradiance::Terminator`].
-pub const NO_TERMINATOR: u32 = u32::MAX;
+/// No terminator: [`FrameSurface::terminator_of`] of a triangle that is not
+/// [`SampleIrradiance::Terminator`], the place of an all-zero [`Terminator`] record, whose
+/// correction is exactly zero. Every sample then adds its triangle's correction without a branch
+/// (a sixth of the samples have one, scattered among the others: the branch on it was
+/// mispredicted at every other one of those).
+pub const NO_TERMINATOR: u32 = 0;
 
 /// The terminators that cross one triangle, as the scatter corrects its interpolated E: for up
 /// to two lights, the light's signed cosine `u` at each corner ([`Lighting::signed_cosine`]) and
@@ -150,6 +153,7 @@ pub struct FrameSurface<'a> {
     /// Per triangle, its place in `terminators` ([`NO_TERMINATOR`] unless
     /// [`SampleIrradiance::Terminator`]).
     pub terminator_of: Vec<u32>,
+    /// The terminator records, the zero record of [`NO_TERMINATOR`] first.
     pub terminators: Vec<Terminator>,
     pub lighting: &'a Lighting,
     pub mode: IrradianceMode,
@@ -177,13 +181,14 @@ impl<'a> FrameSurface<'a> {
             })
             .collect();
         let none = || vec![NO_TERMINATOR; nt];
+        let zero = || vec![Terminator::default()];
         let (vertex_e, sample_e, tri_sig, terminator_of, terminators) = match mode {
             IrradianceMode::Exact => (
                 None,
                 vec![SampleIrradiance::LookedUp; nt],
                 vec![Lighting::LOOK_UP_ALL; nt],
                 none(),
-                Vec::new(),
+                zero(),
             ),
             IrradianceMode::VertexOnly => (
                 Some(
@@ -195,7 +200,7 @@ impl<'a> FrameSurface<'a> {
                 vec![SampleIrradiance::Interpolated; nt],
                 vec![0; nt],
                 none(),
-                Vec::new(),
+                zero(),
             ),
             IrradianceMode::Vertex => {
                 let es = vertex_irradiance(mesh, lighting);
@@ -212,7 +217,8 @@ impl<'a> FrameSurface<'a> {
                     .unzip();
                 let mut how = Vec::with_capacity(nt);
                 let mut terminator_of = Vec::with_capacity(nt);
-                let mut crossed = Vec::new();
+                // Record 0 is the zero record of NO_TERMINATOR.
+                let mut crossed = vec![u32::MAX];
                 for (t, (&sig, &lights)) in sig.iter().zip(&crossing).enumerate() {
                     let h = if Lighting::signature_has_edge(sig) {
                         SampleIrradiance::LookedUp
@@ -234,7 +240,10 @@ impl<'a> FrameSurface<'a> {
                 let terminators = crossed
                     .par_iter()
                     .with_min_len(1024)
-                    .map(|&t| terminator(mesh, lighting, t as usize, crossing[t as usize]))
+                    .map(|&t| match t {
+                        u32::MAX => Terminator::default(),
+                        t => terminator(mesh, lighting, t as usize, crossing[t as usize]),
+                    })
                     .collect();
                 (
                     Some(es.into_iter().map(|x| x.0).collect()),
@@ -295,7 +304,8 @@ impl<'a> FrameSurface<'a> {
                 let [i, j, k] = self.mesh.triangles[t];
                 let b = r.bary();
                 let mut e = e[i as usize] * b.x + e[j as usize] * b.y + e[k as usize] * b.z;
-                if let Some(term) = self.terminators.get(self.terminator_of[t] as usize) {
+                if self.sample_e[t] == SampleIrradiance::Terminator {
+                    let term = &self.terminators[self.terminator_of[t] as usize];
                     e += Vec3::from(term.correction(b.x, b.y, b.z));
                 }
                 let m = self.mesh.normals[i as usize] * b.x
@@ -527,9 +537,9 @@ pub fn scatter_points_plain(
 }
 
 /// Per triangle, the front weight's triangle factor `dA'/dUV`, with the sign bit set where the
-/// sample's irradiance is evaluated or corrected rather than plainly interpolated
-/// ([`SampleIrradiance`]; every triangle in exact mode), and its [`Terminator`] record's place:
-/// one 8-byte load answers all three.
+/// sample's irradiance is looked up rather than interpolated ([`SampleIrradiance::LookedUp`];
+/// every triangle in exact mode), and its [`Terminator`] record's place: one 8-byte load
+/// answers all three.
 fn triangle_weights(surf: &FrameSurface) -> Vec<crate::lanes::TriangleWeight> {
     surf.area_per_uv
         .par_iter()
@@ -537,7 +547,7 @@ fn triangle_weights(surf: &FrameSurface) -> Vec<crate::lanes::TriangleWeight> {
         .zip(&surf.sample_e)
         .zip(&surf.terminator_of)
         .map(|((&a, &how), &terminator)| crate::lanes::TriangleWeight {
-            w: if how != SampleIrradiance::Interpolated {
+            w: if how == SampleIrradiance::LookedUp {
                 -a.abs() - 0.0
             } else {
                 a
