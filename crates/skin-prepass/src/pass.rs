@@ -180,19 +180,43 @@ pub fn run_points(
                 } else {
                     None
                 };
+                // A point the quadrature cannot resolve gets the mass probes instead.
+                let probes = if quadrature {
+                    k.saturating_mul(crate::QUADRATURE_FALLBACK_F)
+                } else {
+                    nk
+                };
+                // The kept samples' own mass (the ratio's denominator): the area sampler sums it
+                // as it keeps them.
+                let want_kept = normalised && (exact.is_some() || probes > 0);
+                let mut kept_inline = (want_kept && area).then_some(Vec3::ZERO);
                 let f0 = c.front.len() as u32;
-                front_samples(
-                    &surf,
-                    &fr,
-                    &kernel,
-                    params.sampler,
-                    &proposal,
-                    0..k,
-                    seed,
-                    &mut hits,
-                    &mut c.front,
-                    &mut c.cnt,
-                );
+                if area {
+                    sampler::front_area(
+                        &surf,
+                        &fr,
+                        &kernel,
+                        &proposal,
+                        0..k,
+                        seed,
+                        &mut c.front,
+                        &mut c.cnt,
+                        kept_inline.as_mut(),
+                    );
+                } else {
+                    front_samples(
+                        &surf,
+                        &fr,
+                        &kernel,
+                        params.sampler,
+                        &proposal,
+                        0..k,
+                        seed,
+                        &mut hits,
+                        &mut c.front,
+                        &mut c.cnt,
+                    );
+                }
                 c.fr.push((f0, c.front.len() as u32 - f0));
                 let b0 = c.back.len() as u32;
                 back_cone(&surf, &fr, &cone, 0..m, seed, &mut c.back, &mut c.cnt);
@@ -201,14 +225,9 @@ pub fn run_points(
                     continue;
                 }
                 let mut rec = NormRecord::IDENTITY;
-                // A point the quadrature cannot resolve gets the mass probes instead.
-                let probes = if quadrature {
-                    k.saturating_mul(crate::QUADRATURE_FALLBACK_F)
-                } else {
-                    nk
-                };
-                if exact.is_some() || probes > 0 {
-                    let kept = front_mass(mesh, sp, &c.front[f0 as usize..], &kernel);
+                if want_kept {
+                    let kept = kept_inline
+                        .unwrap_or_else(|| front_mass(mesh, sp, &c.front[f0 as usize..], &kernel));
                     rec.front = match exact {
                         Some(m) => mass_ratio(m, 1, kept, k),
                         None => {

@@ -11,7 +11,7 @@ use crate::mass::{FarRun, Leaf, Partition};
 use crate::trace::{HitList, Tracer};
 use glam::Vec3;
 use skin_core::kernel::KernelProfile;
-use skin_core::model::BackCone;
+use skin_core::model::{front_scatter_sample, BackCone};
 use skin_core::uv::NO_CHART;
 use skin_core::{mesh::Mesh, uv::UvLayout};
 use std::f32::consts::PI;
@@ -212,7 +212,8 @@ pub fn point_seed(seed: u64, point: u32) -> u32 {
 
 /// Classification of one hit for the front domain: skin, addressable by uv, facing P's side.
 enum Verdict {
-    Keep,
+    /// In the domain; it carries the shading normal there.
+    Keep(Vec3),
     OtherSurface,
     Degenerate,
     /// `N . Nx <= 0`: the hit faces away from P (a fold, or the far side of a thin ear). It
@@ -234,7 +235,7 @@ impl Surface<'_> {
         if c <= 0.0 {
             return Verdict::FacingAway(c);
         }
-        Verdict::Keep
+        Verdict::Keep(nx)
     }
 
     fn point_on(&self, tri: u32, bary: Vec3) -> Vec3 {
@@ -338,7 +339,9 @@ pub fn front_samples(
         FrontSampler::Paper { reprobe } => {
             front_paper(surf, fr, kernel, probes, seed, reprobe, out, cnt)
         }
-        FrontSampler::Area => front_area(surf, fr, kernel, proposal, probes, seed, out, cnt),
+        FrontSampler::Area => {
+            front_area(surf, fr, kernel, proposal, probes, seed, out, cnt, None)
+        }
     }
 }
 
@@ -514,7 +517,10 @@ fn point_in_corners(bary: &[Vec3; 3], u0: f32, u1: f32) -> Vec3 {
 /// Front samples of one point, area sampler ([`AreaProposal`], which must be built for this
 /// point): draws `probes` of the point's Sobol sequence, as [`front_mis`] numbers its probes.
 /// Dimensions: 3 the channel, 1 the leaf, 0 and 2 the point in the leaf. Appends kept samples to
-/// `out`; a draw outside the domain is counted and keeps nothing.
+/// `out`; a draw outside the domain is counted and keeps nothing. With `mass`, adds to it the
+/// kept samples' weights under uniform light, as [`crate::pass::front_mass`] sums them (in the
+/// same order, from the same position and normal, so the same value bit for bit), while their
+/// position and normal are at hand: summed afterwards, they were found again from the mesh.
 #[allow(clippy::too_many_arguments)]
 pub fn front_area(
     surf: &Surface,
@@ -525,6 +531,7 @@ pub fn front_area(
     seed: u32,
     out: &mut Vec<FrontHit>,
     cnt: &mut Counters,
+    mut mass: Option<&mut Vec3>,
 ) {
     let r_max2 = kernel.r_max * kernel.r_max * (1.0 + 1e-5);
     for i in probes {
@@ -564,7 +571,8 @@ pub fn front_area(
         } else {
             (leaf.tri, point_in_leaf(leaf, u0, u2), proposal.pdf(j))
         };
-        if surf.point_on(tri, bary).distance_squared(fr.p) > r_max2 {
+        let x = surf.point_on(tri, bary);
+        if x.distance_squared(fr.p) > r_max2 {
             cnt.out_of_range += 1;
             continue;
         }
@@ -582,7 +590,13 @@ pub fn front_area(
             cnt.kept_facing_away += turnable as u64;
         };
         match surf.classify(fr, tri, bary) {
-            Verdict::Keep => keep(false, out, cnt),
+            Verdict::Keep(nx) => {
+                keep(false, out, cnt);
+                if let Some(m) = mass.as_deref_mut() {
+                    *m += front_scatter_sample(fr.p, fr.n, x, nx, Vec3::ONE, kernel, 1.0 / pdf);
+                }
+            }
+            // Facing away at rest: its weight is zero (front_scatter_sample's domain).
             Verdict::FacingAway(c) if c > -FACING_MARGIN => keep(true, out, cnt),
             Verdict::OtherSurface => cnt.other_surface += 1,
             Verdict::Degenerate => cnt.degenerate_uv += 1,
@@ -624,7 +638,7 @@ pub fn front_mis(
         }
         for hit in hits.as_slice() {
             match surf.classify(fr, hit.tri, hit.bary) {
-                Verdict::Keep => keep_mis_hit(surf, fr, kernel, hit, axis, false, out, cnt),
+                Verdict::Keep(_) => keep_mis_hit(surf, fr, kernel, hit, axis, false, out, cnt),
                 Verdict::FacingAway(c) if c > -FACING_MARGIN => {
                     keep_mis_hit(surf, fr, kernel, hit, axis, true, out, cnt)
                 }
@@ -707,7 +721,7 @@ pub fn front_paper(
             }
         }
         match (hit, verdict) {
-            (Some(h), Some(Verdict::Keep)) => {
+            (Some(h), Some(Verdict::Keep(_))) => {
                 let x = surf.point_on(h.tri, h.bary);
                 if x.distance_squared(fr.p) > kernel.r_max * kernel.r_max {
                     cnt.out_of_range += 1;

@@ -376,6 +376,10 @@ fn sweep(
 ) -> (Vec3A, Vec3A) {
     #[cfg(target_arch = "x86_64")]
     {
+        if skin_core::fastmath::has_avx512() {
+            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
+            return unsafe { midpoint_sums_avx512(k, m, range, crossed, tri_g) };
+        }
         if skin_core::fastmath::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             return unsafe { midpoint_sums_avx2(k, m, range, crossed, tri_g) };
@@ -387,6 +391,20 @@ fn sweep(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn midpoint_sums_avx2(
+    k: &Consts,
+    m: &Midpoints,
+    range: Range<usize>,
+    crossed: &mut Vec<u32>,
+    tri_g: Option<&mut [Vec<f32>; 3]>,
+) -> (Vec3A, Vec3A) {
+    midpoint_sums(k, m, range, crossed, tri_g)
+}
+
+/// [`midpoint_sums`] with AVX-512's registers: the same eight lanes, the same values
+/// ([`skin_core::fastmath::has_avx512`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
+unsafe fn midpoint_sums_avx512(
     k: &Consts,
     m: &Midpoints,
     range: Range<usize>,
@@ -554,6 +572,10 @@ const CUT_POINTS: usize = 6;
 fn sweep_cuts(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
     #[cfg(target_arch = "x86_64")]
     {
+        if skin_core::fastmath::has_avx512() {
+            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
+            return unsafe { cut_lanes_avx512(k, m, crossed) };
+        }
         if skin_core::fastmath::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             return unsafe { cut_lanes_avx2(k, m, crossed) };
@@ -565,6 +587,12 @@ fn sweep_cuts(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn cut_lanes_avx2(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
+    cut_lanes(k, m, crossed)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
+unsafe fn cut_lanes_avx512(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
     cut_lanes(k, m, crossed)
 }
 
@@ -732,6 +760,11 @@ fn evaluate<const LIMIT: bool>(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec
     out.reserve(pts.len());
     #[cfg(target_arch = "x86_64")]
     {
+        if skin_core::fastmath::has_avx512() {
+            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
+            unsafe { evaluate_avx512::<LIMIT>(k, pts, out) };
+            return;
+        }
         if skin_core::fastmath::has_avx2_fma() {
             // SAFETY: the CPU has AVX2 and FMA (checked just above).
             unsafe { evaluate_avx2::<LIMIT>(k, pts, out) };
@@ -744,6 +777,16 @@ fn evaluate<const LIMIT: bool>(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn evaluate_avx2<const LIMIT: bool>(
+    k: &Consts,
+    pts: &[EvalPoint],
+    out: &mut Vec<(Vec3A, Vec3A)>,
+) {
+    evaluate_lanes::<LIMIT>(k, pts, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
+unsafe fn evaluate_avx512<const LIMIT: bool>(
     k: &Consts,
     pts: &[EvalPoint],
     out: &mut Vec<(Vec3A, Vec3A)>,
