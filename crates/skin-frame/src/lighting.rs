@@ -15,7 +15,7 @@
 
 use crate::lanes::W as LANES;
 use crate::raster::{look_at, orthographic, perspective, rasterize_depth, DepthMap, View};
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 use skin_core::mesh::Mesh;
 use skin_core::scene::{Light, LightKind};
@@ -147,6 +147,18 @@ impl ShadowFace {
         let depth = &self.depth.texels;
         let (w, h) = (self.view.width as i64, self.view.height as i64);
         let (px, py) = (px as i64, py as i64);
+        // Inside the map by a texel (nearly every lookup): each row's three texels and the one
+        // after them in one 16-byte load and one comparison, the fourth lane masked off. The
+        // same count as the clamped loop below, which handles the border.
+        if px >= 1 && py >= 1 && px + 3 <= w && py + 2 <= h {
+            let mut lit = 0u32;
+            for dy in -1..=1 {
+                let at = (py + dy) as usize * w as usize + (px - 1) as usize;
+                let row = Vec4::from_slice(&depth[at..at + 4]);
+                lit += (row.cmpge(Vec4::splat(reference)).bitmask() & 0b111).count_ones();
+            }
+            return lit as f32 / 9.0;
+        }
         let xs = [-1, 0, 1].map(|dx| (px + dx).clamp(0, w - 1) as usize);
         let mut lit = 0u32;
         for dy in -1..=1 {
