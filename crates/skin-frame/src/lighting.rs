@@ -159,6 +159,14 @@ impl ShadowFace {
             }
             return lit as f32 / 9.0;
         }
+        self.pcf_clamped(px, py, reference) as f32 / 9.0
+    }
+
+    /// The texels of the 3 x 3 filter no nearer to the light than `reference`, each read with
+    /// its column and row clamped to the map (what [`Self::pcf`] does at the border).
+    fn pcf_clamped(&self, px: i64, py: i64, reference: f32) -> u32 {
+        let depth = &self.depth.texels;
+        let (w, h) = (self.view.width as i64, self.view.height as i64);
         let xs = [-1, 0, 1].map(|dx| (px + dx).clamp(0, w - 1) as usize);
         let mut lit = 0u32;
         for dy in -1..=1 {
@@ -167,7 +175,7 @@ impl ShadowFace {
                 lit += (reference <= row[sx]) as u32;
             }
         }
-        lit as f32 / 9.0
+        lit
     }
 }
 
@@ -938,6 +946,47 @@ mod tests {
         assert!(Lighting::signature_has_edge(sig));
         assert!(!Lighting::signature_has_edge(0b10_00_10));
         assert!(!Lighting::signature_has_edge(0));
+    }
+
+    /// The filter's row loads count what the clamped texel loop counts, at every texel of a map
+    /// (the border, where the loads would leave the row or the map, included) and past it, with
+    /// references equal to texels (ties count as lit), between them, and against infinite
+    /// (empty) texels. Reading a row's fourth texel unmasked, or the fast path one column
+    /// further right, fails it.
+    #[test]
+    fn filter_rows_count_what_the_clamped_loop_counts() {
+        let m = shapes::plane(2.0, 4);
+        let light = Light {
+            kind: LightKind::Directional,
+            direction: [0.0, 0.0, -1.0],
+            ..Light::default()
+        };
+        let mut lit = Lighting::new(&[light], &m, Vec3::ZERO, 1.0, 1.0, 24);
+        let face = Arc::get_mut(&mut lit.lights[0].shadow[0]).expect("the only owner");
+        let (w, h) = (face.view.width as i64, face.view.height as i64);
+        let mut state = 0x9e37_79b9u32;
+        for t in face.depth.texels.iter_mut() {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            *t = if state % 7 == 0 {
+                f32::INFINITY
+            } else {
+                (state % 16) as f32 * 0.25
+            };
+        }
+        let mut fast = 0;
+        for py in -1..=h {
+            for px in -1..=w {
+                for reference in [0.0, 0.5, 0.6, 1.25, 2.0, 3.75, 4.0, f32::INFINITY] {
+                    let got = face.pcf(px as f32, py as f32, reference);
+                    let want = face.pcf_clamped(px, py, reference) as f32 / 9.0;
+                    assert_eq!(got, want, "texel ({px}, {py}), reference {reference}");
+                    fast += (px >= 1 && py >= 1 && px + 3 <= w && py + 2 <= h) as u32;
+                }
+            }
+        }
+        assert!(fast > 1000, "{fast} lookups took the row loads");
     }
 
     #[test]
