@@ -969,7 +969,7 @@ mod tests {
             state ^= state << 13;
             state ^= state >> 17;
             state ^= state << 5;
-            *t = if state % 7 == 0 {
+            *t = if state.is_multiple_of(7) {
                 f32::INFINITY
             } else {
                 (state % 16) as f32 * 0.25

@@ -339,9 +339,7 @@ pub fn front_samples(
         FrontSampler::Paper { reprobe } => {
             front_paper(surf, fr, kernel, probes, seed, reprobe, out, cnt)
         }
-        FrontSampler::Area => {
-            front_area(surf, fr, kernel, proposal, probes, seed, out, cnt, None)
-        }
+        FrontSampler::Area => front_area(surf, fr, kernel, proposal, probes, seed, out, cnt, None),
     }
 }
 
