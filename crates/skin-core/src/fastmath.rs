@@ -51,7 +51,7 @@ pub fn exp4(x: Vec4) -> Vec4 {
 }
 
 /// The same arithmetic on one value, written so that a loop of it vectorises (the frame's
-/// eight-lane front sum relies on that): rounding by adding and subtracting 1.5 * 2^23 (exact for
+/// sixteen-lane front sum relies on that): rounding by adding and subtracting 1.5 * 2^23 (exact for
 /// |x log2 e| < 2^22, no `round` call, which SSE2 lacks), `2^n` from the exponent bits. x is
 /// clamped to [-87, 88]; a NaN becomes -87 here (callers pass finite distances).
 #[inline(always)]
@@ -78,9 +78,9 @@ pub fn has_avx2_fma() -> bool {
 }
 
 /// Whether the CPU has AVX-512 (F, VL, DQ, BW) besides AVX2 and FMA, asked once: the hot loops
-/// have a copy for it too. Their lanes stay eight wide, so every copy computes the same values
-/// bit for bit; what the copy gains is twice the vector registers (the lane loops hold more
-/// arrays live than AVX2's sixteen) and masked operations.
+/// have a copy for it too. Their lanes are sixteen wide in every copy (one 512-bit register, two
+/// of AVX2's, four of SSE2's), so every copy computes the same values bit for bit, and the
+/// AVX-512 one does each lane operation in one instruction, with 32 vector registers.
 #[cfg(target_arch = "x86_64")]
 pub fn has_avx512() -> bool {
     use std::sync::OnceLock;

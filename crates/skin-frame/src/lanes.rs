@@ -1,19 +1,20 @@
-//! Front scatter (paper 3.1) and back scatter (paper 3.2) eight samples at a time: the frame
-//! pass's hot loops.
+//! Front scatter (paper 3.1) and back scatter (paper 3.2) sixteen samples at a time ([`W`]):
+//! the frame pass's hot loops.
 //!
-//! The samples of one point are gathered eight at a time: each sample's position, normal and
+//! The samples of one point are gathered sixteen at a time: each sample's position, normal and
 //! irradiance interpolated from its corners (one SIMD register per attribute), spread into
 //! struct-of-arrays lanes; then the rest of the per-sample formula of
 //! [`skin_core::model::front_scatter_sample`] runs lane-parallel on fixed-size arrays: the
 //! renormalised shading normal, the distance, the concave attenuation and the kernel's three
-//! `exp`. Written as plain loops over `[f32; 8]`, which the compiler turns into
-//! SIMD: 8-wide AVX2 in a copy compiled for it and chosen at run time where the CPU has it, 4-wide
-//! SSE2 (the x86-64 baseline) otherwise, scalar elsewhere. No allocation, no intrinsics.
+//! `exp`. Written as plain loops over `[f32; 16]`, which the compiler turns into SIMD: one
+//! 512-bit register a lane array in an AVX-512 copy, two 256-bit ones in an AVX2 copy (each
+//! chosen at run time where the CPU has it), four 128-bit SSE2 ones (the x86-64 baseline)
+//! otherwise, scalar elsewhere. No allocation, no intrinsics.
 //!
 //! A sample on a terminator's triangle adds the triangle's correction to its interpolated
 //! irradiance while gathering ([`crate::scatter::Terminator`]). One across a shadow edge
 //! ([`crate::scatter::SampleIrradiance::LookedUp`]) is set aside, and the set-aside samples are
-//! evaluated with their shadow lookups eight at a time
+//! evaluated with their shadow lookups sixteen at a time
 //! ([`crate::lighting::Lighting::irradiance_known_lanes`]) and summed in chunks of their own. An
 //! interpolated normal that vanishes is handled apart, after the lanes, with the triangle's
 //! geometric normal, as [`skin_core::mesh::Mesh::shading_normal`] does.
@@ -27,8 +28,12 @@ use skin_core::fastmath::{has_avx2_fma as avx2, has_avx512 as avx512};
 use skin_core::kernel::KernelProfile;
 use skin_core::model::BackCone;
 
-/// Lanes per chunk of samples.
-pub const W: usize = 8;
+/// Lanes per chunk of samples: sixteen, one AVX-512 register of `f32`. On LeePerrySmith at
+/// 64/32 (the scatter over every point, medians of eight alternating runs) the AVX-512 copy took
+/// 5.83 ms with eight lanes and 5.00 with sixteen, at 512/64 28.2 and 22.6 ms; the AVX2 copy
+/// (forced on the same CPU) 5.92 and 6.01 ms. The lane count is the same in every copy, so that
+/// the sums do not depend on the CPU.
+pub const W: usize = 16;
 
 /// Per-point constants of the front sum.
 pub struct FrontPoint {
@@ -56,7 +61,7 @@ pub struct TriangleWeight {
     pub terminator: u32,
 }
 
-/// Eight samples, struct of arrays: position, interpolated (not yet renormalised) normal and
+/// A chunk of samples, struct of arrays: position, interpolated (not yet renormalised) normal and
 /// irradiance at each sample, component by component.
 #[derive(Default)]
 struct Lanes {
@@ -131,7 +136,7 @@ unsafe fn front_sum_avx512(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFra
 /// The baseline copy (and, inlined into [`front_sum_avx2`], the AVX2 one).
 ///
 /// Samples across a shadow edge are set aside as the chunks reach them and summed in chunks of
-/// their own once eight are waiting (and at the end), their lookups eight lanes at once
+/// their own once a chunk's worth are waiting (and at the end), their lookups a chunk at once
 /// ([`look_up`]): they are 5% of LeePerrySmith's samples, a lane or two of the chunks that have
 /// any, and one at a time their lookups took a quarter of the front's time.
 #[inline(always)]
@@ -169,7 +174,7 @@ fn front_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> V
     Vec3::new(sum(0), sum(1), sum(2))
 }
 
-/// One gathered chunk into `acc`: the per-sample formula on all eight lanes, then the lanes
+/// One gathered chunk into `acc`: the per-sample formula on all its lanes, then the lanes
 /// whose normal vanished, apart with the triangle's geometric normal.
 #[inline(always)]
 fn chunk_sum(acc: &mut [[f32; W]; 3], l: &Lanes, pt: &FrontPoint, fr: &FrontFrame, norm: Vec3) {
@@ -235,7 +240,7 @@ fn shading_normals(
     n
 }
 
-/// Fill the lanes from up to eight samples (unused lanes get weight 0). The corners are
+/// Fill the lanes from up to [`W`] samples (unused lanes get weight 0). The corners are
 /// interpolated here, one SIMD register per attribute (positions, normals and irradiance sit in
 /// `Vec3A`s), and only the results are spread into lanes, by transposes ([`spread`]). A sample
 /// across a terminator adds its triangle's correction ([`crate::scatter::Terminator`]). Returns
@@ -299,7 +304,7 @@ fn interpolated_e(
     (e, tw.w.is_sign_negative())
 }
 
-/// Eight rows (a sample's x, y, z and a spare) into three lanes of eight, four rows at a time
+/// [`W`] rows (a sample's x, y, z and a spare) into three lanes of `W`, four rows at a time
 /// by a 4 x 4 transpose (eight shuffles, three 16-byte stores). Spreading each sample's
 /// components into the lanes one by one took nine scalar stores and six extracts a sample, and
 /// the lanes' 32-byte loads that followed waited on those stores.
@@ -324,7 +329,7 @@ fn degenerate_lane(l: &Lanes, i: usize, pt: &FrontPoint, kernel: &KernelProfile,
     skin_core::model::front_scatter_sample(pt.p, pt.n, x, g, e, kernel, l.w[i])
 }
 
-/// The per-sample formula on eight lanes, added into `acc` (per channel, per lane), interpolated
+/// The per-sample formula on a chunk's lanes, added into `acc` (per channel, per lane), interpolated
 /// irradiance renormalised with the normal (`ambient` the part it leaves alone; `norm` is
 /// `R(0)`, the kernel's factor before its `exp`). Returns the lanes whose interpolated normal
 /// vanished (given no weight here).
@@ -403,7 +408,7 @@ pub struct BackFrame<'a> {
     pub reweighted: bool,
 }
 
-/// Eight back hits, struct of arrays.
+/// A chunk of back hits, struct of arrays.
 #[derive(Default)]
 struct BackLanes {
     /// The hit point and `x - P`.
@@ -521,7 +526,7 @@ impl BackLanes {
     }
 }
 
-/// Fill the lanes from up to eight hits, as the front's [`gather`]: hit point, normal,
+/// Fill the lanes from up to [`W`] hits, as the front's [`gather`]: hit point, normal,
 /// irradiance and geometric normal as rows, spread into lanes by transposes. Returns the lanes
 /// across a shadow edge, whose irradiance is to be looked up ([`back_look_up`]).
 #[inline(always)]
@@ -590,7 +595,7 @@ fn back_look_up(l: &mut BackLanes, mask: u32, surf: &FrameSurface) {
 }
 
 /// [`BackCone::hit_density`], [`BackCone::keeps`] and [`skin_core::model::back_scatter_sample`]
-/// on eight lanes.
+/// on a chunk's lanes.
 #[inline(always)]
 fn back_accumulate(acc: &mut [[f32; W]; 3], l: &BackLanes, pt: &FrontPoint, fr: &BackFrame) {
     let n = pt.n;

@@ -80,7 +80,7 @@ impl ShadowFace {
     }
 
     /// [`Self::visibility`] on the lanes in `need` (the others are left as they were): the
-    /// probes' arithmetic eight lanes at once, then each lane's texels.
+    /// probes' arithmetic on all the lanes at once, then each lane's texels.
     #[inline(always)]
     fn visibility_lanes(
         &self,
@@ -613,8 +613,8 @@ impl Lighting {
         skin_core::model::illumination(self.ka, self.ambient, self.kd, direct)
     }
 
-    /// [`Self::irradiance_known`] on eight lanes, its shadow lookups included: the scatter's
-    /// samples across a shadow edge, queued until eight are waiting. `x` the sample points, `n`
+    /// [`Self::irradiance_known`] on a chunk of lanes ([`crate::lanes::W`]), its shadow lookups
+    /// included: the scatter's samples across a shadow edge, queued until a chunk is waiting. `x` the sample points, `n`
     /// their unit shading normals, `sig` their triangles' signatures, all component by component;
     /// E into `e`, in the lanes in `mask` only. The light directions, cosines and the lookups'
     /// arithmetic run lane-parallel (plain loops over the lanes, inlined into the scatter's

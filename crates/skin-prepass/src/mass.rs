@@ -26,7 +26,7 @@
 //! A sliver of a triangle inside the ball whose corners and centroid all lie outside it is
 //! missed: it lies at `r_max`, where the slowest kernel is 1e-4 of its peak.
 //!
-//! Such a subtree gets a fixed rule of degree 2 over each of its triangles, swept eight lanes
+//! Such a subtree gets a fixed rule of degree 2 over each of its triangles, swept sixteen lanes
 //! at a time from a table of edge midpoints, with no splits and one leaf for the whole subtree.
 //!
 //! The same partition is the area sampler's proposal ([`crate::sampler::FrontSampler::Area`]):
@@ -86,7 +86,7 @@ impl MassRule {
 /// whose triangles are at most `h` of them wide is integrated in one sweep with no splits: each
 /// of its triangles by the edge-midpoint rule `A/3 (f(m01) + f(m12) + f(m20))`, exact for
 /// quadratics, from a table of midpoints made once per pass (beyond `r_max` the integrand is 0,
-/// as for any triangle the ball reaches). The sweep is eight lanes at a time over contiguous memory,
+/// as for any triangle the ball reaches). The sweep is sixteen lanes at a time over contiguous memory,
 /// with no decisions, pieces or leaves per triangle. The subtree is one leaf of the area
 /// sampler's proposal, whose draws pick its triangles by their own proposal masses, which the
 /// sweep computes at the midpoints ([`FarRun`]).
@@ -813,8 +813,8 @@ impl Subtree {
 /// run), struct of arrays with a triangle a lane: `x[e][axis][t]` is midpoint `e` (01, 12, 20)
 /// of table triangle `t`, whose three evaluations are then three vectors of the same lanes, and
 /// its weight a third of its area. Each midpoint carries its interpolated normal (the mean of
-/// its edge's two, or the geometric normal where that vanishes). Every array has eight entries
-/// of padding at the end (unit normals), so that a chunk of lanes always loads eight.
+/// its edge's two, or the geometric normal where that vanishes). Every array has a chunk's
+/// entries of padding at the end (unit normals), so that a chunk of lanes always loads whole.
 #[derive(Default)]
 pub struct Midpoints {
     pub x: [[Vec<f32>; 3]; 3],
@@ -925,7 +925,7 @@ impl MassMesh {
             }
         }
         mids.start.push(mids.w.len() as u32);
-        // A chunk of lanes may always load eight from where it starts: padding with unit
+        // A chunk of lanes may always load whole from where it starts: padding with unit
         // normals (+z), so that its lanes compute finite values for weight 0.
         let pad = |v: &mut Vec<f32>, value: f32| v.extend([value; lanes::W]);
         for (a, v) in mids.ng.iter_mut().enumerate() {
@@ -966,7 +966,7 @@ impl MassMesh {
 /// the pass then estimates with probes. With `leaves`, the partition's sub-triangles are
 /// appended there with their proposal masses (module comment), resolved or not.
 ///
-/// Breadth first, eight evaluations at a time (module `mass::lanes`);
+/// Breadth first, sixteen evaluations at a time (module `mass::lanes`);
 /// [`front_mass_quadrature_plain`] is the same rule depth first, one evaluation at a time, which
 /// it is tested against.
 #[allow(clippy::too_many_arguments)]

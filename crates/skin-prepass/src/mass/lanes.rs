@@ -1,4 +1,4 @@
-//! The front mass quadrature breadth first, its integrand eight evaluations at a time.
+//! The front mass quadrature breadth first, its integrand sixteen evaluations at a time.
 //!
 //! The depth-first rule ([`super::front_mass_quadrature_plain`]) evaluates one point, decides,
 //! and recurses: some 14 000 scalar evaluations a point on LeePerrySmith, each a normalisation,
@@ -7,7 +7,7 @@
 //! vertices the block first reaches are evaluated together, then level by level every
 //! sub-triangle's centroid, the decisions (the same [`Integrand::decide`]), and the midpoints of
 //! those that split, each batch in lanes of [`W`] with plain loops the compiler vectorises (an
-//! AVX2 copy where the CPU has it). The evaluation points and the decisions are the plain rule's,
+//! AVX-512 and an AVX2 copy, each where the CPU has it). The evaluation points and the decisions are the plain rule's,
 //! so the partition and the leaves are the same; only the order of the sum (and of the leaves,
 //! level by level within a block) differs.
 
@@ -20,8 +20,11 @@ use glam::{DVec3, Vec3, Vec3A};
 use skin_core::fastmath::exp1;
 use std::ops::Range;
 
-/// Lanes of one batch of evaluations.
-pub const W: usize = 8;
+/// Lanes of one batch of evaluations: sixteen, one AVX-512 register of `f32` (the same in every
+/// copy, so that the quadrature does not depend on the CPU). On LeePerrySmith at K = 1024 (six
+/// alternating runs) the quadrature took 1.31 s with eight lanes and 1.13 s with sixteen in the
+/// AVX-512 copy, 1.40 and 1.41 s in the AVX2 one.
+pub const W: usize = 16;
 
 /// Triangles of the ball per block: enough sub-triangles at every level to fill the lanes,
 /// few enough that a block's pieces stay in the first cache levels.
@@ -344,7 +347,7 @@ fn by_root(leaves: &mut [Leaf], roots: usize, s: &mut Scratch) {
 }
 
 /// The integral of the integrand over subtree `i`, which the far-field rule takes whole
-/// ([`super::FarField`]): the edge-midpoint rule over its triangles, eight at a time. A triangle
+/// ([`super::FarField`]): the edge-midpoint rule over its triangles, [`W`] at a time. A triangle
 /// the domain's edge crosses adds only its proposal here: its place in the table is appended
 /// to `s.crossed`, for the caller to cut ([`Cut`], [`cut_crossed`]). Where leaves are recorded,
 /// the subtree is one, with its triangles' proposal masses (`Integrand::subtree_leaf`); whether
@@ -400,7 +403,7 @@ unsafe fn midpoint_sums_avx2(
     midpoint_sums(k, m, range, crossed, tri_g)
 }
 
-/// [`midpoint_sums`] with AVX-512's registers: the same eight lanes, the same values
+/// [`midpoint_sums`] with AVX-512's registers: the same lanes, the same values
 /// ([`skin_core::fastmath::has_avx512`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
@@ -427,7 +430,7 @@ fn midpoint_sums(
     mut tri_g: Option<&mut [Vec<f32>; 3]>,
 ) -> (Vec3A, Vec3A) {
     // Appended after what `tri_g` holds; with a whole last chunk's worth more, so that every
-    // chunk stores eight lanes, cut back at the end.
+    // chunk stores all its lanes, cut back at the end.
     let base = tri_g.as_ref().map_or(0, |out| out[0].len());
     if let Some(out) = tri_g.as_deref_mut() {
         for v in out.iter_mut() {
@@ -551,7 +554,7 @@ fn add_cuts(f: &mut Integrand, k: &Consts, s: &mut Scratch, sum: &mut DVec3) {
 /// split ([`Cut`]; the far field's integrand is below [`super::CROSSING_LEVEL`]). Mass only:
 /// their proposal is their subtree's leaf.
 ///
-/// Eight triangles at a time, the cut itself in lanes ([`cut_lanes`]). On LeePerrySmith the
+/// [`W`] triangles at a time, the cut itself in lanes ([`cut_lanes`]). On LeePerrySmith the
 /// scan's bumpy normals leave some 620 such triangles a point, and cutting them one at a time
 /// (a [`Cut`] each, its points pooled, transposed into lanes and back) was a quarter of the
 /// quadrature's time: measured by sweeping them whole instead (wrong, 3e-4 rms), 0.77 of the
@@ -597,7 +600,7 @@ unsafe fn cut_lanes_avx512(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 
 }
 
 /// [`Cut`] and its rule, a triangle a lane: which corner is alone is chosen lane by lane, and the
-/// cuts, the points and their evaluations run on all eight. `N . n` is linear over the triangle, so
+/// cuts, the points and their evaluations run on all the lanes. `N . n` is linear over the triangle, so
 /// the domain's edge cuts the two sides at the corner alone on its side of it ("lone", `P0`; `P1`,
 /// `P2` the next two in order) at fractions `tj`, `tk` of their lengths, and the facing part is the
 /// triangle `P0, cj, ck` where the lone corner faces P (area `tj tk A`), else the quadrilateral
@@ -820,7 +823,7 @@ fn evaluate_lanes<const LIMIT: bool>(k: &Consts, pts: &[EvalPoint], out: &mut Ve
     }
 }
 
-/// `Integrand::at` on eight lanes, branch-free: the same formula (its comments say why), with
+/// `Integrand::at` on a chunk of lanes, branch-free: the same formula (its comments say why), with
 /// selects for its early returns; with `LIMIT`, `Integrand::facing_limit` (and no proposal).
 #[inline(always)]
 #[allow(clippy::type_complexity)]
@@ -873,7 +876,7 @@ mod tests {
     /// The lane-parallel cut ([`cut_lanes`]) is the cut rule of the adaptive one ([`Cut`], with
     /// the scalar integrand): on the bust's far-field table under a skin-like kernel, at six
     /// shading points, for every table triangle the domain's edge crosses as the sweep tests it,
-    /// each triangle alone and all of them in chunks of eight. The differences are rounding:
+    /// each triangle alone and all of them in chunks of [`W`]. The differences are rounding:
     /// the corners rebuilt from the midpoints, the corners' values taken as limits. Measured:
     /// at most 5e-8 of `R_c(0) A` a triangle; held to 1e-6, and the chunked sum to 1e-5 of the
     /// total. Mutations: the quadrilateral's first triangle weighted by the second's area, or the
