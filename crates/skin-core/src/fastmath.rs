@@ -10,6 +10,7 @@
 //! the same arithmetic lane by lane.
 
 use glam::{Vec3, Vec3A, Vec4};
+use std::sync::atomic::{AtomicU8, Ordering};
 
 const LOG2E: f32 = std::f32::consts::LOG2_E;
 const LN2_HI: f32 = 0.693_359_4;
@@ -68,30 +69,74 @@ pub fn exp1(x: f32) -> f32 {
     p * f32::from_bits(((ni + 127) as u32) << 23)
 }
 
-/// Whether the CPU has AVX2 and FMA, asked once: the hot loops written as plain lanes have an
-/// AVX2 copy (`#[target_feature]`) they call where it does.
+/// The SIMD copies of the hot lane loops (the frame's scatter, the pre-pass's quadrature), widest
+/// last: each runs where the CPU has its instructions and [`set_simd_limit`] allows it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SimdLevel {
+    /// The target's baseline (SSE2 on x86-64).
+    Baseline,
+    /// AVX2 and FMA.
+    Avx2,
+    /// AVX-512 F, VL, DQ and BW (with AVX2 and FMA).
+    Avx512,
+}
+
+/// The widest copy the lane loops may take, process-wide ([`SimdLevel::Avx512`] unless lowered).
+static SIMD_LIMIT: AtomicU8 = AtomicU8::new(SimdLevel::Avx512 as u8);
+
+/// Keep the lane loops to copies no wider than `level` from now on, in every thread (the CPU
+/// still decides what it has). Every copy computes the same values bit for bit; this is for
+/// the tests that check so, and for timing one copy against another on one machine.
+pub fn set_simd_limit(level: SimdLevel) {
+    SIMD_LIMIT.store(level as u8, Ordering::Relaxed);
+}
+
+/// The widest copy the lane loops take here: what the CPU has, within [`set_simd_limit`].
+pub fn simd_level() -> SimdLevel {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_avx512() {
+            return SimdLevel::Avx512;
+        }
+        if has_avx2_fma() {
+            return SimdLevel::Avx2;
+        }
+    }
+    SimdLevel::Baseline
+}
+
+fn allowed(level: SimdLevel) -> bool {
+    SIMD_LIMIT.load(Ordering::Relaxed) >= level as u8
+}
+
+/// Whether the lane loops take their AVX2 copy (`#[target_feature]`): the CPU has AVX2 and FMA
+/// (asked once) and [`set_simd_limit`] allows it.
 #[cfg(target_arch = "x86_64")]
 pub fn has_avx2_fma() -> bool {
     use std::sync::OnceLock;
     static HAS: OnceLock<bool> = OnceLock::new();
     *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+        && allowed(SimdLevel::Avx2)
 }
 
-/// Whether the CPU has AVX-512 (F, VL, DQ, BW) besides AVX2 and FMA, asked once: the hot loops
-/// have a copy for it too. Their lanes are sixteen wide in every copy (one 512-bit register, two
-/// of AVX2's, four of SSE2's), so every copy computes the same values bit for bit, and the
-/// AVX-512 one does each lane operation in one instruction, with 32 vector registers.
+/// Whether the lane loops take their AVX-512 copy: the CPU has AVX-512 (F, VL, DQ, BW) besides
+/// AVX2 and FMA (asked once) and [`set_simd_limit`] allows it. Their lanes are sixteen wide in
+/// every copy (one 512-bit register, two of AVX2's, four of SSE2's), so every copy computes the
+/// same values bit for bit (tests `every_simd_copy_computes_the_same_scatter`,
+/// `every_simd_copy_computes_the_same_quadrature`), and the AVX-512 one does each lane
+/// operation in one instruction, with 32 vector registers.
 #[cfg(target_arch = "x86_64")]
 pub fn has_avx512() -> bool {
     use std::sync::OnceLock;
     static HAS: OnceLock<bool> = OnceLock::new();
     *HAS.get_or_init(|| {
-        has_avx2_fma()
+        is_x86_feature_detected!("avx2")
+            && is_x86_feature_detected!("fma")
             && is_x86_feature_detected!("avx512f")
             && is_x86_feature_detected!("avx512vl")
             && is_x86_feature_detected!("avx512dq")
             && is_x86_feature_detected!("avx512bw")
-    })
+    }) && allowed(SimdLevel::Avx512)
 }
 
 /// `exp` of each of the three lanes.

@@ -1,4 +1,4 @@
-//! The frame pass's optimised scatter (packed samples, eight-lane SIMD sums, see
+//! The frame pass's optimised scatter (packed samples, sixteen-lane SIMD sums, see
 //! `skin_frame::lanes`) against the plain scalar implementation of the same formulas
 //! (`scatter_points_plain`), on a randomly deformed mesh with shadowed lights and a spot, in every
 //! irradiance mode and both back weightings; and the lazily decoded samples of a single frame
@@ -6,7 +6,7 @@
 //! vertex irradiance against evaluating it at every sample.
 //!
 //! Both sum non-negative terms, so relative agreement is meaningful point by point. They differ
-//! only in rounding: the lanes sum in eight partial sums (a few ulps over ~60 terms), renormalise
+//! only in rounding: the lanes sum in sixteen partial sums (a few ulps over ~60 terms), renormalise
 //! the shading normal by multiplying its dot product by 1/|m| rather than m itself, and divide
 //! rather than multiply by a reciprocal; 1e-5 relative leaves a margin of ~10x over the worst
 //! case of those roundings, and any formula difference (a missed Jacobian, the wrong irradiance
@@ -120,6 +120,76 @@ fn optimised_scatter_matches_the_plain_implementation() {
     optimised_against_plain(true, cube, 7);
 }
 
+/// A smooth bulge of `rest` plus a random jitter of every vertex (1% of the size): no symmetry
+/// or regularity left for two implementations to agree on by accident.
+fn jittered_bulge(rest: &skin_core::mesh::Mesh) -> skin_core::mesh::Mesh {
+    let mut frame = Deformer::new(Deformation::Bulge, 0.6, rest).deform(rest);
+    let (lo, hi) = rest.bounds();
+    let size = (hi - lo).length();
+    for (v, pos) in frame.positions.iter_mut().enumerate() {
+        let v = v as u32 * 3;
+        *pos += (Vec3::new(unit(v), unit(v + 1), unit(v + 2)) - 0.5) * (0.01 * size);
+    }
+    frame
+}
+
+/// Every SIMD copy of the scatter's lanes the CPU has (`skin_core::fastmath::SimdLevel`: the
+/// baseline, AVX2, AVX-512) gives the same front and back at every point, bit for bit, packed
+/// and lazily decoded, in the vertex and exact irradiance modes (the latter looks every sample
+/// up, shadow lookups in lanes included): the lanes are as wide in every copy, so only the
+/// instructions differ. On a CPU with one copy it compares that copy with itself. A copy that
+/// rounded differently (an FMA where the others multiply and add, a sum in another order)
+/// fails it: so does the AVX2 copy's front sum scaled by 1 + f32::EPSILON (a mutation).
+#[test]
+fn every_simd_copy_computes_the_same_scatter() {
+    use skin_core::fastmath::{set_simd_limit, simd_level, SimdLevel};
+    let scene = three_lights();
+    let rest = shapes::bust();
+    let buf = bust_cache(
+        &rest,
+        &PrepassParams {
+            front_probes: 48,
+            back_rays: 24,
+            seed: 5,
+            ..PrepassParams::from_scene(&scene)
+        },
+    );
+    let cache = buf.view(Path::new("test.skc")).unwrap();
+    let frame = jittered_bulge(&rest);
+    let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("frame")).unwrap();
+    let packed = PackedSamples::new(&cache, &res, &frame);
+    let lazy = PackedSamples::lazy(&cache, &res, &frame);
+    let lighting = Lighting::new(&scene.lights, &frame, Vec3::splat(0.1), 0.3, 1.0, 512);
+    let params = scatter_params(&scene, &cache, 0.8, BackWeighting::Reweighted);
+    let widest = simd_level();
+    let levels: Vec<SimdLevel> = [SimdLevel::Baseline, SimdLevel::Avx2, SimdLevel::Avx512]
+        .into_iter()
+        .filter(|&l| l <= widest)
+        .collect();
+    for mode in [IrradianceMode::Vertex, IrradianceMode::Exact] {
+        let surf = FrameSurface::new(&frame, &lighting, mode);
+        let want = scatter_points(&cache, &res, &packed, &surf, &params, None);
+        assert!(want.iter().any(|p| p.front.max_element() > 0.0));
+        for &level in &levels {
+            set_simd_limit(level);
+            assert_eq!(simd_level(), level);
+            for (what, samples) in [("packed", &packed), ("lazy", &lazy)] {
+                let got = scatter_points(&cache, &res, samples, &surf, &params, None);
+                assert!(
+                    got == want,
+                    "{mode:?} {what}: the {level:?} copy differs from {widest:?}"
+                );
+            }
+        }
+        set_simd_limit(SimdLevel::Avx512);
+    }
+    println!("compared the copies {levels:?}");
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        assert!(levels.len() >= 2, "{levels:?}");
+    }
+}
+
 /// `faces`: the shadow map faces the scene's lights must have.
 fn optimised_against_plain(quantised: bool, scene: Scene, faces: usize) {
     let rest = shapes::bust();
@@ -135,15 +205,7 @@ fn optimised_against_plain(quantised: bool, scene: Scene, faces: usize) {
     );
     let cache = buf.view(Path::new("test.skc")).unwrap();
 
-    // A smooth bulge plus a random jitter of every vertex (1% of the size): no symmetry or
-    // regularity left for the two implementations to agree on by accident.
-    let mut frame = Deformer::new(Deformation::Bulge, 0.6, &rest).deform(&rest);
-    let (lo, hi) = rest.bounds();
-    let size = (hi - lo).length();
-    for (v, pos) in frame.positions.iter_mut().enumerate() {
-        let v = v as u32 * 3;
-        *pos += (Vec3::new(unit(v), unit(v + 1), unit(v + 2)) - 0.5) * (0.01 * size);
-    }
+    let frame = jittered_bulge(&rest);
     let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("frame")).unwrap();
     let packed = PackedSamples::new(&cache, &res, &frame);
     let lazy = PackedSamples::lazy(&cache, &res, &frame);

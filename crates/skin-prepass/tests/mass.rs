@@ -435,3 +435,58 @@ fn bust_quadrature() -> (
     );
     (mesh, layout, kernel, tracer, mm)
 }
+
+/// Every SIMD copy of the quadrature's lanes the CPU has (`skin_core::fastmath::SimdLevel`: the
+/// baseline, AVX2, AVX-512) writes the same cache, byte for byte: the whole pre-pass on the
+/// bust at K = 32, M = 8, with the masses by quadrature and the area sampler drawing from its
+/// partition (so the leaves' proposal masses, their order and the far-field sweep's per-triangle
+/// shares all enter the bytes). The lanes are as wide in every copy, so only the instructions
+/// differ. On a CPU with one copy it compares that copy with itself. The AVX2 copy's far-field
+/// sums scaled by 1 + f32::EPSILON (a mutation) fail it.
+#[test]
+fn every_simd_copy_computes_the_same_quadrature() {
+    use skin_core::fastmath::{set_simd_limit, simd_level, SimdLevel};
+    let mesh = shapes::bust();
+    let layout = UvLayout::analyse(&mesh, 512);
+    let p = PrepassParams {
+        front_probes: 32,
+        back_rays: 8,
+        ..PrepassParams::from_scene(&skin_core::scene::Scene {
+            mm_per_unit: Some(90.0),
+            ..Default::default()
+        })
+    };
+    assert_eq!(
+        (p.norm_front, p.sampler),
+        (FrontNorm::Quadrature, FrontSampler::Area)
+    );
+    let cache = || {
+        let r = skin_prepass::run(&mesh, &layout, &p, &|_| {});
+        assert!(r.counters.mass_subtrees > 0, "the far field must be swept");
+        skin_prepass::cache_contents(&mesh, &layout, &r, &p)
+            .encode()
+            .expect("encode")
+    };
+    let widest = simd_level();
+    let want = cache();
+    let mut levels = Vec::new();
+    for level in [SimdLevel::Baseline, SimdLevel::Avx2, SimdLevel::Avx512] {
+        if level > widest {
+            continue;
+        }
+        set_simd_limit(level);
+        assert_eq!(simd_level(), level);
+        let got = cache();
+        set_simd_limit(SimdLevel::Avx512);
+        assert!(
+            got == want,
+            "the {level:?} copy's cache differs from {widest:?}'s"
+        );
+        levels.push(level);
+    }
+    println!("compared the copies {levels:?}");
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        assert!(levels.len() >= 2, "{levels:?}");
+    }
+}
