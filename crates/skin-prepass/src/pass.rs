@@ -191,32 +191,19 @@ pub fn run_points(
                 let want_kept = normalised && (exact.is_some() || probes > 0);
                 let mut kept_inline = (want_kept && area).then_some(Vec3::ZERO);
                 let f0 = c.front.len() as u32;
-                if area {
-                    sampler::front_area(
-                        &surf,
-                        &fr,
-                        &kernel,
-                        &proposal,
-                        0..k,
-                        seed,
-                        &mut c.front,
-                        &mut c.cnt,
-                        kept_inline.as_mut(),
-                    );
-                } else {
-                    front_samples(
-                        &surf,
-                        &fr,
-                        &kernel,
-                        params.sampler,
-                        &proposal,
-                        0..k,
-                        seed,
-                        &mut hits,
-                        &mut c.front,
-                        &mut c.cnt,
-                    );
-                }
+                front_samples(
+                    &surf,
+                    &fr,
+                    &kernel,
+                    params.sampler,
+                    &proposal,
+                    0..k,
+                    seed,
+                    &mut hits,
+                    &mut c.front,
+                    &mut c.cnt,
+                    kept_inline.as_mut(),
+                );
                 c.fr.push((f0, c.front.len() as u32 - f0));
                 let b0 = c.back.len() as u32;
                 back_cone(&surf, &fr, &cone, 0..m, seed, &mut c.back, &mut c.cnt);
@@ -243,6 +230,7 @@ pub fn run_points(
                                 &mut hits,
                                 &mut extra_front,
                                 &mut norm_cnt,
+                                None,
                             );
                             let extra = front_mass(mesh, sp, &extra_front, &kernel);
                             mass_ratio(kept + extra, probes, kept, k)

@@ -320,7 +320,8 @@ pub fn mis_probe(fr: &ShadingBasis, kernel: &KernelProfile, i: u32, seed: u32) -
 }
 
 /// Front samples of one point with `sampler`: [`front_mis`], [`front_paper`] or [`front_area`]
-/// (which draws from `proposal`, built for this point) over `probes`.
+/// (which draws from `proposal`, built for this point) over `probes`. `mass` is passed to the
+/// area sampler, which adds its kept samples' mass to it; the others leave it alone.
 #[allow(clippy::too_many_arguments)]
 pub fn front_samples(
     surf: &Surface,
@@ -333,13 +334,14 @@ pub fn front_samples(
     hits: &mut HitList,
     out: &mut Vec<FrontHit>,
     cnt: &mut Counters,
+    mass: Option<&mut Vec3>,
 ) {
     match sampler {
         FrontSampler::Mis => front_mis(surf, fr, kernel, probes, seed, hits, out, cnt),
         FrontSampler::Paper { reprobe } => {
             front_paper(surf, fr, kernel, probes, seed, reprobe, out, cnt)
         }
-        FrontSampler::Area => front_area(surf, fr, kernel, proposal, probes, seed, out, cnt, None),
+        FrontSampler::Area => front_area(surf, fr, kernel, proposal, probes, seed, out, cnt, mass),
     }
 }
 
