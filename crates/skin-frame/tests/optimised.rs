@@ -120,6 +120,23 @@ fn optimised_scatter_matches_the_plain_implementation() {
     optimised_against_plain(true, cube, 7);
 }
 
+/// The bust's cache at K = 48, M = 24 (records `quantised` or not, pre-pass `seed`) and its
+/// jittered bulge ([`jittered_bulge`]), the frame the optimised and plain sums are compared on.
+fn bulged_bust(scene: &Scene, quantised: bool, seed: u64) -> (AlignedBuf, skin_core::mesh::Mesh) {
+    let rest = shapes::bust();
+    let buf = bust_cache(
+        &rest,
+        &PrepassParams {
+            front_probes: 48,
+            back_rays: 24,
+            quantised,
+            seed,
+            ..PrepassParams::from_scene(scene)
+        },
+    );
+    (buf, jittered_bulge(&rest))
+}
+
 /// A smooth bulge of `rest` plus a random jitter of every vertex (1% of the size): no symmetry
 /// or regularity left for two implementations to agree on by accident.
 fn jittered_bulge(rest: &skin_core::mesh::Mesh) -> skin_core::mesh::Mesh {
@@ -144,18 +161,8 @@ fn jittered_bulge(rest: &skin_core::mesh::Mesh) -> skin_core::mesh::Mesh {
 fn every_simd_copy_computes_the_same_scatter() {
     use skin_core::fastmath::{set_simd_limit, simd_level, SimdLevel};
     let scene = three_lights();
-    let rest = shapes::bust();
-    let buf = bust_cache(
-        &rest,
-        &PrepassParams {
-            front_probes: 48,
-            back_rays: 24,
-            seed: 5,
-            ..PrepassParams::from_scene(&scene)
-        },
-    );
+    let (buf, frame) = bulged_bust(&scene, true, 5);
     let cache = buf.view(Path::new("test.skc")).unwrap();
-    let frame = jittered_bulge(&rest);
     let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("frame")).unwrap();
     let packed = PackedSamples::new(&cache, &res, &frame);
     let lazy = PackedSamples::lazy(&cache, &res, &frame);
@@ -192,20 +199,8 @@ fn every_simd_copy_computes_the_same_scatter() {
 
 /// `faces`: the shadow map faces the scene's lights must have.
 fn optimised_against_plain(quantised: bool, scene: Scene, faces: usize) {
-    let rest = shapes::bust();
-    let buf = bust_cache(
-        &rest,
-        &PrepassParams {
-            front_probes: 48,
-            back_rays: 24,
-            quantised,
-            seed: 11,
-            ..PrepassParams::from_scene(&scene)
-        },
-    );
+    let (buf, frame) = bulged_bust(&scene, quantised, 11);
     let cache = buf.view(Path::new("test.skc")).unwrap();
-
-    let frame = jittered_bulge(&rest);
     let res = Resolution::new(&cache, &frame, Path::new("test.skc"), Path::new("frame")).unwrap();
     let packed = PackedSamples::new(&cache, &res, &frame);
     let lazy = PackedSamples::lazy(&cache, &res, &frame);
