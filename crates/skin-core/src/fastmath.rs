@@ -70,7 +70,8 @@ pub fn exp1(x: f32) -> f32 {
 }
 
 /// The SIMD copies of the hot lane loops (the frame's scatter and raster scans, the pre-pass's
-/// quadrature), widest last: each runs where the CPU has its instructions and [`set_simd_limit`] allows it.
+/// quadrature), widest last: each runs where the CPU has its instructions and
+/// [`set_simd_limit`] allows it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum SimdLevel {
     /// The target's baseline (SSE2 on x86-64).

@@ -52,8 +52,9 @@ pub struct FrontFrame<'a> {
 
 /// A frame triangle as the gathers read it: `dA'/dUV`, its sign bit set where E is looked up
 /// rather than interpolated, and the place of its [`crate::scatter::Terminator`] record (the
-/// zero record, [`crate::scatter::NO_TERMINATOR`], if none): one load where the weight and a second array's
-/// index were two (the scatter over every point 2% faster at 64/32, 5% at 512/64).
+/// zero record, [`crate::scatter::NO_TERMINATOR`], if none): one load where the weight and a
+/// second array's index were two (the scatter over every point 2% faster at 64/32, 5% at
+/// 512/64).
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(8))]
 pub struct TriangleWeight {
@@ -133,7 +134,8 @@ unsafe fn front_sum_avx512(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFra
     front_sum_lanes(pt, samples, fr)
 }
 
-/// The baseline copy (and, inlined into [`front_sum_avx2`], the AVX2 one).
+/// The baseline copy (and, inlined into [`front_sum_avx2`] and [`front_sum_avx512`], the AVX2
+/// and AVX-512 ones).
 ///
 /// Samples across a shadow edge are set aside as the chunks reach them and summed in chunks of
 /// their own once a chunk's worth are waiting (and at the end), their lookups a chunk at once
@@ -287,8 +289,8 @@ fn gather(l: &mut Lanes, chunk: &[HotSample], fr: &FrontFrame) -> u32 {
 }
 
 /// A sample's irradiance from its corners (before the renormalisation the lanes do), with its
-/// triangle's terminator correction (zero on a triangle without one, [`crate::scatter::NO_TERMINATOR`]), and
-/// whether it is to be evaluated at the sample instead (a shadow edge:
+/// triangle's terminator correction (zero on a triangle without one,
+/// [`crate::scatter::NO_TERMINATOR`]), and whether it is to be evaluated at the sample instead (a shadow edge:
 /// [`crate::scatter::SampleIrradiance::LookedUp`]; its E here is finite and unused). No
 /// branch: `tw` is the sample's triangle's [`TriangleWeight`].
 #[inline(always)]
@@ -458,7 +460,8 @@ unsafe fn back_sum_avx512(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame
     back_sum_lanes(pt, samples, fr)
 }
 
-/// The baseline copy (and, inlined into [`back_sum_avx2`], the AVX2 one). Hits across a
+/// The baseline copy (and, inlined into [`back_sum_avx2`] and [`back_sum_avx512`], the AVX2
+/// and AVX-512 ones). Hits across a
 /// shadow edge wait for their lookups as the front's samples do ([`front_sum_lanes`]).
 #[inline(always)]
 fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {

@@ -614,11 +614,12 @@ impl Lighting {
     }
 
     /// [`Self::irradiance_known`] on a chunk of lanes ([`crate::lanes::W`]), its shadow lookups
-    /// included: the scatter's samples across a shadow edge, queued until a chunk is waiting. `x` the sample points, `n`
-    /// their unit shading normals, `sig` their triangles' signatures, all component by component;
-    /// E into `e`, in the lanes in `mask` only. The light directions, cosines and the lookups'
-    /// arithmetic run lane-parallel (plain loops over the lanes, inlined into the scatter's
-    /// loops and compiled with them: AVX2 where the CPU has it, see [`crate::lanes`]); each
+    /// included: the scatter's samples across a shadow edge, queued until a chunk is waiting.
+    /// `x` the sample points, `n` their unit shading normals, `sig` their triangles'
+    /// signatures, all component by component; E into `e`, in the lanes in `mask` only. The
+    /// light directions, cosines and the lookups' arithmetic run lane-parallel (plain loops
+    /// over the lanes, inlined into the scatter's loops and compiled with them: AVX-512 or AVX2
+    /// where the CPU has it, see [`crate::lanes`]); each
     /// lookup's nine texels are read lane by lane, and a cube map's face is chosen lane by lane.
     /// One sample at a time this path took a quarter of the front scatter's time on
     /// LeePerrySmith for its 5% of the samples.

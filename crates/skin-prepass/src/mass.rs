@@ -86,8 +86,8 @@ impl MassRule {
 /// whose triangles are at most `h` of them wide is integrated in one sweep with no splits: each
 /// of its triangles by the edge-midpoint rule `A/3 (f(m01) + f(m12) + f(m20))`, exact for
 /// quadratics, from a table of midpoints made once per pass (beyond `r_max` the integrand is 0,
-/// as for any triangle the ball reaches). The sweep is sixteen lanes at a time over contiguous memory,
-/// with no decisions, pieces or leaves per triangle. The subtree is one leaf of the area
+/// as for any triangle the ball reaches). The sweep is sixteen lanes at a time over contiguous
+/// memory, with no decisions, pieces or leaves per triangle. The subtree is one leaf of the area
 /// sampler's proposal, whose draws pick its triangles by their own proposal masses, which the
 /// sweep computes at the midpoints ([`FarRun`]).
 ///

@@ -7,9 +7,9 @@
 //! vertices the block first reaches are evaluated together, then level by level every
 //! sub-triangle's centroid, the decisions (the same [`Integrand::decide`]), and the midpoints of
 //! those that split, each batch in lanes of [`W`] with plain loops the compiler vectorises (an
-//! AVX-512 and an AVX2 copy, each where the CPU has it). The evaluation points and the decisions are the plain rule's,
-//! so the partition and the leaves are the same; only the order of the sum (and of the leaves,
-//! level by level within a block) differs.
+//! AVX-512 and an AVX2 copy, each where the CPU has it). The evaluation points and the
+//! decisions are the plain rule's, so the partition and the leaves are the same; only the order
+//! of the sum (and of the leaves, level by level within a block) differs.
 
 use super::{
     midpoints, new_stamp, Corner, Cut, Integrand, Leaf, MassMesh, MassScratch, MassStats,
@@ -797,9 +797,9 @@ unsafe fn evaluate_avx512<const LIMIT: bool>(
     evaluate_lanes::<LIMIT>(k, pts, out)
 }
 
-/// The baseline copy (and, inlined into [`evaluate_avx2`], the AVX2 one): points transposed
-/// into lanes, evaluated, transposed back. A short last chunk evaluates zeros in its unused
-/// lanes and drops them.
+/// The baseline copy (and, inlined into [`evaluate_avx2`] and [`evaluate_avx512`], the AVX2
+/// and AVX-512 ones): points transposed into lanes, evaluated, transposed back. A short last
+/// chunk evaluates zeros in its unused lanes and drops them.
 #[inline(always)]
 fn evaluate_lanes<const LIMIT: bool>(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
     for chunk in pts.chunks(W) {
