@@ -106,18 +106,24 @@ pub fn simd_level() -> SimdLevel {
     SimdLevel::Baseline
 }
 
+#[cfg(target_arch = "x86_64")]
 fn allowed(level: SimdLevel) -> bool {
     SIMD_LIMIT.load(Ordering::Relaxed) >= level as u8
 }
 
-/// Whether the lane loops take their AVX2 copy (`#[target_feature]`): the CPU has AVX2 and FMA
-/// (asked once) and [`set_simd_limit`] allows it.
+/// Whether the CPU has AVX2 and FMA, asked once.
 #[cfg(target_arch = "x86_64")]
-pub fn has_avx2_fma() -> bool {
+fn cpu_has_avx2_fma() -> bool {
     use std::sync::OnceLock;
     static HAS: OnceLock<bool> = OnceLock::new();
     *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
-        && allowed(SimdLevel::Avx2)
+}
+
+/// Whether the lane loops take their AVX2 copy (`#[target_feature]`): the CPU has AVX2 and FMA
+/// and [`set_simd_limit`] allows it.
+#[cfg(target_arch = "x86_64")]
+pub fn has_avx2_fma() -> bool {
+    cpu_has_avx2_fma() && allowed(SimdLevel::Avx2)
 }
 
 /// Whether the lane loops take their AVX-512 copy: the CPU has AVX-512 (F, VL, DQ, BW) besides
@@ -131,13 +137,44 @@ pub fn has_avx512() -> bool {
     use std::sync::OnceLock;
     static HAS: OnceLock<bool> = OnceLock::new();
     *HAS.get_or_init(|| {
-        is_x86_feature_detected!("avx2")
-            && is_x86_feature_detected!("fma")
+        cpu_has_avx2_fma()
             && is_x86_feature_detected!("avx512f")
             && is_x86_feature_detected!("avx512vl")
             && is_x86_feature_detected!("avx512dq")
             && is_x86_feature_detected!("avx512bw")
     }) && allowed(SimdLevel::Avx512)
+}
+
+/// A function whose body is compiled three times, for AVX-512 (F, VL, DQ, BW), for AVX2 and
+/// FMA, and for the target's baseline, each copy run where [`has_avx512`] and [`has_avx2_fma`]
+/// say (the CPU has it, within [`set_simd_limit`]). The body calls `#[inline(always)]` loops
+/// over plain lane arrays, which are inlined into each copy and vectorised for it: the hot
+/// loops' one dispatch, for the scatter's sums, the quadrature's lanes and the raster's scans.
+/// Its arguments' types may not name the caller's generic parameters (the copies are nested
+/// functions).
+#[macro_export]
+macro_rules! widest_simd_fn {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
+        $(#[$m])*
+        $vis fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
+                unsafe fn avx512($($arg: $ty),*) $(-> $ret)? $body
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($arg: $ty),*) $(-> $ret)? $body
+                if $crate::fastmath::has_avx512() {
+                    // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
+                    return unsafe { avx512($($arg),*) };
+                }
+                if $crate::fastmath::has_avx2_fma() {
+                    // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            $body
+        }
+    };
 }
 
 /// `exp` of each of the three lanes.

@@ -23,10 +23,9 @@ use crate::packed::{HotSample, PackedVertex};
 use crate::scatter::FrameSurface;
 use glam::{Mat4, Vec3, Vec3A, Vec4};
 use skin_core::fastmath::exp1;
-#[cfg(target_arch = "x86_64")]
-use skin_core::fastmath::{has_avx2_fma as avx2, has_avx512 as avx512};
 use skin_core::kernel::KernelProfile;
 use skin_core::model::BackCone;
+use skin_core::widest_simd_fn;
 
 /// Lanes per chunk of samples: sixteen, one AVX-512 register of `f32`. On LeePerrySmith at
 /// 64/32 (the scatter over every point, medians of eight alternating runs) the AVX-512 copy took
@@ -105,37 +104,15 @@ impl Lanes {
     }
 }
 
-/// Sum over `samples` of `E(x) R(|P - x|) Ca(P, x) dA'/dUV / pdf_uv` (paper 3.1; divide by K for
-/// front). Picks the widest SIMD the CPU has.
-pub fn front_sum(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if avx512() {
-            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
-            return unsafe { front_sum_avx512(pt, samples, fr) };
-        }
-        if avx2() {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { front_sum_avx2(pt, samples, fr) };
-        }
+widest_simd_fn! {
+    /// Sum over `samples` of `E(x) R(|P - x|) Ca(P, x) dA'/dUV / pdf_uv` (paper 3.1; divide by
+    /// K for front), in the widest SIMD the CPU has.
+    pub fn front_sum(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
+        front_sum_lanes(pt, samples, fr)
     }
-    front_sum_lanes(pt, samples, fr)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn front_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
-    front_sum_lanes(pt, samples, fr)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
-unsafe fn front_sum_avx512(pt: &FrontPoint, samples: &[HotSample], fr: &FrontFrame) -> Vec3 {
-    front_sum_lanes(pt, samples, fr)
-}
-
-/// The baseline copy (and, inlined into [`front_sum_avx2`] and [`front_sum_avx512`], the AVX2
-/// and AVX-512 ones).
+/// The body of each of [`front_sum`]'s copies.
 ///
 /// Samples across a shadow edge are set aside as the chunks reach them and summed in chunks of
 /// their own once a chunk's worth are waiting (and at the end), their lookups a chunk at once
@@ -431,38 +408,17 @@ struct BackLanes {
     tri: [u32; W],
 }
 
-/// Sum over a point's cached back hits of `E(x) exp(-s |P - x|) w` (paper 3.2; times Kb / M
-/// for back), the hits that left P's cone counting as misses. Picks the widest SIMD the CPU has.
-pub fn back_sum(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if avx512() {
-            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
-            return unsafe { back_sum_avx512(pt, samples, fr) };
-        }
-        if avx2() {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { back_sum_avx2(pt, samples, fr) };
-        }
+widest_simd_fn! {
+    /// Sum over a point's cached back hits of `E(x) exp(-s |P - x|) w` (paper 3.2; times Kb / M
+    /// for back), the hits that left P's cone counting as misses, in the widest SIMD the CPU
+    /// has.
+    pub fn back_sum(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
+        back_sum_lanes(pt, samples, fr)
     }
-    back_sum_lanes(pt, samples, fr)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn back_sum_avx2(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
-    back_sum_lanes(pt, samples, fr)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
-unsafe fn back_sum_avx512(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
-    back_sum_lanes(pt, samples, fr)
-}
-
-/// The baseline copy (and, inlined into [`back_sum_avx2`] and [`back_sum_avx512`], the AVX2
-/// and AVX-512 ones). Hits across a
-/// shadow edge wait for their lookups as the front's samples do ([`front_sum_lanes`]).
+/// The body of each of [`back_sum`]'s copies. Hits across a shadow edge wait for their lookups
+/// as the front's samples do ([`front_sum_lanes`]).
 #[inline(always)]
 fn back_sum_lanes(pt: &FrontPoint, samples: &[HotSample], fr: &BackFrame) -> Vec3 {
     let mut acc = [[0.0f32; W]; 3];

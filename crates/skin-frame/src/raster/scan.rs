@@ -11,37 +11,12 @@
 use super::{ceil_clamped, edge, floor_clamped, Setup};
 use glam::Vec2;
 
-/// A function whose body (calls of `#[inline(always)]` loops) is compiled three times: for
-/// AVX-512 and for AVX2, each run where the CPU has it, and for the baseline target. Every copy
-/// decides each pixel by the same exact test, so the maps and G-buffers are the same bit for
-/// bit. The AVX-512 copy (its 32 registers; the pixels stay eight a row step): on LeePerrySmith's
-/// 12-frame sequence at 64/32 the raster phase 5.12 -> 4.88 ms, medians of 66 frames alternating
-/// with the AVX2-only binary, the images the same.
-macro_rules! widest_simd_fn {
-    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
-        $(#[$m])*
-        $vis fn $name($($arg: $ty),*) {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
-                unsafe fn avx512($($arg: $ty),*) $body
-                if skin_core::fastmath::has_avx512() {
-                    // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
-                    unsafe { avx512($($arg),*) };
-                    return;
-                }
-                #[target_feature(enable = "avx2")]
-                unsafe fn avx2($($arg: $ty),*) $body
-                if skin_core::fastmath::has_avx2_fma() {
-                    // SAFETY: the CPU has AVX2 (checked just above).
-                    unsafe { avx2($($arg),*) };
-                    return;
-                }
-            }
-            $body
-        }
-    };
-}
+// The copies (`skin_core::widest_simd_fn`): AVX-512, AVX2 and the baseline. Every copy decides
+// each pixel by the same exact test, so the maps and G-buffers are the same bit for bit. The
+// AVX-512 copy, for its 32 registers (the pixels stay eight a row step): on LeePerrySmith's
+// 12-frame sequence at 64/32 the raster phase 5.12 -> 4.88 ms, medians of 66 frames
+// alternating with the AVX2-only binary, the images the same.
+use skin_core::widest_simd_fn;
 
 widest_simd_fn! {
     /// The band's triangles (`bin`, indices into `setups`) into its rows of a depth map (`dep`,

@@ -18,6 +18,7 @@ use super::{
 use crate::sampler::FACING_MARGIN;
 use glam::{DVec3, Vec3, Vec3A};
 use skin_core::fastmath::exp1;
+use skin_core::widest_simd_fn;
 use std::ops::Range;
 
 /// Lanes of one batch of evaluations: sixteen, one AVX-512 register of `f32` (the same in every
@@ -369,56 +370,21 @@ pub(super) fn subtree(
     (q, recorded)
 }
 
-/// [`midpoint_sums`] in the widest SIMD the CPU has.
-fn sweep(
-    k: &Consts,
-    m: &Midpoints,
-    range: Range<usize>,
-    crossed: &mut Vec<u32>,
-    tri_g: Option<&mut [Vec<f32>; 3]>,
-) -> (Vec3A, Vec3A) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if skin_core::fastmath::has_avx512() {
-            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
-            return unsafe { midpoint_sums_avx512(k, m, range, crossed, tri_g) };
-        }
-        if skin_core::fastmath::has_avx2_fma() {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { midpoint_sums_avx2(k, m, range, crossed, tri_g) };
-        }
+widest_simd_fn! {
+    /// [`midpoint_sums`] in the widest SIMD the CPU has.
+    fn sweep(
+        k: &Consts,
+        m: &Midpoints,
+        range: Range<usize>,
+        crossed: &mut Vec<u32>,
+        tri_g: Option<&mut [Vec<f32>; 3]>,
+    ) -> (Vec3A, Vec3A) {
+        midpoint_sums(k, m, range, crossed, tri_g)
     }
-    midpoint_sums(k, m, range, crossed, tri_g)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn midpoint_sums_avx2(
-    k: &Consts,
-    m: &Midpoints,
-    range: Range<usize>,
-    crossed: &mut Vec<u32>,
-    tri_g: Option<&mut [Vec<f32>; 3]>,
-) -> (Vec3A, Vec3A) {
-    midpoint_sums(k, m, range, crossed, tri_g)
-}
-
-/// [`midpoint_sums`] with AVX-512's registers: the same lanes, the same values
-/// ([`skin_core::fastmath::has_avx512`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
-unsafe fn midpoint_sums_avx512(
-    k: &Consts,
-    m: &Midpoints,
-    range: Range<usize>,
-    crossed: &mut Vec<u32>,
-    tri_g: Option<&mut [Vec<f32>; 3]>,
-) -> (Vec3A, Vec3A) {
-    midpoint_sums(k, m, range, crossed, tri_g)
-}
-
-/// `sum w f` and `sum w g` over the edge midpoints of the table's triangles `range` (the
-/// baseline copy, and inlined into the AVX2 one), a triangle a lane: `f` without the triangles
+/// `sum w f` and `sum w g` over the edge midpoints of the table's triangles `range` (the body
+/// of each of [`sweep`]'s copies), a triangle a lane: `f` without the triangles
 /// the domain's edge crosses (appended to `crossed`). Lanes past the range have weight 0. With
 /// `tri_g`, each triangle's `sum w g` per channel is appended there too.
 #[inline(always)]
@@ -571,32 +537,11 @@ pub(super) fn cut_crossed(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut 
 /// cuts, the centroids of the facing part's one or two triangles.
 const CUT_POINTS: usize = 6;
 
-/// [`cut_lanes`] over the table triangles `crossed`, in the widest SIMD the CPU has.
-fn sweep_cuts(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if skin_core::fastmath::has_avx512() {
-            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
-            return unsafe { cut_lanes_avx512(k, m, crossed) };
-        }
-        if skin_core::fastmath::has_avx2_fma() {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            return unsafe { cut_lanes_avx2(k, m, crossed) };
-        }
+widest_simd_fn! {
+    /// [`cut_lanes`] over the table triangles `crossed`, in the widest SIMD the CPU has.
+    fn sweep_cuts(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
+        cut_lanes(k, m, crossed)
     }
-    cut_lanes(k, m, crossed)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn cut_lanes_avx2(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
-    cut_lanes(k, m, crossed)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
-unsafe fn cut_lanes_avx512(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
-    cut_lanes(k, m, crossed)
 }
 
 /// [`Cut`] and its rule, a triangle a lane: which corner is alone is chosen lane by lane, and the
@@ -761,44 +706,29 @@ fn cut_lanes(k: &Consts, m: &Midpoints, crossed: &[u32]) -> DVec3 {
 fn evaluate<const LIMIT: bool>(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
     out.clear();
     out.reserve(pts.len());
-    #[cfg(target_arch = "x86_64")]
-    {
-        if skin_core::fastmath::has_avx512() {
-            // SAFETY: the CPU has AVX-512 F/VL/DQ/BW, AVX2 and FMA (checked just above).
-            unsafe { evaluate_avx512::<LIMIT>(k, pts, out) };
-            return;
-        }
-        if skin_core::fastmath::has_avx2_fma() {
-            // SAFETY: the CPU has AVX2 and FMA (checked just above).
-            unsafe { evaluate_avx2::<LIMIT>(k, pts, out) };
-            return;
-        }
+    // One dispatch per kind: the SIMD copies are nested functions, which cannot take LIMIT.
+    if LIMIT {
+        evaluate_limits(k, pts, out)
+    } else {
+        evaluate_values(k, pts, out)
     }
-    evaluate_lanes::<LIMIT>(k, pts, out)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn evaluate_avx2<const LIMIT: bool>(
-    k: &Consts,
-    pts: &[EvalPoint],
-    out: &mut Vec<(Vec3A, Vec3A)>,
-) {
-    evaluate_lanes::<LIMIT>(k, pts, out)
+widest_simd_fn! {
+    /// [`evaluate_lanes`] with `LIMIT`, in the widest SIMD the CPU has.
+    fn evaluate_limits(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
+        evaluate_lanes::<true>(k, pts, out)
+    }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f,avx512vl,avx512dq,avx512bw")]
-unsafe fn evaluate_avx512<const LIMIT: bool>(
-    k: &Consts,
-    pts: &[EvalPoint],
-    out: &mut Vec<(Vec3A, Vec3A)>,
-) {
-    evaluate_lanes::<LIMIT>(k, pts, out)
+widest_simd_fn! {
+    /// [`evaluate_lanes`] without `LIMIT`, in the widest SIMD the CPU has.
+    fn evaluate_values(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
+        evaluate_lanes::<false>(k, pts, out)
+    }
 }
 
-/// The baseline copy (and, inlined into [`evaluate_avx2`] and [`evaluate_avx512`], the AVX2
-/// and AVX-512 ones): points transposed into lanes, evaluated, transposed back. A short last
+/// The body of each copy of [`evaluate_limits`] and [`evaluate_values`]: points transposed into lanes, evaluated, transposed back. A short last
 /// chunk evaluates zeros in its unused lanes and drops them.
 #[inline(always)]
 fn evaluate_lanes<const LIMIT: bool>(k: &Consts, pts: &[EvalPoint], out: &mut Vec<(Vec3A, Vec3A)>) {
