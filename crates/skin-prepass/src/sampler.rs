@@ -328,7 +328,7 @@ pub fn front_samples(
     fr: &ShadingBasis,
     kernel: &KernelProfile,
     sampler: FrontSampler,
-    proposal: &AreaProposal,
+    proposal: &mut AreaProposal,
     probes: Range<u32>,
     seed: u32,
     hits: &mut HitList,
@@ -379,6 +379,54 @@ pub struct AreaProposal {
     cdf: [Vec<f64>; 3],
     /// Per channel the draw probability: `channel_prob` renormalised over channels with mass.
     q: [f32; 3],
+    /// The draws' leaf picks, reused point after point ([`front_area`]).
+    picks: Picks,
+}
+
+/// Where [`front_area`] finds its draws' leaves before it places them: each draw's uniforms,
+/// the draws in the order of their leaf uniform, and each draw's leaf and residue.
+///
+/// Why: a leaf found by a binary search over the channel's running sums was fourteen dependent
+/// loads, about half of the area sampler's time at K = 1024 (a point of LeePerrySmith has some
+/// 3 400 leaves, 27 kB of sums a channel, in L2). The first K points of the Sobol sequence put
+/// one leaf uniform in each of K equal intervals, so a counting sort by interval orders the
+/// draws by it in two passes; taken in that order, each channel's targets rise, and each
+/// search gallops on from the channel's last leaf: a few leaves a step, in the same cache
+/// lines. The leaf found is the binary search's ([`find_leaf_from`]), so the samples, their
+/// order and the cache are the same byte for byte (checked at K = 64, 1000 and 1024). On
+/// LeePerrySmith at K = 1024 (six alternating runs): 4.39 -> 4.84 M front samples kept a
+/// second, the area sampler's own time from a fifth of the pass's to an eighth.
+#[derive(Debug, Default, Clone)]
+struct Picks {
+    u: Vec<[f32; 4]>,
+    order: Vec<u32>,
+    start: Vec<u32>,
+    /// Each draw's leaf, the residue of its pick, its channel.
+    leaf: Vec<(u32, f32, u8)>,
+}
+
+/// The first leaf j with `cdf[j + 1] > target` (`n`, the leaf count, where none is): what
+/// `cdf[1..].partition_point(|&v| v <= target)` finds, searched from leaf `from` by galloping
+/// (steps of 1, 2, 4, ... then a binary search in the last step), backwards by a binary search
+/// where the target lies before `from`.
+#[inline]
+fn find_leaf_from(cdf: &[f64], target: f64, from: usize) -> usize {
+    let n = cdf.len() - 1;
+    let from = from.min(n);
+    if from > 0 && cdf[from] > target {
+        return cdf[1..=from].partition_point(|&v| v <= target);
+    }
+    // Every leaf before `lo` ends at or below the target.
+    let (mut lo, mut step) = (from, 1);
+    let hi = loop {
+        let hi = lo + step;
+        if hi >= n || cdf[hi + 1] > target {
+            break hi.min(n);
+        }
+        lo = hi + 1;
+        step *= 2;
+    };
+    lo + cdf[lo + 1..=hi].partition_point(|&v| v <= target)
 }
 
 /// How the area sampler splits its draws between the channels' proposals: in proportion to
@@ -438,19 +486,75 @@ impl AreaProposal {
         self.q.iter().all(|&q| q == 0.0)
     }
 
+    /// The channel a draw with channel uniform `u` takes: the first with mass whose share holds
+    /// `u` (the last one if rounding leaves `u` above their sum).
+    #[inline]
+    fn channel(&self, u: f32) -> usize {
+        let (mut ch, mut acc) = (0, 0.0);
+        for (c, &q) in self.q.iter().enumerate() {
+            if q > 0.0 {
+                ch = c;
+                acc += q;
+                if u < acc {
+                    break;
+                }
+            }
+        }
+        ch
+    }
+
+    /// Draws `probes` of the point's Sobol sequence: their uniforms, channels and leaves, into
+    /// `self.picks` in draw order ([`Picks`]). Dimensions: 3 the channel, 1 the leaf.
+    fn pick_leaves(&mut self, probes: Range<u32>, seed: u32) {
+        let mut p = std::mem::take(&mut self.picks);
+        let m = probes.len();
+        p.u.clear();
+        p.u.extend(probes.map(|i| rng4(i, seed)));
+        // A counting sort of the draws by which of m equal intervals their leaf uniform is in.
+        let bucket = |u: &[f32; 4]| ((u[1] * m as f32) as usize).min(m.saturating_sub(1));
+        p.start.clear();
+        p.start.resize(m + 1, 0);
+        for u in &p.u {
+            p.start[bucket(u) + 1] += 1;
+        }
+        for b in 0..m {
+            p.start[b + 1] += p.start[b];
+        }
+        p.order.clear();
+        p.order.resize(m, 0);
+        for (k, u) in p.u.iter().enumerate() {
+            let at = &mut p.start[bucket(u)];
+            p.order[*at as usize] = k as u32;
+            *at += 1;
+        }
+        p.leaf.clear();
+        p.leaf.resize(m, (0, 0.0, 0));
+        let mut from = [0usize; 3];
+        for &k in &p.order {
+            let [_, u1, _, u_ch] = p.u[k as usize];
+            let ch = self.channel(u_ch);
+            let (j, rest) = self.pick_from(ch, u1, &mut from[ch]);
+            p.leaf[k as usize] = (j as u32, rest, ch as u8);
+        }
+        self.picks = p;
+    }
+
     /// The leaf holding `u` of channel `c`'s mass: `cdf[j] <= u G_c < cdf[j + 1]`, so a leaf
     /// with no mass in `c` is never picked for it.
     #[cfg(test)]
     fn pick(&self, c: usize, u: f32) -> usize {
-        self.pick_with_rest(c, u).0
+        self.pick_from(c, u, &mut 0).0
     }
 
     /// [`Self::pick`], and where `u` fell within the leaf's share, a fresh uniform in [0, 1)
-    /// (what places a draw among a subtree leaf's triangles, keeping the stratification).
-    fn pick_with_rest(&self, c: usize, u: f32) -> (usize, f32) {
+    /// (what places a draw among a subtree leaf's triangles, keeping the stratification);
+    /// searched from leaf `*from` ([`find_leaf_from`]), which it sets to the leaf found.
+    #[inline]
+    fn pick_from(&self, c: usize, u: f32, from: &mut usize) -> (usize, f32) {
         let cdf = &self.cdf[c];
         let target = u as f64 * self.total(c);
-        let j = cdf[1..].partition_point(|&v| v <= target);
+        let j = find_leaf_from(cdf, target, *from);
+        *from = j;
         // u < 1 keeps j in range; rounding at the top falls back to the last leaf with mass.
         let n = self.partition.leaves.len();
         let j = if j < n {
@@ -526,7 +630,7 @@ pub fn front_area(
     surf: &Surface,
     fr: &ShadingBasis,
     kernel: &KernelProfile,
-    proposal: &AreaProposal,
+    proposal: &mut AreaProposal,
     probes: Range<u32>,
     seed: u32,
     out: &mut Vec<FrontHit>,
@@ -534,26 +638,16 @@ pub fn front_area(
     mut mass: Option<&mut Vec3>,
 ) {
     let r_max2 = kernel.r_max * kernel.r_max * (1.0 + 1e-5);
-    for i in probes {
-        cnt.front_probes += 1;
-        if proposal.is_empty() {
-            cnt.miss += 1;
-            continue;
-        }
-        // The first channel with mass whose share holds u (the last one if rounding leaves u
-        // above their sum).
-        let [u0, u1, u2, u_ch] = rng4(i, seed);
-        let (mut ch, mut acc) = (0, 0.0);
-        for (c, &q) in proposal.q.iter().enumerate() {
-            if q > 0.0 {
-                ch = c;
-                acc += q;
-                if u_ch < acc {
-                    break;
-                }
-            }
-        }
-        let (j, rest) = proposal.pick_with_rest(ch, u1);
+    let draws = probes.len() as u64;
+    cnt.front_probes += draws;
+    if proposal.is_empty() {
+        cnt.miss += draws;
+        return;
+    }
+    proposal.pick_leaves(probes, seed);
+    let proposal = &*proposal;
+    for (&[u0, _, u2, _], &(j, rest, ch)) in proposal.picks.u.iter().zip(&proposal.picks.leaf) {
+        let (j, ch) = (j as usize, ch as usize);
         let leaf = &proposal.partition.leaves[j];
         let (tri, bary, pdf) = if leaf.far_len > 0 {
             // A subtree the far-field rule took whole: a triangle by its share of the channel's
@@ -800,6 +894,54 @@ pub fn back_cone(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The galloping leaf search ([`find_leaf_from`]) finds what a binary search over the whole
+    /// running sums finds, from any starting leaf: on running sums with runs of empty leaves
+    /// (equal sums, which a search must pass over), for targets at every sum exactly, between
+    /// sums, below the first and at or above the total, from every leaf and one past the last.
+    /// Two mutations fail it: a gallop that stops one leaf short, and a target before `from`
+    /// given the leaf before `from` instead of a search.
+    #[test]
+    fn galloping_leaf_search_is_the_binary_search() {
+        let mut state = 0x2545_f491_u32;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state
+        };
+        for n in [1usize, 2, 3, 7, 64, 300] {
+            let mut cdf = vec![0.0f64];
+            for _ in 0..n {
+                // A third of the leaves empty, the rest of masses spread over six decades.
+                let r = next();
+                let g = if r % 3 == 0 {
+                    0.0
+                } else {
+                    10f64.powf(-(((r >> 8) % 6000) as f64) / 1000.0)
+                };
+                cdf.push(cdf.last().copied().unwrap_or(0.0) + g);
+            }
+            let total = cdf[n];
+            let mut targets = vec![-1.0, 0.0, total, total * 2.0];
+            for w in cdf.windows(2) {
+                targets.extend([w[0], w[1], 0.5 * (w[0] + w[1])]);
+            }
+            for _ in 0..200 {
+                targets.push(total * (next() as f64 / u32::MAX as f64));
+            }
+            for &t in &targets {
+                let want = cdf[1..].partition_point(|&v| v <= t);
+                for from in 0..=n + 1 {
+                    assert_eq!(
+                        find_leaf_from(&cdf, t, from),
+                        want,
+                        "{n} leaves, target {t}, from {from}"
+                    );
+                }
+            }
+        }
+    }
 
     /// Three leaves, one with no green mass, and a subtree leaf of three triangles whose shares
     /// differ by channel: the mixture's density integrates to one over the leaves and the
