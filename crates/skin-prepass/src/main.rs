@@ -266,18 +266,26 @@ fn run() -> Result<()> {
         if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
             bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
         }
-        let result = skin_prepass::run(&mesh, &layout, &params, &|n| bar.inc(n));
+        let mut result = skin_prepass::run(&mesh, &layout, &params, &|n| bar.inc(n));
         bar.finish_and_clear();
         let contents = skin_prepass::cache_contents(&mesh, &layout, &result, &params);
+        // The hits are in `contents` now, as records: only the counters are read from here on.
+        // Freed before the encoding (and the records before the write), they leave the run's
+        // peak memory at the hits' concatenation: on LeePerrySmith at K = 1024 the process's
+        // peak went from 640 to 545 MB.
+        (result.front, result.back) = (Vec::new(), Vec::new());
         (layout, result, contents)
     });
     let bytes = contents.encode().map_err(|e| e.in_file(&args.output))?;
+    // Likewise the records, once encoded, before the write.
+    let (front_samples, back_samples) = (contents.front.len(), contents.back.len());
+    drop(contents);
     skin_core::atomic::write_atomic(&args.output, &bytes)?;
 
     let c = &result.counters;
     let quantised = params.quantised;
     let front_record = skin_core::cache::sample_record_size(quantised);
-    let nsamples = contents.front.len() + contents.back.len();
+    let nsamples = front_samples + back_samples;
     let bytes_per_sample = if nsamples > 0 {
         bytes.len() as f64 / nsamples as f64
     } else {
@@ -368,8 +376,8 @@ fn run() -> Result<()> {
             bvh_seconds: result.bvh_seconds,
             wall_seconds: wall_s,
             counters: *c,
-            front_samples: contents.front.len(),
-            back_samples: contents.back.len(),
+            front_samples,
+            back_samples,
             cache_bytes: bytes.len(),
             front_record_bytes: front_record,
             bytes_per_sample,
