@@ -11,7 +11,7 @@ use crate::mass::{FarRun, Leaf, Partition};
 use crate::trace::{HitList, Tracer};
 use glam::Vec3;
 use skin_core::kernel::KernelProfile;
-use skin_core::model::{front_scatter_sample, BackCone};
+use skin_core::model::BackCone;
 use skin_core::uv::NO_CHART;
 use skin_core::{mesh::Mesh, uv::UvLayout};
 use std::f32::consts::PI;
@@ -381,6 +381,128 @@ pub struct AreaProposal {
     q: [f32; 3],
     /// The draws' leaf picks, reused point after point ([`front_area`]).
     picks: Picks,
+    /// The kept samples whose mass [`front_area`] sums ([`kept_mass`]).
+    kept: KeptSamples,
+}
+
+/// The kept samples facing P at rest, as lanes: position, normal and inverse density, padded
+/// with zeros to whole lanes ([`kept_mass`]).
+#[derive(Debug, Default, Clone)]
+struct KeptSamples {
+    x: [Vec<f32>; 3],
+    n: [Vec<f32>; 3],
+    w: Vec<f32>,
+    len: usize,
+}
+
+impl KeptSamples {
+    fn clear(&mut self) {
+        self.x.iter_mut().chain(&mut self.n).for_each(Vec::clear);
+        self.w.clear();
+        self.len = 0;
+    }
+
+    fn push(&mut self, x: Vec3, n: Vec3, w: f32) {
+        for a in 0..3 {
+            self.x[a].push(x[a]);
+            self.n[a].push(n[a]);
+        }
+        self.w.push(w);
+        self.len += 1;
+    }
+
+    /// Zeros to the next whole lane array (weight 0: they add nothing and are not summed).
+    fn pad(&mut self) {
+        let to = self.len.div_ceil(KEPT_LANES) * KEPT_LANES;
+        self.x
+            .iter_mut()
+            .chain(&mut self.n)
+            .for_each(|v| v.resize(to, 0.0));
+        self.w.resize(to, 0.0);
+    }
+}
+
+/// Lanes of [`kept_mass`]: one AVX-512 register of `f32`.
+const KEPT_LANES: usize = 16;
+
+/// Adds to `mass` the kept samples' weights under uniform light,
+/// `front_scatter_sample(P, N, x, Nx, 1, kernel, 1 / pdf)`, in their order: the frame's rest
+/// sum with E = 1, the ratio estimator's denominator ([`crate::pass`]). The weights are the
+/// scalar formula's, operation for operation in lanes (the same `exp`, square roots and
+/// divisions, no fused multiply-adds), and summed one by one in order, so the sum is the scalar
+/// loop's bit for bit (test `kept_mass_in_lanes_is_the_scalar_sum`), and so is the cache. Why
+/// in lanes: evaluated sample by sample as it was kept, the weight (a square root, a division
+/// and three `exp`) was a third of the area sampler's time. On LeePerrySmith at K = 1024 (six
+/// alternating runs): 4.86 -> 5.19 M front samples kept a second.
+fn kept_mass(fr: &ShadingBasis, kernel: &KernelProfile, k: &KeptSamples, mass: &mut Vec3) {
+    let consts = KeptConsts {
+        p: fr.p.to_array(),
+        n: fr.n.to_array(),
+        norm: kernel.eval(0.0).to_array(),
+        s: kernel.s.to_array(),
+    };
+    kept_mass_widest(&consts, k, mass);
+}
+
+/// [`kept_mass`]'s constants, by channel for the lanes.
+struct KeptConsts {
+    p: [f32; 3],
+    n: [f32; 3],
+    /// `R_c(0)`: the kernel is `R_c(0) exp(-s_c r)`.
+    norm: [f32; 3],
+    s: [f32; 3],
+}
+
+skin_core::widest_simd_fn! {
+    /// [`kept_mass_lanes`] in the widest SIMD the CPU has.
+    fn kept_mass_widest(c: &KeptConsts, k: &KeptSamples, mass: &mut Vec3) {
+        kept_mass_lanes(c, k, mass)
+    }
+}
+
+/// The body of each copy of [`kept_mass_widest`]: [`front_scatter_sample`] and
+/// [`skin_core::model::concave_attenuation`] written out per lane.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // one index over several arrays: the vectorised form
+fn kept_mass_lanes(c: &KeptConsts, k: &KeptSamples, mass: &mut Vec3) {
+    const W: usize = KEPT_LANES;
+    let lanes = |v: &[f32], at: usize| -> [f32; W] {
+        let mut out = [0.0; W];
+        out.copy_from_slice(&v[at..at + W]);
+        out
+    };
+    let dot = |a: [f32; 3], b: [f32; 3]| (a[0] * b[0]) + (a[1] * b[1]) + (a[2] * b[2]);
+    let mut at = 0;
+    while at < k.len {
+        let x: [[f32; W]; 3] = std::array::from_fn(|a| lanes(&k.x[a], at));
+        let nx: [[f32; W]; 3] = std::array::from_fn(|a| lanes(&k.n[a], at));
+        let w = lanes(&k.w, at);
+        let mut out = [[0.0f32; W]; 3];
+        for l in 0..W {
+            let xl = [x[0][l], x[1][l], x[2][l]];
+            let nl = [nx[0][l], nx[1][l], nx[2][l]];
+            let facing = dot(c.n, nl);
+            // P - x, its length (`distance`), and `normalize_or_zero` of it.
+            let d = [c.p[0] - xl[0], c.p[1] - xl[1], c.p[2] - xl[2]];
+            let r = dot(d, d).sqrt();
+            let rcp = 1.0 / r;
+            let ok = rcp.is_finite() & (rcp > 0.0);
+            let toward = d.map(|v| if ok { v * rcp } else { 0.0 });
+            #[allow(clippy::manual_clamp)]
+            let ca = (1.0 - (1.0 - facing) * (1.0 - dot(c.n, toward)) * 0.5)
+                .max(0.0)
+                .min(1.0);
+            let cw = ca * w[l];
+            for ch in 0..3 {
+                let kc = c.norm[ch] * skin_core::fastmath::exp1(c.s[ch] * -r);
+                out[ch][l] = if facing > 0.0 { kc * cw } else { 0.0 };
+            }
+        }
+        for l in 0..W.min(k.len - at) {
+            *mass += Vec3::new(out[0][l], out[1][l], out[2][l]);
+        }
+        at += W;
+    }
 }
 
 /// Where [`front_area`] finds its draws' leaves before it places them: each draw's uniforms,
@@ -635,7 +757,7 @@ pub fn front_area(
     seed: u32,
     out: &mut Vec<FrontHit>,
     cnt: &mut Counters,
-    mut mass: Option<&mut Vec3>,
+    mass: Option<&mut Vec3>,
 ) {
     let r_max2 = kernel.r_max * kernel.r_max * (1.0 + 1e-5);
     let draws = probes.len() as u64;
@@ -645,7 +767,35 @@ pub fn front_area(
         return;
     }
     proposal.pick_leaves(probes, seed);
-    let proposal = &*proposal;
+    let mut kept = std::mem::take(&mut proposal.kept);
+    kept.clear();
+    draw_leaves(
+        surf,
+        fr,
+        r_max2,
+        proposal,
+        out,
+        cnt,
+        mass.is_some().then_some(&mut kept),
+    );
+    if let Some(m) = mass {
+        kept.pad();
+        kept_mass(fr, kernel, &kept, m);
+    }
+    proposal.kept = kept;
+}
+
+/// The body of [`front_area`]: a point in each draw's leaf (picked already), kept or counted;
+/// with `kept`, each kept sample facing P at rest is recorded there for its mass.
+fn draw_leaves(
+    surf: &Surface,
+    fr: &ShadingBasis,
+    r_max2: f32,
+    proposal: &AreaProposal,
+    out: &mut Vec<FrontHit>,
+    cnt: &mut Counters,
+    mut kept: Option<&mut KeptSamples>,
+) {
     for (&[u0, _, u2, _], &(j, rest, ch)) in proposal.picks.u.iter().zip(&proposal.picks.leaf) {
         let (j, ch) = (j as usize, ch as usize);
         let leaf = &proposal.partition.leaves[j];
@@ -686,8 +836,8 @@ pub fn front_area(
         match surf.classify(fr, tri, bary) {
             Verdict::Keep(nx) => {
                 keep(false, out, cnt);
-                if let Some(m) = mass.as_deref_mut() {
-                    *m += front_scatter_sample(fr.p, fr.n, x, nx, Vec3::ONE, kernel, 1.0 / pdf);
+                if let Some(k) = kept.as_deref_mut() {
+                    k.push(x, nx, 1.0 / pdf);
                 }
             }
             // Facing away at rest: its weight is zero (front_scatter_sample's domain).
@@ -894,6 +1044,66 @@ pub fn back_cone(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The kept samples' mass summed in lanes ([`kept_mass`]) is the scalar loop's,
+    /// `sum front_scatter_sample(P, N, x, Nx, 1, kernel, w)` in order, bit for bit: for 0 to 100
+    /// samples (whole lanes, a partial last one), positions within a mean free path of the slow
+    /// channel with one at P itself (no direction to P) and one 1e-30 from it, normals facing
+    /// P, turned away and edge-on; in every SIMD copy the CPU has. Dot products with fused
+    /// multiply-adds, or the lanes summed apart before the total (mutations), fail it.
+    #[test]
+    fn kept_mass_in_lanes_is_the_scalar_sum() {
+        use skin_core::fastmath::{set_simd_limit, simd_level, SimdLevel};
+        use skin_core::model::front_scatter_sample;
+        let kernel = KernelProfile::new(Vec3::new(1.5, 4.0, 9.0));
+        let p = Vec3::new(0.3, -0.2, 0.5);
+        let fr = ShadingBasis::new(p, Vec3::new(0.2, 0.9, -0.1).normalize(), Vec3::X);
+        let mut state = 0x9e37_79b9_u32;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state as f32 / u32::MAX as f32
+        };
+        let widest = simd_level();
+        for count in [0usize, 1, 15, 16, 17, 100] {
+            let mut kept = KeptSamples::default();
+            let mut want = Vec3::ZERO;
+            for i in 0..count {
+                // Within a slow mean free path, so that no sample's weight drowns the others'
+                // rounding.
+                let x = match i {
+                    3 => p,
+                    4 => p + Vec3::splat(1e-30),
+                    _ => p + (Vec3::new(next(), next(), next()) - 0.5) * (2.0 / 1.5),
+                };
+                let n = match i % 5 {
+                    0 => fr.n,
+                    1 => -fr.n,
+                    2 => fr.n.cross(Vec3::X).normalize(),
+                    _ => (Vec3::new(next(), next(), next()) - 0.5).normalize(),
+                };
+                let w = if i == 3 || i == 4 { 1e-3 } else { 0.5 + next() };
+                kept.push(x, n, w);
+                want += front_scatter_sample(fr.p, fr.n, x, n, Vec3::ONE, &kernel, w);
+            }
+            kept.pad();
+            for level in [SimdLevel::Baseline, SimdLevel::Avx2, SimdLevel::Avx512] {
+                if level > widest {
+                    continue;
+                }
+                set_simd_limit(level);
+                let mut got = Vec3::ZERO;
+                kept_mass(&fr, &kernel, &kept, &mut got);
+                set_simd_limit(SimdLevel::Avx512);
+                assert_eq!(
+                    got.to_array().map(f32::to_bits),
+                    want.to_array().map(f32::to_bits),
+                    "{count} samples, the {level:?} copy: {got} against {want}"
+                );
+            }
+        }
+    }
 
     /// The galloping leaf search ([`find_leaf_from`]) finds what a binary search over the whole
     /// running sums finds, from any starting leaf: on running sums with runs of empty leaves
