@@ -11,8 +11,8 @@
 //!   medians of 3 (the 8 K probes take about 40 s a run at that K).
 //!
 //! Beside each speed, the accuracy the same sampler reaches on an analytic sphere at the same K
-//! (relative error of the mean over 96 points against the 1-D quadrature), so a speed-up that
-//! costs accuracy shows.
+//! (relative error of the mean over 96 points against the 1-D quadrature, averaged over eight
+//! seeds, with its standard error), so a speed-up that costs accuracy shows.
 
 use glam::Vec3;
 use skin_core::scene::Scene;
@@ -32,9 +32,16 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// Seeds the sphere's error is averaged over: one seed's error is mostly noise (at K = 64 its
+/// spread over seeds is 0.0075 in the fast channel, as large as the error itself), too much
+/// to show what a change costs.
+const SPHERE_SEEDS: u64 = 8;
+
 /// Relative error of the mean front over 96 points of a sphere (s rho = 3 in the slowest channel,
-/// channels 3, 6, 12) against the quadrature, at K probes: the accuracy beside the speed.
-fn sphere_error(sampler: FrontSampler, k: u32) -> f64 {
+/// channels 3, 6, 12) against the quadrature, at K probes, averaged over [`SPHERE_SEEDS`] seeds:
+/// the accuracy beside the speed. The channel whose mean error is largest, as "mean ± one
+/// standard error (channel)".
+fn sphere_error(sampler: FrontSampler, k: u32) -> String {
     let mesh = shapes::uv_sphere(1.0, 256, 128);
     let layout = UvLayout::analyse(&mesh, 512);
     let all = shading_points(&mesh, &layout, PointsKind::Vertices);
@@ -50,27 +57,45 @@ fn sphere_error(sampler: FrontSampler, k: u32) -> f64 {
     p.front_probes = k;
     p.back_enabled = false;
     p.sampler = sampler;
-    let r = run_points(&mesh, &layout, pts, &p, &|_| {});
     let r_max = p.kernel().r_max as f64;
-    let mut worst: f64 = 0.0;
-    for c in 0..3 {
-        let want = shapes::sphere_front_reference(1.0, p.attenuation[c] as f64, r_max);
-        let mean: f64 = (0..r.points.len())
-            .map(|i| {
-                rest_front(
-                    &mesh,
-                    &r.points[i],
-                    r.front_of(i),
-                    k,
-                    p.attenuation,
-                    |_, _| Vec3::ONE,
-                )[c] as f64
-            })
-            .sum::<f64>()
-            / r.points.len() as f64;
-        worst = worst.max(((mean - want) / want).abs());
+    let mut errors = [[0.0f64; SPHERE_SEEDS as usize]; 3];
+    for seed in 0..SPHERE_SEEDS {
+        p.seed = seed;
+        let r = run_points(&mesh, &layout, pts.clone(), &p, &|_| {});
+        for (c, e) in errors.iter_mut().enumerate() {
+            let want = shapes::sphere_front_reference(1.0, p.attenuation[c] as f64, r_max);
+            let mean: f64 = (0..r.points.len())
+                .map(|i| {
+                    rest_front(
+                        &mesh,
+                        &r.points[i],
+                        r.front_of(i),
+                        k,
+                        p.attenuation,
+                        |_, _| Vec3::ONE,
+                    )[c] as f64
+                })
+                .sum::<f64>()
+                / r.points.len() as f64;
+            e[seed as usize] = (mean - want) / want;
+        }
     }
-    worst
+    let n = SPHERE_SEEDS as f64;
+    let stats = errors.map(|e| {
+        let mean = e.iter().sum::<f64>() / n;
+        let var = e.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0);
+        (mean, (var / n).sqrt())
+    });
+    let (c, (mean, se)) = stats
+        .iter()
+        .copied()
+        .enumerate()
+        .max_by(|a, b| a.1 .0.abs().total_cmp(&b.1 .0.abs()))
+        .expect("three channels");
+    format!(
+        "{mean:+.4} ± {se:.4} ({}, {SPHERE_SEEDS} seeds)",
+        ["red", "green", "blue"][c]
+    )
 }
 
 /// Mean BVH nodes visited and triangles tested per MIS probe, by projection axis, over the probes
@@ -140,7 +165,7 @@ fn main() {
                 secs.push(r.trace_seconds);
             }
             println!(
-                "  front only, {sampler:?} K={k}: {:.2} M front samples kept/s (trace {:.3} s); sphere mean error at this K {:.4}",
+                "  front only, {sampler:?} K={k}: {:.2} M front samples kept/s (trace {:.3} s); sphere mean error at this K {}",
                 median(rate) / 1e6,
                 median(secs),
                 sphere_error(sampler, k)
@@ -192,6 +217,6 @@ fn main() {
             nbytes as f64 / samples as f64,
             skin_core::cache::sample_record_size(p.quantised)
         );
-        println!("  accuracy at K=64: sphere (s rho = 3, 6, 12) mean-over-96-points relative error {:.4} (worst channel)", sphere_error(sampler, 64));
+        println!("  accuracy at K=64: sphere (s rho = 3, 6, 12) mean-over-96-points relative error {} (the worst channel)", sphere_error(sampler, 64));
     }
 }
