@@ -79,8 +79,9 @@ struct Args {
     threads: Option<usize>,
     #[command(flatten)]
     limits: LimitFlags,
-    /// Record precision: `quantised` (8-byte front samples), `full` (24 bytes: f64 uv, f32 pdf), or
-    /// `auto`: quantised unless rounding the uvs would move samples by more than a tenth of the
+    /// Record precision: `quantised` (10 bytes a sample: its triangle, two 16-bit barycentrics and
+    /// a 16-bit log density), `full` (16 bytes: f32 barycentrics and density), or `auto`:
+    /// quantised unless rounding the barycentrics would move samples by more than a tenth of the
     /// fastest channel's 1/s.
     #[arg(long, default_value = "auto")]
     precision: String,
@@ -247,7 +248,7 @@ fn run() -> Result<()> {
             let safe = skin_prepass::quantisation_safe(&mesh, &layout, params.attenuation);
             if !safe {
                 eprintln!(
-                    "skin-prepass: note: 16-bit uvs could move samples by {:.3e} units, too much for a kernel of 1/s = {:.3e}; writing full-precision records (24 B per front sample)",
+                    "skin-prepass: note: 16-bit barycentrics could move samples by {:.3e} units, too much for a kernel of 1/s = {:.3e}; writing full-precision records (16 B a sample instead of 10)",
                     skin_prepass::quantisation_error(&mesh, &layout),
                     1.0 / params.attenuation.max_element()
                 );
