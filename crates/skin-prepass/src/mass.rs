@@ -9,7 +9,7 @@
 //! a point, 82% of the pre-pass's rays and still noisy (1.8% per point on LeePerrySmith at
 //! K = 128); the integrand is a smooth kernel over flat triangles, so an adaptive rule gets it
 //! to about 1e-4 with no rays at all. On that head the slowest kernel reaches a third of it
-//! (about 4 000 triangles facing P); beyond one mean free path the rule takes whole BVH
+//! (about 4 000 triangles facing P); beyond two mean free paths the rule takes whole BVH
 //! subtrees at once ([`FarField`]).
 //!
 //! The rule: each triangle the point's ball reaches (a BVH ball query) is integrated with the
@@ -95,9 +95,8 @@ impl MassRule {
 /// its area, and of the triangles the adaptive rule visits, lies far out, where little mass is:
 /// beyond 2 mean free paths, 95% of the area and 41% of the mass. Each triangle there cost the
 /// adaptive rule a table entry, a centroid, a decision and a leaf, and it split almost none:
-/// away from P the kernel is smooth over a triangle (no cusp), so its error estimate passes at
-/// once. A fixed rule of the same degree does the same work in a sweep, some ten times cheaper
-/// a triangle.
+/// beyond 2 mean free paths the kernel is smooth over a triangle (no cusp at P), so its error
+/// estimate passes at once. A fixed rule of the same degree does the same work in a sweep.
 /// A triangle of the subtree that the domain's edge crosses is left out of the sweep and cut at
 /// the edge, as the adaptive rule does ([`CROSSING_LEVEL`]). The widest triangle `h` bounds the rule to
 /// meshes fine enough for it, and `rho` the proposal's spread.
@@ -109,14 +108,14 @@ impl MassRule {
 /// reference of [`CROSSING_LEVEL`], red rms: 3.06e-5 with the rule, 3.04e-5 without; on the
 /// bust (test `far_field_rule_is_as_accurate_as_the_adaptive_rule`), 3.73e-5 against 3.71e-5.
 ///
-/// `near` is one mean free path, not two (2026-12-24). On LeePerrySmith (928 vertex points,
-/// quadrature alone, one thread, against a reference of tolerance 1e-5 and no far field): the
-/// adaptive rule's triangles a point 1 079 -> 754, 230 -> 206 us a point (the whole pre-pass
-/// at K = 1024: quadrature 1.17 -> 1.07 s, medians of five alternating runs), the masses' rms
-/// relative error per channel 3.9e-5 / 1.2e-4 / 2.8e-4 -> 4.0e-5 / 1.2e-4 / 2.8e-4, the 99th
-/// percentile of the worst channel's 1.9e-4 -> 2.1e-4. On the bust, 3.73e-5 -> 4.45e-5 rms.
-/// Closer still costs accuracy: half a mean free path gave 6.3e-4 green rms on the head; and
-/// wider subtrees (`rho`, `h` 1.5 or 2) save a few percent more for 1.5 to 3 times the error.
+/// Tried and dropped (2026-12-24): `near` at one mean free path. On LeePerrySmith the adaptive
+/// rule's triangles a point went from 1 079 to 754 and the quadrature at K = 1024 from 1.17 to
+/// 1.07 s, the masses as accurate (rms 4.0e-5 / 1.2e-4 / 2.8e-4 by channel against 3.9e-5 /
+/// 1.2e-4 / 2.8e-4; the bust's 3.73e-5 -> 4.45e-5); but the area sampler's front error at a
+/// few samples rose (skin-report on the squashed head: 0.3657 -> 0.3755 at K = 4, 0.2027 ->
+/// 0.2131 at K = 8, the same to the fourth digit from K = 32). A subtree leaf spreads a tenth
+/// of its draws by area ([`FAR_AREA_SHARE`]), which fits a kernel varying by e across it less
+/// well than adaptive leaves do, and between one and two mean free paths lies much of the mass.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FarField {
     /// The nearest a subtree may come to P, in mean free paths of the slowest channel.
@@ -131,7 +130,7 @@ pub struct FarField {
 
 impl FarField {
     pub const DEFAULT: FarField = FarField {
-        near: 1.0,
+        near: 2.0,
         rho: 1.0,
         h: 1.0,
     };

@@ -358,7 +358,7 @@ pub fn front_samples(
 /// partition is fine (that is what the quadrature refines for), so the density follows
 /// `R_c Ca` closely and a sample's weight `f / pdf` barely varies: at rest each draw is almost
 /// the mass itself. No ray is fired and every draw lands on the surface. A leaf can also be a
-/// whole BVH subtree of the far field ([`crate::mass::FarField`], beyond one mean free path,
+/// whole BVH subtree of the far field ([`crate::mass::FarField`], beyond two mean free paths,
 /// where the kernel varies by at most e across one): the draw then picks one of its triangles by
 /// the triangle's share of channel c's proposal ([`FarRun`]), with the residue of the
 /// leaf's pick as the uniform, and a point uniform in it; the density is the same formula with

@@ -210,12 +210,10 @@ fn breadth_first_quadrature_is_the_plain_rule() {
 /// triangle by triangle: on the bust under a skin-like kernel, at 200 vertex points spread over
 /// it, both against a reference that resolves everything (tolerance 1e-5, 7 splits, triangles
 /// the domain's edge crosses split 6 deep wherever they are, no far field). The rule only
-/// changes triangles at least a mean free path from P, where the adaptive rule seldom splits
+/// changes triangles at least 2 mean free paths from P, where the adaptive rule does not split
 /// either, and the triangles the domain's edge crosses are cut there in both. Measured: rms
-/// 4.45e-5 against the adaptive rule's 3.71e-5, worst 1.25e-4 against 1.05e-4 (with `near` at
-/// two mean free paths, 3.73e-5 and 1.05e-4). Held: the rule's rms error within half as much
-/// again as the adaptive rule's and below 1e-4 (the quadrature's budget, some hundred times
-/// below the frame's noise at the defaults), its worst below 5e-4. Sweeping
+/// 3.73e-5 against the adaptive rule's 3.71e-5, worst 1.05e-4 for both. Held: the rule's rms
+/// error within a fifth of the adaptive rule's and below 1e-4, its worst below 5e-4. Sweeping
 /// the crossed triangles of a subtree whole instead of cutting them (a mutation) gives 3.0e-4
 /// rms; leaving out the second triangle of a cut quadrilateral, 2.6e-3. It takes a real share:
 /// at least a third of the triangles the ball reaches go in subtrees. Taking subtrees whatever
@@ -273,7 +271,7 @@ fn far_field_rule_is_as_accurate_as_the_adaptive_rule() {
     );
     assert!(n >= 150, "{n} points resolved");
     assert!(
-        rms_on <= 1.5 * rms_off && rms_on <= 1e-4,
+        rms_on <= 1.2 * rms_off && rms_on <= 1e-4,
         "rms {rms_on} against {rms_off}"
     );
     assert!(worst_on <= 5e-4, "worst {worst_on}");
