@@ -295,6 +295,10 @@ fn run() -> Result<()> {
     // Over the time the rays took: the mass's quadrature is timed apart.
     let ray_seconds = result.trace_seconds - result.mass_seconds;
     let rays_per_s = (c.rays + c.norm_rays) as f64 / ray_seconds.max(1e-9);
+    // The points the quadrature ran for (the others shared one: `Counters::mass_shared`).
+    let integrated = (result.points.len() as u64)
+        .saturating_sub(c.mass_shared)
+        .max(1);
     let wall_s = wall.elapsed().as_secs_f64();
     let what = match (params.front_enabled, params.back_enabled) {
         (true, true) => "front+back",
@@ -314,10 +318,18 @@ fn run() -> Result<()> {
         c.front_kept as f64 / result.trace_seconds.max(1e-9) / 1e6,
         if c.mass_triangles > 0 {
             format!(
-                " front masses by quadrature over {:.0} triangles and {:.0} far subtrees a point ({:.0} evaluations{}), {:.2} s;",
-                c.mass_triangles as f64 / result.points.len().max(1) as f64,
-                c.mass_subtrees as f64 / result.points.len().max(1) as f64,
-                c.mass_evaluations as f64 / result.points.len().max(1) as f64,
+                " front masses by quadrature over {:.0} triangles and {:.0} far subtrees a point ({:.0} evaluations{}{}), {:.2} s;",
+                c.mass_triangles as f64 / integrated as f64,
+                c.mass_subtrees as f64 / integrated as f64,
+                c.mass_evaluations as f64 / integrated as f64,
+                if c.mass_shared > 0 {
+                    format!(
+                        "; {} points at the place of another took its quadrature",
+                        c.mass_shared
+                    )
+                } else {
+                    String::new()
+                },
                 if c.mass_unresolved > 0 {
                     format!(
                         "; {} points' kernels too narrow for it, estimated with {}x K probes",

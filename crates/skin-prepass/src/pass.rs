@@ -152,12 +152,26 @@ pub fn run_points(
             let mut mass_time = std::time::Duration::ZERO;
             let mut norm_cnt = Counters::default();
             let mut proposal = AreaProposal::default();
+            // The place and normal the quadrature last ran for, and what it gave.
+            let mut last: Option<(Coincident, Option<Vec3>)> = None;
             for &idx in pts {
                 let sp = &points[idx as usize];
                 // Seeded by the point's own index, whatever order the points are taken in.
                 let seed = sampler::point_seed(params.seed, idx);
                 let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
-                let exact = if quadrature || area {
+                let here = Coincident::of(sp);
+                let shared = match last {
+                    Some((at, m)) if (quadrature || area) && at == here => Some(m),
+                    _ => None,
+                };
+                let exact = if let Some(m) = shared {
+                    // The quadrature is a function of the place and the normal alone: the
+                    // point before this one, at the same place, left its mass and its
+                    // partition (the proposal, built) for this one to draw from.
+                    c.cnt.mass_shared += 1;
+                    mass_stats.unresolved += m.is_none() as u64;
+                    m.filter(|_| quadrature)
+                } else if quadrature || area {
                     let t = Instant::now();
                     proposal.partition.clear();
                     let m = front_mass_quadrature(
@@ -176,6 +190,7 @@ pub fn run_points(
                         proposal.build(&kernel);
                     }
                     mass_time += t.elapsed();
+                    last = Some((here, m));
                     m.filter(|_| quadrature)
                 } else {
                     None
@@ -348,9 +363,53 @@ fn concat_parallel<T: Copy + Default + Send + Sync>(parts: &[&[T]]) -> Vec<T> {
 /// ([`skin_core::spatial::morton_order`]). A thread takes consecutive points, whose r_max balls
 /// then overlap nearly whole, so the triangles the front mass quadrature reads for one are still
 /// in the core's cache for the next: a scan's vertex order jumps across the head.
+///
+/// Points at the same place with the same normal ([`Coincident`]) follow the first of them in
+/// the curve's order, one after another: the pass runs the quadrature once for them all. They
+/// are the copies of a vertex along uv seams, each a shading point of its own (its own uv and
+/// chart, its own samples): 435 of LeePerrySmith's 9 279 points, 1 438 of the Fox's 1 728 (a
+/// low-poly rig whose every face has its own uvs). The order changes nothing in the cache
+/// (module comment).
 fn spatial_order(points: &[ShadingPoint]) -> Vec<u32> {
     let p: Vec<Vec3> = points.iter().map(|sp| sp.p).collect();
-    skin_core::spatial::morton_order(&p)
+    let curve = skin_core::spatial::morton_order(&p);
+    // Each point's next at its place (u32::MAX: none), the first of each place marked.
+    let mut first_at: std::collections::HashMap<Coincident, u32> =
+        std::collections::HashMap::with_capacity(points.len());
+    let mut next = vec![u32::MAX; points.len()];
+    let mut tail: Vec<u32> = (0..points.len() as u32).collect();
+    let mut leads = vec![true; points.len()];
+    for (i, sp) in points.iter().enumerate() {
+        let i = i as u32;
+        let head = *first_at.entry(Coincident::of(sp)).or_insert(i);
+        if head != i {
+            next[tail[head as usize] as usize] = i;
+            tail[head as usize] = i;
+            leads[i as usize] = false;
+        }
+    }
+    let mut order = Vec::with_capacity(points.len());
+    for &i in curve.iter().filter(|&&i| leads[i as usize]) {
+        let mut at = i;
+        while at != u32::MAX {
+            order.push(at);
+            at = next[at as usize];
+        }
+    }
+    order
+}
+
+/// A shading point's place and normal, bit for bit: what the front mass quadrature and its
+/// partition depend on (with the mesh and the kernel, the same for every point of a pass).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct Coincident([u32; 6]);
+
+impl Coincident {
+    fn of(sp: &ShadingPoint) -> Coincident {
+        let [x, y, z] = sp.p.to_array().map(f32::to_bits);
+        let [a, b, c] = sp.n.to_array().map(f32::to_bits);
+        Coincident([x, y, z, a, b, c])
+    }
 }
 
 /// The front kernel's mass over `hits`: `sum R(|P-x|) Ca / pdf_area` with E = 1, the sum the

@@ -145,6 +145,9 @@ pub struct Counters {
     /// Points whose mass the quadrature could not resolve, estimated with
     /// [`crate::QUADRATURE_FALLBACK_F`] times K probes instead.
     pub mass_unresolved: u64,
+    /// Points that took the quadrature of the point before them, at the same place with the
+    /// same normal (a seam's copies of one vertex: [`crate::pass`]); not in the sums above.
+    pub mass_shared: u64,
 }
 
 impl Counters {
@@ -168,6 +171,7 @@ impl Counters {
         self.mass_subtrees += o.mass_subtrees;
         self.mass_evaluations += o.mass_evaluations;
         self.mass_unresolved += o.mass_unresolved;
+        self.mass_shared += o.mass_shared;
         for a in 0..3 {
             self.probes_by_axis[a] += o.probes_by_axis[a];
             self.kept_by_axis[a] += o.kept_by_axis[a];

@@ -490,3 +490,108 @@ fn every_simd_copy_computes_the_same_quadrature() {
         assert!(levels.len() >= 2, "{levels:?}");
     }
 }
+
+/// Points at the same place with the same normal (the sphere's pole: 32 copies of one vertex,
+/// each with its own uv) share one quadrature in the pass (`Counters::mass_shared`), and each
+/// still gets exactly what the pass would give it alone: its front samples (triangle,
+/// barycentrics, density) and its ratio-estimator factor, recomputed here from a quadrature of
+/// its own and a fresh proposal, with the point's own seed. Run over the poles' 64 points and
+/// 64 others, at K = 32 with the area sampler and the mass by quadrature (the defaults).
+/// Two mutations fail it: the shared point's mass taken as unresolved (the proposal shared
+/// without it), and every other point sharing the quadrature of the point before it wherever it
+/// lies.
+#[test]
+fn coincident_points_share_a_quadrature_and_keep_their_own_samples() {
+    use skin_prepass::mass::{front_mass_quadrature, MassMesh, MassRule, MassScratch, MassStats};
+    use skin_prepass::sampler::{
+        front_samples, point_seed, AreaProposal, Counters, ShadingBasis, Surface,
+    };
+    use skin_prepass::trace::{HitList, Tracer};
+    let mesh = shapes::uv_sphere(1.0, 32, 16);
+    let layout = UvLayout::analyse(&mesh, 512);
+    let all = shading_points(&mesh, &layout, PointsKind::Vertices);
+    let pole = |sp: &skin_prepass::ShadingPoint| sp.p.x == 0.0 && sp.p.z == 0.0;
+    let mut pts: Vec<_> = all.iter().copied().filter(pole).collect();
+    assert_eq!(pts.len(), 64, "the sphere's two poles, 32 copies each");
+    pts.extend(
+        all.iter()
+            .copied()
+            .filter(|sp| !pole(sp))
+            .step_by(7)
+            .take(64),
+    );
+    let mut p = PrepassParams::from_scene(&skin_core::scene::Scene::default());
+    p.attenuation = Vec3::new(3.0, 6.0, 12.0);
+    p.front_probes = 32;
+    p.back_enabled = false;
+    assert!(p.sampler == FrontSampler::Area && p.norm_front == FrontNorm::Quadrature);
+    let r = run_points(&mesh, &layout, pts.clone(), &p, &|_| {});
+    // A group of 32 may straddle one of the pass's chunks (64 points): then its two parts run
+    // the quadrature once each.
+    assert!(
+        r.counters.mass_shared >= 2 * 30,
+        "{} points shared a quadrature",
+        r.counters.mass_shared
+    );
+    let kernel = p.kernel();
+    let tracer = Tracer::new(&mesh);
+    let normals = skin_prepass::face_normals(&mesh);
+    let mm = MassMesh::new(&mesh, &layout, &normals, &tracer);
+    let surf = Surface {
+        mesh: &mesh,
+        layout: &layout,
+        tracer: &tracer,
+        face_normals: &normals,
+        mass: Some(&mm),
+    };
+    let k = p.front_probes;
+    for (i, sp) in pts.iter().enumerate().filter(|(_, sp)| pole(sp)) {
+        let mut proposal = AreaProposal::default();
+        let m = front_mass_quadrature(
+            &mm,
+            &mesh,
+            &tracer,
+            &kernel,
+            sp.p,
+            sp.n,
+            MassRule::DEFAULT,
+            &mut MassScratch::default(),
+            &mut MassStats::default(),
+            Some(&mut proposal.partition),
+        )
+        .expect("the pole's mass resolves");
+        proposal.build(&kernel);
+        let mut hits = Vec::new();
+        let mut kept = Vec3::ZERO;
+        front_samples(
+            &surf,
+            &ShadingBasis::new(sp.p, sp.n, sp.dpdu),
+            &kernel,
+            p.sampler,
+            &mut proposal,
+            0..k,
+            point_seed(p.seed, i as u32),
+            &mut HitList::default(),
+            &mut hits,
+            &mut Counters::default(),
+            Some(&mut kept),
+        );
+        let got = r.front_of(i);
+        assert_eq!(got.len(), hits.len(), "point {i}");
+        for (a, b) in got.iter().zip(&hits) {
+            assert!(
+                a.tri == b.tri && a.bary == b.bary && a.pdf_area.to_bits() == b.pdf_area.to_bits(),
+                "point {i}: {a:?} against {b:?}"
+            );
+        }
+        assert_eq!(kept, front_mass(&mesh, sp, got, &kernel), "point {i}");
+        let (mn, mk) = (m / 1.0, kept / k as f32);
+        let want = Vec3::select(mk.cmpgt(Vec3::ZERO), mn / mk, Vec3::ONE);
+        assert_eq!(
+            Vec3::from(r.norm[i].front).to_array().map(f32::to_bits),
+            want.to_array().map(f32::to_bits),
+            "point {i}: factor {:?} against {want}",
+            r.norm[i].front
+        );
+    }
+}
