@@ -130,7 +130,7 @@ pub fn run_points(
         mass_time: std::time::Duration,
     }
     let t1 = Instant::now();
-    let order = spatial_order(&points);
+    let (order, leader) = spatial_order(&points);
     let chunks: Vec<Chunk> = order
         .par_chunks(CHUNK)
         .map(|pts| {
@@ -156,8 +156,11 @@ pub fn run_points(
             let mut last: Option<(Coincident, Option<Vec3>)> = None;
             for &idx in pts {
                 let sp = &points[idx as usize];
-                // Seeded by the point's own index, whatever order the points are taken in.
-                let seed = sampler::point_seed(params.seed, idx);
+                // Seeded by the index of the first point at its place (its own, mostly),
+                // whatever order the points are taken in: a vertex's copies along a uv seam get
+                // the same samples, so the surface shades the same on both sides of the seam
+                // (independent samples left the seam's noise on it as a line at a few samples).
+                let seed = sampler::point_seed(params.seed, leader[idx as usize]);
                 let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
                 let here = Coincident::of(sp);
                 let shared = match last {
@@ -369,8 +372,9 @@ fn concat_parallel<T: Copy + Default + Send + Sync>(parts: &[&[T]]) -> Vec<T> {
 /// are the copies of a vertex along uv seams, each a shading point of its own (its own uv and
 /// chart, its own samples): 435 of LeePerrySmith's 9 279 points, 1 438 of the Fox's 1 728 (a
 /// low-poly rig whose every face has its own uvs). The order changes nothing in the cache
-/// (module comment).
-fn spatial_order(points: &[ShadingPoint]) -> Vec<u32> {
+/// (module comment). Also returned: each point's leader, the first point at its place (by
+/// index), whose seed it takes.
+fn spatial_order(points: &[ShadingPoint]) -> (Vec<u32>, Vec<u32>) {
     let p: Vec<Vec3> = points.iter().map(|sp| sp.p).collect();
     let curve = skin_core::spatial::morton_order(&p);
     // Each point's next at its place (u32::MAX: none), the first of each place marked.
@@ -389,14 +393,16 @@ fn spatial_order(points: &[ShadingPoint]) -> Vec<u32> {
         }
     }
     let mut order = Vec::with_capacity(points.len());
+    let mut leader: Vec<u32> = (0..points.len() as u32).collect();
     for &i in curve.iter().filter(|&&i| leads[i as usize]) {
         let mut at = i;
         while at != u32::MAX {
             order.push(at);
+            leader[at as usize] = i;
             at = next[at as usize];
         }
     }
-    order
+    (order, leader)
 }
 
 /// A shading point's place and normal, bit for bit: what the front mass quadrature and its

@@ -492,11 +492,13 @@ fn every_simd_copy_computes_the_same_quadrature() {
 }
 
 /// Points at the same place with the same normal (the sphere's pole: 32 copies of one vertex,
-/// each with its own uv) share one quadrature in the pass (`Counters::mass_shared`), and each
-/// still gets exactly what the pass would give it alone: its front samples (triangle,
-/// barycentrics, density) and its ratio-estimator factor, recomputed here from a quadrature of
-/// its own and a fresh proposal, with the point's own seed. Run over the poles' 64 points and
-/// 64 others, at K = 32 with the area sampler and the mass by quadrature (the defaults).
+/// each with its own uv, as along a uv seam) share one quadrature in the pass
+/// (`Counters::mass_shared`) and the seed of the first of them, and each gets exactly what the
+/// pass would give it alone with that seed: its front samples (triangle, barycentrics,
+/// density) and its ratio-estimator factor, recomputed here from a quadrature of its own and a
+/// fresh proposal. So every copy holds the same samples, and the surface shades the same on
+/// both sides of a seam. Run over the poles' 64 points and 64 others, at K = 32 with the area
+/// sampler and the mass by quadrature (the defaults).
 /// Two mutations fail it: the shared point's mass taken as unresolved (the proposal shared
 /// without it), and every other point sharing the quadrature of the point before it wherever it
 /// lies.
@@ -545,6 +547,12 @@ fn coincident_points_share_a_quadrature_and_keep_their_own_samples() {
         mass: Some(&mm),
     };
     let k = p.front_probes;
+    // The first copy of each pole, by index: the seed of all its copies.
+    let first = |sp: &skin_prepass::ShadingPoint| {
+        pts.iter()
+            .position(|q| q.p == sp.p && q.n == sp.n)
+            .expect("itself") as u32
+    };
     for (i, sp) in pts.iter().enumerate().filter(|(_, sp)| pole(sp)) {
         let mut proposal = AreaProposal::default();
         let m = front_mass_quadrature(
@@ -570,7 +578,7 @@ fn coincident_points_share_a_quadrature_and_keep_their_own_samples() {
             p.sampler,
             &mut proposal,
             0..k,
-            point_seed(p.seed, i as u32),
+            point_seed(p.seed, first(sp)),
             &mut HitList::default(),
             &mut hits,
             &mut Counters::default(),
@@ -578,6 +586,13 @@ fn coincident_points_share_a_quadrature_and_keep_their_own_samples() {
         );
         let got = r.front_of(i);
         assert_eq!(got.len(), hits.len(), "point {i}");
+        let lead = r.front_of(first(sp) as usize);
+        assert!(
+            got.iter()
+                .zip(lead)
+                .all(|(a, b)| a.tri == b.tri && a.bary == b.bary),
+            "point {i}: its samples are not its place's first point's"
+        );
         for (a, b) in got.iter().zip(&hits) {
             assert!(
                 a.tri == b.tri && a.bary == b.bary && a.pdf_area.to_bits() == b.pdf_area.to_bits(),
