@@ -154,15 +154,38 @@ pub fn run_points(
             let mut proposal = AreaProposal::default();
             // The place and normal the quadrature last ran for, and what it gave.
             let mut last: Option<(Coincident, Option<Vec3>)> = None;
+            // The point before, where its samples may be copied: its place and its counters.
+            let mut last_point: Option<(Coincident, Counters)> = None;
             for &idx in pts {
                 let sp = &points[idx as usize];
+                let here = Coincident::of(sp);
+                // A copy of the point before it at the same place: the same seed (below), the
+                // same quadrature, and the area sampler's draws and the back cone depend on
+                // nothing else (not on the tangent, which a seam's copies do not share), so its
+                // samples, factors and counters are the other's.
+                if let (Some((at, pc)), Some(&(f0, fc)), Some(&(b0, bc))) =
+                    (&last_point, c.fr.last(), c.br.last())
+                {
+                    if *at == here {
+                        let (f, b) = (c.front.len() as u32, c.back.len() as u32);
+                        c.front.extend_from_within(f0 as usize..(f0 + fc) as usize);
+                        c.back.extend_from_within(b0 as usize..(b0 + bc) as usize);
+                        c.fr.push((f, fc));
+                        c.br.push((b, bc));
+                        if let Some(&rec) = c.norm.last() {
+                            c.norm.push(rec);
+                        }
+                        c.cnt.add(pc);
+                        c.cnt.mass_shared += 1;
+                        continue;
+                    }
+                }
                 // Seeded by the index of the first point at its place (its own, mostly),
                 // whatever order the points are taken in: a vertex's copies along a uv seam get
                 // the same samples, so the surface shades the same on both sides of the seam
                 // (independent samples left the seam's noise on it as a line at a few samples).
                 let seed = sampler::point_seed(params.seed, leader[idx as usize]);
                 let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
-                let here = Coincident::of(sp);
                 let shared = match last {
                     Some((at, m)) if (quadrature || area) && at == here => Some(m),
                     _ => None,
@@ -208,6 +231,8 @@ pub fn run_points(
                 // as it keeps them.
                 let want_kept = normalised && (exact.is_some() || probes > 0);
                 let mut kept_inline = (want_kept && area).then_some(Vec3::ZERO);
+                // This point's counters, kept for a copy of it.
+                let mut pc = Counters::default();
                 let f0 = c.front.len() as u32;
                 front_samples(
                     &surf,
@@ -219,13 +244,20 @@ pub fn run_points(
                     seed,
                     &mut hits,
                     &mut c.front,
-                    &mut c.cnt,
+                    &mut pc,
                     kept_inline.as_mut(),
                 );
                 c.fr.push((f0, c.front.len() as u32 - f0));
                 let b0 = c.back.len() as u32;
-                back_cone(&surf, &fr, &cone, 0..m, seed, &mut c.back, &mut c.cnt);
+                back_cone(&surf, &fr, &cone, 0..m, seed, &mut c.back, &mut pc);
                 c.br.push((b0, c.back.len() as u32 - b0));
+                c.cnt.add(&pc);
+                // Copies are made of the area sampler's points whose factors need no more rays
+                // (those are counted apart, in `norm_cnt`); the others are traced again.
+                let copyable = params.sampler == FrontSampler::Area
+                    && nm == 0
+                    && !(want_kept && exact.is_none());
+                last_point = copyable.then_some((here, pc));
                 if !normalised {
                     continue;
                 }

@@ -499,9 +499,10 @@ fn every_simd_copy_computes_the_same_quadrature() {
 /// fresh proposal. So every copy holds the same samples, and the surface shades the same on
 /// both sides of a seam. Run over the poles' 64 points and 64 others, at K = 32 with the area
 /// sampler and the mass by quadrature (the defaults).
-/// Two mutations fail it: the shared point's mass taken as unresolved (the proposal shared
-/// without it), and every other point sharing the quadrature of the point before it wherever it
-/// lies.
+/// The pass copies a copy's samples from the point before it rather than drawing them again.
+/// Three mutations fail it: the shared point's mass taken as unresolved (the proposal shared
+/// without it), every other point sharing the quadrature of the point before it wherever it
+/// lies, and the copy one sample short.
 #[test]
 fn coincident_points_share_a_quadrature_and_keep_their_own_samples() {
     use skin_prepass::mass::{front_mass_quadrature, MassMesh, MassRule, MassScratch, MassStats};
