@@ -177,13 +177,19 @@ pub fn run_points(
                         }
                         c.cnt.add(pc);
                         c.cnt.mass_shared += 1;
+                        // As the shared quadrature below counts it.
+                        if let Some((_, None)) = last {
+                            mass_stats.unresolved += 1;
+                        }
                         continue;
                     }
                 }
                 // Seeded by the index of the first point at its place (its own, mostly),
-                // whatever order the points are taken in: a vertex's copies along a uv seam get
-                // the same samples, so the surface shades the same on both sides of the seam
-                // (independent samples left the seam's noise on it as a line at a few samples).
+                // whatever order the points are taken in: with the area sampler (the default) a
+                // vertex's copies along a uv seam get the same samples, so the surface shades
+                // the same on both sides of the seam (independent samples left the seam's noise
+                // on it as a line at a few samples). MIS probes also follow the point's tangent,
+                // which the copies do not share: theirs share only their random numbers.
                 let seed = sampler::point_seed(params.seed, leader[idx as usize]);
                 let fr = ShadingBasis::new(sp.p, sp.n, sp.dpdu);
                 let shared = match last {
