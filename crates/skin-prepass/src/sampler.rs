@@ -415,7 +415,8 @@ impl KeptSamples {
         self.len += 1;
     }
 
-    /// Zeros to the next whole lane array (weight 0: they add nothing and are not summed).
+    /// Zeros to the next whole lane array (weight 0: they add nothing and are not summed), as
+    /// [`kept_mass`] reads them; padding twice pads once.
     fn pad(&mut self) {
         let to = self.len.div_ceil(KEPT_LANES) * KEPT_LANES;
         self.x
@@ -438,7 +439,8 @@ const KEPT_LANES: usize = 16;
 /// in lanes: evaluated sample by sample as it was kept, the weight (a square root, a division
 /// and three `exp`) was a third of the area sampler's time. On LeePerrySmith at K = 1024 (six
 /// alternating runs): 4.86 -> 5.19 M front samples kept a second.
-fn kept_mass(fr: &ShadingBasis, kernel: &KernelProfile, k: &KeptSamples, mass: &mut Vec3) {
+fn kept_mass(fr: &ShadingBasis, kernel: &KernelProfile, k: &mut KeptSamples, mass: &mut Vec3) {
+    k.pad();
     let consts = KeptConsts {
         p: fr.p.to_array(),
         n: fr.n.to_array(),
@@ -783,8 +785,7 @@ pub fn front_area(
         mass.is_some().then_some(&mut kept),
     );
     if let Some(m) = mass {
-        kept.pad();
-        kept_mass(fr, kernel, &kept, m);
+        kept_mass(fr, kernel, &mut kept, m);
     }
     proposal.kept = kept;
 }
@@ -1091,14 +1092,13 @@ mod tests {
                 kept.push(x, n, w);
                 want += front_scatter_sample(fr.p, fr.n, x, n, Vec3::ONE, &kernel, w);
             }
-            kept.pad();
             for level in [SimdLevel::Baseline, SimdLevel::Avx2, SimdLevel::Avx512] {
                 if level > widest {
                     continue;
                 }
                 set_simd_limit(level);
                 let mut got = Vec3::ZERO;
-                kept_mass(&fr, &kernel, &kept, &mut got);
+                kept_mass(&fr, &kernel, &mut kept, &mut got);
                 set_simd_limit(SimdLevel::Avx512);
                 assert_eq!(
                     got.to_array().map(f32::to_bits),
