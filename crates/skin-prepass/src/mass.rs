@@ -14,9 +14,7 @@
 //!
 //! The rule: each triangle the point's ball reaches (a BVH ball query) is integrated with the
 //! degree-2 rule `A (3/4 f(centroid) + 1/4 mean f(corners))` (exact for quadratics: there the
-//! corner rule's error is -3 times the centroid rule's). The integrand at a mesh vertex is
-//! evaluated once per point and shared by the triangles around it, so a triangle costs about
-//! 1.5 evaluations. Where the estimated error, a quarter of the two rules' difference, exceeds
+//! corner rule's error is -3 times the centroid rule's). Where the estimated error, a quarter of the two rules' difference, exceeds
 //! [`TOLERANCE`] times `R_c(0)` times the area, the triangle is split into four at its edge
 //! midpoints, recursively. Positions and normals are linear in barycentrics, so a sub-triangle
 //! carries its corners' positions and un-normalised interpolated normals, and a midpoint or
@@ -152,9 +150,9 @@ pub struct MassStats {
     pub unresolved: u64,
 }
 
-/// Per-thread scratch of the quadrature, reused point after point: the ball query's triangles
-/// and the integrand at each mesh vertex (shared by the triangles around it), valid where its
-/// stamp is the current point's.
+/// Per-thread scratch of the quadrature, reused point after point: the ball query's triangles,
+/// the breadth-first rule's buffers, and for the plain rule the integrand at each mesh vertex
+/// (shared by the triangles around it), valid where its stamp is the current point's.
 #[derive(Default)]
 pub struct MassScratch {
     /// The ball's BVH slots ([`Tracer::slots_in_ball`]).
@@ -752,6 +750,8 @@ pub struct MassMesh {
     subtrees: Vec<Subtree>,
     /// The far-field rule's midpoints, three per slot.
     mids: Midpoints,
+    /// The mesh's vertex count (the plain rule's memo holds one value a vertex).
+    vertices: usize,
 }
 
 /// A BVH subtree as the far-field rule sees it ([`FarField`]), over its triangles in the domain
@@ -955,6 +955,7 @@ impl MassMesh {
             tris,
             subtrees,
             mids,
+            vertices: mesh.positions.len(),
         }
     }
 
@@ -981,7 +982,6 @@ impl MassMesh {
 #[allow(clippy::too_many_arguments)]
 pub fn front_mass_quadrature(
     mm: &MassMesh,
-    mesh: &Mesh,
     tracer: &Tracer,
     kernel: &KernelProfile,
     p: Vec3,
@@ -995,7 +995,7 @@ pub fn front_mass_quadrature(
     slots.clear();
     let f = Integrand::new(kernel, p, n, rule, leaves);
     tracer.ball_items(p, kernel.r_max, |i| f.whole(mm, i), &mut slots);
-    let r = lanes::quadrature(f, mm, mesh.positions.len(), &slots, scratch, stats);
+    let r = lanes::quadrature(f, mm, &slots, scratch, stats);
     scratch.slots = slots;
     r
 }
@@ -1006,7 +1006,6 @@ pub fn front_mass_quadrature(
 #[allow(clippy::too_many_arguments)]
 pub fn front_mass_quadrature_plain(
     mm: &MassMesh,
-    mesh: &Mesh,
     tracer: &Tracer,
     kernel: &KernelProfile,
     p: Vec3,
@@ -1024,7 +1023,7 @@ pub fn front_mass_quadrature_plain(
         bfs,
     } = scratch;
     slots.clear();
-    new_stamp(stamp, at_vertex, current, mesh.positions.len());
+    new_stamp(stamp, at_vertex, current, mm.vertices);
     let record = leaves.is_some();
     let mut f = Integrand::new(kernel, p, n, rule, leaves);
     tracer.ball_items(p, kernel.r_max, |i| f.whole(mm, i), slots);
@@ -1190,7 +1189,6 @@ pub fn front_masses(
             |(scratch, stats), sp| {
                 front_mass_quadrature(
                     &mm,
-                    mesh,
                     &tracer,
                     kernel,
                     sp.p,

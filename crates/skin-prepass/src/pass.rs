@@ -208,7 +208,6 @@ pub fn run_points(
                     proposal.partition.clear();
                     let m = front_mass_quadrature(
                         mass_mesh.as_ref().expect("built when the quadrature is on"),
-                        mesh,
                         &tracer,
                         &kernel,
                         sp.p,

@@ -127,9 +127,9 @@ fn mis_front_mass_is_unbiased_against_the_quadrature_on_the_bust() {
     eprintln!("MIS against quadrature: mean {mean:.5} (se {se:.5}), rms {rms:.4}");
 }
 
-/// The breadth-first, eight-lane quadrature (the pass's) is the depth-first rule reorganised:
+/// The breadth-first, sixteen-lane quadrature (the pass's) is the depth-first rule reorganised:
 /// on the bust under a skin-like kernel, with and without the area sampler's leaves, every
-/// point gets the same number of evaluations and of triangles, the same verdict (resolved or
+/// point gets the same number of triangles and subtrees, the same verdict (resolved or
 /// not), the same mass to 1e-5 relative (only the order of the sum, and `exp`'s FMA contraction
 /// in the AVX2 copy, differ) and the same leaves: the same sub-triangles with the same proposal
 /// masses, in another order.
@@ -149,7 +149,6 @@ fn breadth_first_quadrature_is_the_plain_rule() {
             let (mut ta, mut tb) = (MassStats::default(), MassStats::default());
             let a = front_mass_quadrature(
                 &mm,
-                &mesh,
                 &tracer,
                 &kernel,
                 sp.p,
@@ -161,7 +160,6 @@ fn breadth_first_quadrature_is_the_plain_rule() {
             );
             let b = front_mass_quadrature_plain(
                 &mm,
-                &mesh,
                 &tracer,
                 &kernel,
                 sp.p,
@@ -171,7 +169,12 @@ fn breadth_first_quadrature_is_the_plain_rule() {
                 &mut tb,
                 record.then_some(&mut pb),
             );
-            assert_eq!(ta, tb, "at {}", sp.p);
+            // The same triangles and subtrees; the first level evaluates a triangle's corners
+            // for each triangle, the plain rule once per vertex, so the counts of evaluations
+            // differ.
+            let counts = |t: &MassStats| (t.triangles, t.subtrees, t.unresolved);
+            assert_eq!(counts(&ta), counts(&tb), "at {}", sp.p);
+            assert!(ta.evaluations >= tb.evaluations, "at {}", sp.p);
             let (a, b) = (a.expect("resolved"), b.expect("resolved"));
             assert!(
                 ((a - b) / b.max(Vec3::splat(1e-12))).abs().max_element() <= 1e-5,
@@ -243,9 +246,7 @@ fn far_field_rule_is_as_accurate_as_the_adaptive_rule() {
     let (mut se_on, mut se_off, mut worst_on, mut worst_off, mut n) = (0.0, 0.0, 0.0f32, 0.0f32, 0);
     for sp in all.iter().step_by((all.len() / 200).max(1)) {
         let mut mass = |rule, t: &mut MassStats| {
-            front_mass_quadrature(
-                &mm, &mesh, &tracer, &kernel, sp.p, sp.n, rule, &mut s, t, None,
-            )
+            front_mass_quadrature(&mm, &tracer, &kernel, sp.p, sp.n, rule, &mut s, t, None)
         };
         let (Some(a), Some(b), Some(r)) = (
             mass(MassRule::DEFAULT, &mut on),
@@ -316,7 +317,6 @@ fn subtree_leaves_draw_their_triangles_by_proposal() {
         let mut part = Partition::default();
         front_mass_quadrature(
             &mm,
-            &mesh,
             &tracer,
             &kernel,
             sp.p,
@@ -558,7 +558,6 @@ fn coincident_points_share_a_quadrature_and_keep_their_own_samples() {
         let mut proposal = AreaProposal::default();
         let m = front_mass_quadrature(
             &mm,
-            &mesh,
             &tracer,
             &kernel,
             sp.p,

@@ -4,7 +4,8 @@
 //! and recurses: some 14 000 scalar evaluations a point on LeePerrySmith, each a normalisation,
 //! two square roots and three `exp`, were most of the pre-pass. Here the ball's triangles go in
 //! blocks of [`BLOCK`] (in the ball query's order, so a block is a patch of the surface): the
-//! vertices the block first reaches are evaluated together, then level by level every
+//! first level takes the block's triangles whole in lanes, corners, centroid and decision
+//! ([`first_level`]), and most are done there; the rest go on level by level, every
 //! sub-triangle's centroid, the decisions (the same [`Integrand::decide`]), and the midpoints of
 //! those that split, each batch in lanes of [`W`] with plain loops the compiler vectorises (an
 //! AVX-512 and an AVX2 copy, each where the CPU has it). The evaluation points and the
@@ -12,12 +13,13 @@
 //! of the sum (and of the leaves, level by level within a block) differs.
 
 use super::{
-    midpoints, new_stamp, Corner, Cut, Integrand, Leaf, MassMesh, MassScratch, MassStats,
-    Midpoints, Step, PROPOSAL_CA_FLOOR, SUBTREE, UNIT_BARY,
+    midpoints, Corner, Cut, Integrand, Leaf, MassMesh, MassScratch, MassStats, Midpoints, Step,
+    COARSE, PROPOSAL_CA_FLOOR, SUBTREE, UNIT_BARY,
 };
 use crate::sampler::FACING_MARGIN;
 use glam::{DVec3, Vec3, Vec3A};
 use skin_core::fastmath::exp1;
+use skin_core::kernel::KERNEL_Y_MAX;
 use skin_core::widest_simd_fn;
 use std::ops::Range;
 
@@ -60,8 +62,10 @@ pub struct Scratch {
     /// Every corner of the point's sub-triangles: each mesh triangle's three (barycentrics are
     /// per triangle), then the midpoints of each split.
     pool: Vec<Corner>,
-    /// The block's vertices the point reaches first there.
-    verts: Vec<u32>,
+    /// The block's triangles, for the first level.
+    first: Vec<First>,
+    /// Triangles the first level's lanes have done, over every point (for tests).
+    lane_done: u64,
     cur: Vec<Piece>,
     next: Vec<Piece>,
     pts: Vec<EvalPoint>,
@@ -119,21 +123,26 @@ impl Consts {
 /// The whole quadrature of one point over the ball's triangles `tris` (see
 /// [`super::front_mass_quadrature`]).
 pub(super) fn quadrature(
-    mut f: Integrand,
+    f: Integrand,
     mm: &MassMesh,
-    vertices: usize,
     slots: &[u32],
     scratch: &mut MassScratch,
     stats: &mut MassStats,
 ) -> Option<Vec3> {
-    let MassScratch {
-        at_vertex,
-        stamp,
-        current,
-        bfs: s,
-        ..
-    } = scratch;
-    new_stamp(stamp, at_vertex, current, vertices);
+    quadrature_with(f, mm, slots, scratch, stats, true)
+}
+
+/// [`quadrature`], with its first level in lanes or (`first_in_lanes` false, for the test that
+/// the two are the same) every triangle taken through the pieces.
+fn quadrature_with(
+    mut f: Integrand,
+    mm: &MassMesh,
+    slots: &[u32],
+    scratch: &mut MassScratch,
+    stats: &mut MassStats,
+    first_in_lanes: bool,
+) -> Option<Vec3> {
+    let MassScratch { bfs: s, .. } = scratch;
     s.pool.clear();
     s.crossed.clear();
     let record = f.leaves.is_some();
@@ -142,14 +151,12 @@ pub(super) fn quadrature(
     // In double, as the plain rule's.
     let mut sum = DVec3::ZERO;
     for block in slots.chunks(BLOCK) {
-        // The block's pieces, and the vertices it is the first to reach, evaluated together.
-        s.pts.clear();
-        s.verts.clear();
         s.cur.clear();
+        s.first.clear();
         s.leaf_root.clear();
         let first_leaf = f.leaf_count();
-        // The block's items in order: its triangles' pieces and the subtrees taken whole, whose
-        // leaves the block's are put back in the order of.
+        // The block's items in order: its triangles and the subtrees taken whole, whose leaves
+        // the block's are put back in the order of.
         let mut roots = 0u32;
         for &slot in block {
             if slot & SUBTREE != 0 {
@@ -167,51 +174,18 @@ pub(super) fn quadrature(
             let Some(away) = tri.reached(n, record) else {
                 continue;
             };
-            for (k, &v) in tri.v.iter().enumerate() {
-                let vi = v as usize;
-                if stamp[vi] != *current {
-                    stamp[vi] = *current;
-                    s.verts.push(v);
-                    s.pts.push(EvalPoint {
-                        x: tri.x[k],
-                        n: tri.n[k],
-                        ng: tri.ng,
-                    });
-                }
-            }
             stats.triangles += !away as u64;
-            // Its own three corners: barycentrics are the triangle's.
-            let first = s.pool.len() as u32;
-            s.cur.push(Piece {
-                c: [first, first + 1, first + 2],
-                area: tri.area,
-                h: tri.h,
+            s.first.push(First {
                 slot,
                 root: roots,
                 away,
             });
             roots += 1;
-            s.pool.extend((0..3).map(|_| Corner::ZERO));
         }
-        evaluate::<false>(&k, &s.pts, &mut s.vals);
-        f.evaluations += s.pts.len() as u64;
-        for (&v, &val) in s.verts.iter().zip(&s.vals) {
-            at_vertex[v as usize] = val;
-        }
-        for p in &s.cur {
-            let tri = &mm.tris[p.slot as usize];
-            for (c, &i) in p.c.iter().enumerate() {
-                let (fv, gv) = at_vertex[tri.v[c] as usize];
-                s.pool[i as usize] = Corner {
-                    x: tri.x[c],
-                    n: tri.n[c],
-                    b: UNIT_BARY[c],
-                    f: fv,
-                    g: gv,
-                };
-            }
-        }
-        sum += levels(&mut f, &k, mm, s);
+        // The first level in lanes; what it leaves (the crossed, the coarse, those that split)
+        // goes on as pieces.
+        let first = first_level(&mut f, &k, mm, s, first_in_lanes);
+        sum += levels(&mut f, &k, mm, s, first);
         if let Some(part) = f.leaves.as_deref_mut() {
             by_root(&mut part.leaves[first_leaf..], roots as usize, s);
         }
@@ -225,9 +199,213 @@ pub(super) fn quadrature(
     Some(sum.as_vec3())
 }
 
-/// The rule over one block's pieces (`s.cur`), level by level until none is left to split.
-fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch) -> DVec3 {
+/// A triangle of the block for the first level: its slot in the [`MassMesh`], its place among
+/// the block's items, and whether only the proposal's margin reaches it ([`Piece`]).
+#[derive(Clone, Copy)]
+struct First {
+    slot: u32,
+    root: u32,
+    away: bool,
+}
+
+/// The first level of the rule over the block's triangles (`s.first`), [`W`] at a time: their
+/// corners and centroids evaluated in lanes, and the decision for each whole triangle. Most
+/// are done there: the value and the leaf made from the lanes, in the block's order, with no
+/// pieces, no corner pool and no scalar decision. The others (crossed by the domain's edge, or
+/// to be split) go on to [`levels`] as pieces at depth 0, their corners' values pooled; there
+/// the scalar rule decides them again and goes on as before. A corner is evaluated for each
+/// triangle that reaches it rather than once per vertex: four evaluations a triangle rather
+/// than about 1.5, in lanes, which cost less than the per-vertex memo and its gathers did.
+///
+/// Measured on LeePerrySmith (`mm_per_unit` 18, K = 1024, six alternating runs): 72% of the
+/// triangles reached are done here (13% are crossed, 15% split); the quadrature went from 1.08
+/// to 1.04 s and the pass from 5.76 to 5.84 M front samples kept a second. Less than hoped: the
+/// pieces' bookkeeping was a smaller part of the quadrature than the far-field sweep, the ball
+/// query and the crossed triangles, which this leaves as they were.
+///
+/// The lanes decide as [`Integrand::decide`] at depth 0, operation for operation (`N . n` and
+/// lengths as glam's dot sums them, [`Consts::n_dot`]): a triangle is done when no corner is on
+/// the other side of the domain's edge, every channel's error estimate is within the
+/// tolerance, and [`Integrand::too_coarse`] says no. The values, the leaves, their order and
+/// the sum's order are the scalar rule's, so the caches are byte for byte those of the pieces
+/// alone (test `lane_first_level_is_the_scalar_rule`).
+fn first_level(
+    f: &mut Integrand,
+    k: &Consts,
+    mm: &MassMesh,
+    s: &mut Scratch,
+    in_lanes: bool,
+) -> DVec3 {
     let mut sum = DVec3::ZERO;
+    // With no split allowed every triangle is done at once, by rules the lanes do not follow.
+    let lanes = in_lanes && f.max_depth > 0;
+    let tol = f.tol.to_array();
+    let mut out = FirstLanes::default();
+    for chunk in s.first.chunks(W) {
+        first_lanes(k, &tol, mm, chunk, &mut out);
+        f.evaluations += 4 * chunk.len() as u64;
+        for (l, t) in chunk.iter().enumerate() {
+            let tri = &mm.tris[t.slot as usize];
+            let done = lanes && out.done[l];
+            if t.away || done {
+                if done && !t.away {
+                    s.lane_done += 1;
+                    sum += DVec3::new(out.q[0][l] as f64, out.q[1][l] as f64, out.q[2][l] as f64);
+                }
+                if let Some(part) = f.leaves.as_deref_mut() {
+                    let g = Vec3::new(out.leaf_g[0][l], out.leaf_g[1][l], out.leaf_g[2][l]);
+                    // As `Integrand::leaf`: a leaf with some proposal mass.
+                    if g.max_element() > 0.0 {
+                        part.leaves.push(Leaf {
+                            tri: tri.tri,
+                            bary: UNIT_BARY.map(Vec3::from),
+                            area: tri.area,
+                            g,
+                            far_first: 0,
+                            far_len: 0,
+                        });
+                        s.leaf_root.push(t.root);
+                    }
+                }
+                continue;
+            }
+            let first = s.pool.len() as u32;
+            for c in 0..3 {
+                let at = |v: &[[[f32; W]; 3]; 4]| Vec3A::new(v[c][0][l], v[c][1][l], v[c][2][l]);
+                s.pool.push(Corner {
+                    x: tri.x[c],
+                    n: tri.n[c],
+                    b: UNIT_BARY[c],
+                    f: at(&out.f),
+                    g: at(&out.g),
+                });
+            }
+            s.cur.push(Piece {
+                c: [first, first + 1, first + 2],
+                area: tri.area,
+                h: tri.h,
+                slot: t.slot,
+                root: t.root,
+                away: false,
+            });
+        }
+    }
+    sum
+}
+
+/// What [`first_lanes`] computes for a chunk of triangles, a triangle a lane.
+struct FirstLanes {
+    /// The integrand and the proposal at the corners (0, 1, 2) and the centroid (3), by channel.
+    f: [[[f32; W]; 3]; 4],
+    g: [[[f32; W]; 3]; 4],
+    /// The degree-2 value, and the leaf's proposal mass (`Integrand::leaf`).
+    q: [[f32; W]; 3],
+    leaf_g: [[f32; W]; 3],
+    /// Done at depth 0 (see [`first_level`]).
+    done: [bool; W],
+}
+
+impl Default for FirstLanes {
+    fn default() -> FirstLanes {
+        FirstLanes {
+            f: [[[0.0; W]; 3]; 4],
+            g: [[[0.0; W]; 3]; 4],
+            q: [[0.0; W]; 3],
+            leaf_g: [[0.0; W]; 3],
+            done: [false; W],
+        }
+    }
+}
+
+widest_simd_fn! {
+    /// [`first_lanes_body`] in the widest SIMD the CPU has.
+    fn first_lanes(
+        k: &Consts,
+        tol: &[f32; 3],
+        mm: &MassMesh,
+        chunk: &[First],
+        out: &mut FirstLanes,
+    ) {
+        first_lanes_body(k, tol, mm, chunk, out)
+    }
+}
+
+/// The first level's lanes over `chunk` (at most [`W`] triangles; unused lanes are finite and
+/// dropped): `Integrand::decide`'s arithmetic at depth 0 in the same order, with `tol` its
+/// per-channel tolerance (`Integrand::tol`).
+#[inline(always)]
+fn first_lanes_body(
+    k: &Consts,
+    tol: &[f32; 3],
+    mm: &MassMesh,
+    chunk: &[First],
+    out: &mut FirstLanes,
+) {
+    let mut x = [[[0.0f32; W]; 3]; 4];
+    let mut n = [[[0.0f32; W]; 3]; 4];
+    let mut ng = [[0.0f32; W]; 3];
+    let (mut area, mut h) = ([0.0f32; W], [0.0f32; W]);
+    for l in 0..W {
+        let Some(t) = chunk.get(l) else {
+            for corner in n.iter_mut() {
+                corner[2][l] = 1.0;
+            }
+            ng[2][l] = 1.0;
+            continue;
+        };
+        let tri = &mm.tris[t.slot as usize];
+        for c in 0..3 {
+            for a in 0..3 {
+                x[c][a][l] = tri.x[c][a];
+                n[c][a][l] = tri.n[c][a];
+            }
+        }
+        for (a, axis) in ng.iter_mut().enumerate() {
+            axis[l] = tri.ng[a];
+        }
+        area[l] = tri.area;
+        h[l] = tri.h;
+    }
+    // The centroid as the pieces make it: the mean of the corners, the sum of their normals.
+    for a in 0..3 {
+        for l in 0..W {
+            x[3][a][l] = (x[0][a][l] + x[1][a][l] + x[2][a][l]) * (1.0 / 3.0);
+            n[3][a][l] = n[0][a][l] + n[1][a][l] + n[2][a][l];
+        }
+    }
+    for i in 0..4 {
+        (out.f[i], out.g[i]) = at_lanes::<false>(k, &x[i], &n[i], &ng);
+    }
+    let (f, g) = (&out.f, &out.g);
+    for l in 0..W {
+        let side = |c: usize| k.n_dot(n[c][0][l], n[c][1][l], n[c][2][l]) > 0.0;
+        let crossing = side(0) != side(1) || side(1) != side(2);
+        // `Integrand::too_coarse`: the nearest the triangle can come to P, from its first
+        // corner less its width (glam's length sums as `n_dot` does).
+        let d: [f32; 3] = std::array::from_fn(|a| x[0][a][l] - k.p[a]);
+        let near = ((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() - h[l]).max(0.0);
+        let mut settled = !crossing;
+        for c in 0..3 {
+            let (sh, sn) = (k.s[c] * h[l], k.s[c] * near);
+            settled &= !(sh > COARSE && sn < KERNEL_Y_MAX);
+            let fv = (f[0][c][l] + f[1][c][l] + f[2][c][l]) * (1.0 / 3.0);
+            let fc = f[3][c][l];
+            out.q[c][l] = (fc * 0.75 + fv * 0.25) * area[l];
+            let err = (fv - fc).abs() * (0.25 * area[l]);
+            // Written so that a NaN is not settled (the scalar rule then splits).
+            settled &= err <= tol[c] * area[l];
+            out.leaf_g[c][l] = (g[3][c][l] * 0.75
+                + (g[0][c][l] + g[1][c][l] + g[2][c][l]) * (0.25 / 3.0))
+                * area[l];
+        }
+        out.done[l] = settled;
+    }
+}
+
+/// The rule over one block's pieces (`s.cur`), level by level until none is left to split,
+/// its sum continuing `first`'s: the first level's, the lanes' ([`first_level`]).
+fn levels(f: &mut Integrand, k: &Consts, mm: &MassMesh, s: &mut Scratch, first: DVec3) -> DVec3 {
+    let mut sum = first;
     let mut depth = 0;
     while !s.cur.is_empty() {
         s.pts.clear();
@@ -800,8 +978,69 @@ fn at_lanes<const LIMIT: bool>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mass::{MassRule, Partition};
+    use crate::mass::{MassRule, MassStats, Partition};
     use skin_core::kernel::KernelProfile;
+
+    /// The first level in lanes ([`first_level`]) decides and integrates as the pieces do: on
+    /// the bust under a skin-like kernel (and under a fast one, whose blue mean free path is
+    /// below a triangle's width, so that `too_coarse` is asked), at 41 vertices, with and without
+    /// the area sampler's leaves, the quadrature with it gives the mass of the quadrature
+    /// without it bit for bit, the same leaves in the same order with the same proposal masses,
+    /// and the same counts but the evaluations. Most triangles must be done in the lanes (else
+    /// the test would compare the pieces with themselves; measured 141 512 of 173 180).
+    /// Mutations that fail it: the crossing test left out, the too-coarse test left out, the
+    /// centroid weight 0.7, the leaf's corner weight 0.25 / 4.
+    #[test]
+    fn lane_first_level_is_the_scalar_rule() {
+        let mesh = skin_fixtures::shapes::bust();
+        let layout = skin_core::uv::UvLayout::analyse(&mesh, 256);
+        let tracer = crate::trace::Tracer::new(&mesh);
+        let mm = MassMesh::new(&mesh, &layout, &crate::face_normals(&mesh), &tracer);
+        let (mut sa, mut sb) = (MassScratch::default(), MassScratch::default());
+        let (mut points, mut triangles) = (0, 0);
+        for s in [Vec3::new(4.0, 9.0, 17.0), Vec3::new(20.0, 60.0, 400.0)] {
+            let kernel = KernelProfile::new(s);
+            for v in (0..mesh.positions.len()).step_by(mesh.positions.len() / 40) {
+                let (p, n) = (mesh.positions[v], mesh.normals[v]);
+                for record in [false, true] {
+                    let (mut pa, mut pb) = (Partition::default(), Partition::default());
+                    let (mut ta, mut tb) = (MassStats::default(), MassStats::default());
+                    let run = |part: &mut Partition, t, scratch: &mut MassScratch, lanes| {
+                        let mut slots = Vec::new();
+                        let f = Integrand::new(
+                            &kernel,
+                            p,
+                            n,
+                            MassRule::DEFAULT,
+                            record.then_some(part),
+                        );
+                        tracer.ball_items(p, kernel.r_max, |i| f.whole(&mm, i), &mut slots);
+                        quadrature_with(f, &mm, &slots, scratch, t, lanes)
+                    };
+                    let a = run(&mut pa, &mut ta, &mut sa, true);
+                    let b = run(&mut pb, &mut tb, &mut sb, false);
+                    let bits = |m: Option<Vec3>| m.map(|m| m.to_array().map(f32::to_bits));
+                    assert_eq!(bits(a), bits(b), "at vertex {v}, kernel {s}");
+                    assert!(pa.leaves == pb.leaves, "leaves at vertex {v}, kernel {s}");
+                    assert!(pa.far_g == pb.far_g, "far masses at vertex {v}");
+                    let counts = |t: &MassStats| (t.triangles, t.subtrees, t.unresolved);
+                    assert_eq!(counts(&ta), counts(&tb));
+                    triangles += ta.triangles;
+                    points += 1;
+                }
+            }
+        }
+        assert!(sb.bfs.lane_done == 0);
+        println!(
+            "{points} points, {triangles} triangles, {} done in lanes",
+            sa.bfs.lane_done
+        );
+        assert!(
+            sa.bfs.lane_done * 2 > triangles,
+            "{} of {triangles} triangles done in lanes",
+            sa.bfs.lane_done
+        );
+    }
 
     /// The lane-parallel cut ([`cut_lanes`]) is the cut rule of the adaptive one ([`Cut`], with
     /// the scalar integrand): on the bust's far-field table under a skin-like kernel, at six
