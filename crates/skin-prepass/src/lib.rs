@@ -59,6 +59,43 @@ pub const DEFAULT_FRONT_PROBES: u32 = 512;
 /// See [`DEFAULT_FRONT_PROBES`]: back error 0.31 at M = 32, 0.18 at 64, 0.15 at 128.
 pub const DEFAULT_BACK_RAYS: u32 = 64;
 
+/// What the pre-pass holds at its peak, per sample it may keep (every probe and ray kept): the
+/// pass's hits in its chunks (20 bytes), gathered into point order (20 more), then the records
+/// (16) and the encoded file (10 or 16), each freed as the next is made; with the vectors'
+/// headroom, 48 to 54 bytes a sample measured on LeePerrySmith (vertex points at K = 512 and
+/// 2048, texels:256 at K = 256: peak resident memory 308, 946 and 977 MB), and a margin.
+pub const PEAK_BYTES_PER_SAMPLE: u64 = 60;
+
+/// What the pre-pass holds besides its samples, per mesh triangle (the mesh, the BVH, the
+/// quadrature's tables, the uv layout), and once (the program): about 40 MB on LeePerrySmith.
+pub const PEAK_BYTES_PER_TRIANGLE: u64 = 1024;
+pub const PEAK_BYTES_BASE: u64 = 16 << 20;
+
+/// An upper bound of the pre-pass's peak memory over `points` shading points of `per_point`
+/// samples each on a mesh of `triangles` triangles: every probe and ray kept. The pre-pass
+/// warns where it exceeds the memory available, before the tracing rather than after it, where
+/// the peak comes (test `lee_perry_smith_runs_and_keeps_its_front_samples` holds the measured
+/// peak under it).
+pub fn peak_memory_estimate(points: u64, per_point: u64, triangles: u64) -> u64 {
+    points
+        .saturating_mul(per_point)
+        .saturating_mul(PEAK_BYTES_PER_SAMPLE)
+        .saturating_add(triangles.saturating_mul(PEAK_BYTES_PER_TRIANGLE))
+        .saturating_add(PEAK_BYTES_BASE)
+}
+
+/// The value of field `name` (`MemAvailable`, `VmHWM`) of a Linux `/proc/meminfo` or
+/// `/proc/self/status` text, in bytes; `None` where it is missing or not in kB.
+pub fn proc_kb_field(text: &str, name: &str) -> Option<u64> {
+    let line = text.lines().find(|l| {
+        l.strip_prefix(name)
+            .is_some_and(|rest| rest.starts_with(':'))
+    })?;
+    let mut words = line[name.len() + 1..].split_whitespace();
+    let kb: u64 = words.next()?.parse().ok()?;
+    (words.next() == Some("kB") && words.next().is_none()).then(|| kb.saturating_mul(1024))
+}
+
 /// How the ratio estimator gets each point's front mass `m` ([`pass`]): not at all, from F times
 /// K probes continuing the point's sequence, or by quadrature over the triangles in its ball
 /// ([`mass`]).
@@ -221,5 +258,44 @@ impl PrepassParams {
             FrontSampler::Paper { reprobe: false } => SamplerKind::PaperNoReprobe,
             FrontSampler::Area => SamplerKind::Area,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `/proc` fields are read by name, whole, in kB: `MemAvailable` is not `MemAvailableX`, a
+    /// field missing, unparsable or in another unit is none. Mutations that fail it: matching the
+    /// name as a prefix, or reading the value as bytes.
+    #[test]
+    fn proc_fields_are_read_by_name_in_kilobytes() {
+        let meminfo = "MemTotal:       24576000 kB\nMemFree:         1000 kB\nMemAvailableX:  5 kB\nMemAvailable:   20000000 kB\nVmHWM:\t  308 kB\nOdd: 12 MB\nBad: x kB\n";
+        assert_eq!(
+            proc_kb_field(meminfo, "MemAvailable"),
+            Some(20_000_000 * 1024)
+        );
+        assert_eq!(proc_kb_field(meminfo, "VmHWM"), Some(308 * 1024));
+        assert_eq!(proc_kb_field(meminfo, "MemFree"), Some(1000 * 1024));
+        assert_eq!(proc_kb_field(meminfo, "Odd"), None);
+        assert_eq!(proc_kb_field(meminfo, "Bad"), None);
+        assert_eq!(proc_kb_field(meminfo, "SwapFree"), None);
+        assert_eq!(proc_kb_field("", "MemAvailable"), None);
+    }
+
+    /// The estimate grows with every term and saturates rather than wrapping.
+    #[test]
+    fn peak_memory_estimate_counts_every_sample() {
+        let base = peak_memory_estimate(0, 0, 0);
+        assert_eq!(base, PEAK_BYTES_BASE);
+        assert_eq!(
+            peak_memory_estimate(10, 100, 0) - base,
+            1000 * PEAK_BYTES_PER_SAMPLE
+        );
+        assert_eq!(
+            peak_memory_estimate(0, 0, 10) - base,
+            10 * PEAK_BYTES_PER_TRIANGLE
+        );
+        assert_eq!(peak_memory_estimate(u64::MAX, 2, 1), u64::MAX);
     }
 }

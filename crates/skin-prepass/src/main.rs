@@ -112,6 +112,10 @@ struct Stats {
     cache_bytes: usize,
     front_record_bytes: usize,
     bytes_per_sample: f64,
+    /// The peak memory the run was allowed for ([`skin_prepass::peak_memory_estimate`]) and
+    /// the peak resident memory it had (`VmHWM`; none where /proc does not tell), in bytes.
+    peak_memory_estimate: u64,
+    peak_resident_bytes: Option<u64>,
     charts: u32,
     overlapping_charts: u32,
     flipped_charts: u32,
@@ -242,7 +246,7 @@ fn run() -> Result<()> {
         "--max-cache-mb",
     )
     .map_err(anyhow::Error::msg)?;
-    let (layout, result, contents) = pool.install(|| {
+    let (layout, result, contents, need) = pool.install(|| {
         let layout = UvLayout::analyse(&mesh, 1024);
         params.quantised = precision.unwrap_or_else(|| {
             let safe = skin_prepass::quantisation_safe(&mesh, &layout, params.attenuation);
@@ -256,6 +260,23 @@ fn run() -> Result<()> {
             safe
         });
         let points = skin_prepass::shading_points(&mesh, &layout, params.points).len() as u64;
+        // Warned before the tracing: the peak comes after it, when the samples are gathered.
+        let need = skin_prepass::peak_memory_estimate(
+            points,
+            per_point,
+            mesh.triangles.len() as u64,
+        );
+        let available = std::fs::read_to_string("/proc/meminfo")
+            .ok()
+            .and_then(|t| skin_prepass::proc_kb_field(&t, "MemAvailable"));
+        if let Some(available) = available.filter(|&a| need > a) {
+            eprintln!(
+                "skin-prepass: warning: this run may need up to {:.1} GB of memory ({points} points x {per_point} samples, at most {} bytes a sample while the cache is assembled), more than the {:.1} GB available now; if it is killed, lower --front/--back or the N of --points texels:N, or run it where more memory is free",
+                need as f64 / 1e9,
+                skin_prepass::PEAK_BYTES_PER_SAMPLE,
+                available as f64 / 1e9
+            );
+        }
 
         let bar = indicatif::ProgressBar::new(points);
         bar.set_style(
@@ -275,7 +296,7 @@ fn run() -> Result<()> {
         // peak memory at the hits' concatenation: on LeePerrySmith at K = 1024 the process's
         // peak went from 640 to 545 MB.
         (result.front, result.back) = (Vec::new(), Vec::new());
-        (layout, result, contents)
+        (layout, result, contents, need)
     });
     let bytes = contents.encode().map_err(|e| e.in_file(&args.output))?;
     // Likewise the records, once encoded, before the write.
@@ -394,6 +415,10 @@ fn run() -> Result<()> {
             cache_bytes: bytes.len(),
             front_record_bytes: front_record,
             bytes_per_sample,
+            peak_memory_estimate: need,
+            peak_resident_bytes: std::fs::read_to_string("/proc/self/status")
+                .ok()
+                .and_then(|t| skin_prepass::proc_kb_field(&t, "VmHWM")),
             charts: st.charts,
             overlapping_charts: st.overlapping_charts,
             flipped_charts: st.flipped_charts,

@@ -296,6 +296,24 @@ fn lee_perry_smith_runs_and_keeps_its_front_samples() {
         "{}",
         st["bytes_per_sample"]
     );
+    // The peak memory the pre-pass warns by (`peak_memory_estimate`, every probe kept) bounds
+    // the run's, and not loosely: measured 314 MB against 355 MB at the defaults.
+    let (estimate, peak) = (
+        st["peak_memory_estimate"].as_f64().unwrap(),
+        st["peak_resident_bytes"].as_f64(),
+    );
+    if let Some(peak) = peak {
+        println!(
+            "peak resident {:.0} MB, estimate {:.0} MB",
+            peak / 1e6,
+            estimate / 1e6
+        );
+        assert!(
+            peak <= estimate,
+            "peak {peak} above the estimate {estimate}"
+        );
+        assert!(peak >= 0.6 * estimate, "peak {peak}, estimate {estimate}");
+    }
 }
 
 /// The Fox: non-indexed, no normals. The loader welds by position, so split vertices that share a
