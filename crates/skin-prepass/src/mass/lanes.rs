@@ -981,6 +981,15 @@ mod tests {
     use crate::mass::{MassRule, MassStats, Partition};
     use skin_core::kernel::KernelProfile;
 
+    /// The bust, its tracer and its quadrature tables.
+    fn bust_tables() -> (skin_core::mesh::Mesh, crate::trace::Tracer, MassMesh) {
+        let mesh = skin_fixtures::shapes::bust();
+        let layout = skin_core::uv::UvLayout::analyse(&mesh, 256);
+        let tracer = crate::trace::Tracer::new(&mesh);
+        let mm = MassMesh::new(&mesh, &layout, &crate::face_normals(&mesh), &tracer);
+        (mesh, tracer, mm)
+    }
+
     /// The first level in lanes ([`first_level`]) decides and integrates as the pieces do: on
     /// the bust under a skin-like kernel (and under a fast one, whose blue mean free path is
     /// below a triangle's width, so that `too_coarse` is asked), at 41 vertices, with and without
@@ -992,10 +1001,7 @@ mod tests {
     /// centroid weight 0.7, the leaf's corner weight 0.25 / 4.
     #[test]
     fn lane_first_level_is_the_scalar_rule() {
-        let mesh = skin_fixtures::shapes::bust();
-        let layout = skin_core::uv::UvLayout::analyse(&mesh, 256);
-        let tracer = crate::trace::Tracer::new(&mesh);
-        let mm = MassMesh::new(&mesh, &layout, &crate::face_normals(&mesh), &tracer);
+        let (mesh, tracer, mm) = bust_tables();
         let (mut sa, mut sb) = (MassScratch::default(), MassScratch::default());
         let (mut points, mut triangles) = (0, 0);
         for s in [Vec3::new(4.0, 9.0, 17.0), Vec3::new(20.0, 60.0, 400.0)] {
@@ -1052,10 +1058,7 @@ mod tests {
     /// lone corner's triangle by one fraction squared, fail it.
     #[test]
     fn lane_cuts_are_the_cut_rule() {
-        let mesh = skin_fixtures::shapes::bust();
-        let layout = skin_core::uv::UvLayout::analyse(&mesh, 256);
-        let tracer = crate::trace::Tracer::new(&mesh);
-        let mm = MassMesh::new(&mesh, &layout, &crate::face_normals(&mesh), &tracer);
+        let (mesh, _, mm) = bust_tables();
         let kernel = KernelProfile::new(Vec3::new(4.0, 9.0, 17.0));
         let m = &mm.mids;
         let (mut checked, mut worst) = (0, 0.0f32);
