@@ -60,11 +60,14 @@ pub const DEFAULT_FRONT_PROBES: u32 = 512;
 pub const DEFAULT_BACK_RAYS: u32 = 64;
 
 /// What the pre-pass holds at its peak, per sample it may keep (every probe and ray kept): the
-/// pass's hits in its chunks (20 bytes), gathered into point order (20 more), then the records
-/// (16) and the encoded file (10 or 16), each freed as the next is made; with the vectors'
-/// headroom, 48 to 54 bytes a sample measured on LeePerrySmith (vertex points at K = 512 and
-/// 2048, texels:256 at K = 256: peak resident memory 308, 946 and 977 MB), and a margin.
-pub const PEAK_BYTES_PER_SAMPLE: u64 = 60;
+/// pass's hits in its chunks (20 bytes), which become cache records chunk by chunk (16), then
+/// the records and the encoded file (10 or 16) at once, read from the chunks in point order
+/// ([`pass::Traced::into_samples`], [`skin_core::cache::SampleParts`]). Measured on
+/// LeePerrySmith beyond the program's 40 MB: 25 to 30 bytes a sample (peak resident memory 188,
+/// 317 and 1 174 MB at K = 512, 1024 and 4096 on vertex points, 556 MB on texels:256 at
+/// K = 256); with a margin. Gathering every sample into point order first, as until
+/// 2026-12-24, held 48 to 54 bytes a sample (299, 557, 2 149 and 1 001 MB).
+pub const PEAK_BYTES_PER_SAMPLE: u64 = 34;
 
 /// What the pre-pass holds besides its samples, per mesh triangle (the mesh, the BVH, the
 /// quadrature's tables, the uv layout), and once (the program): about 40 MB on LeePerrySmith.

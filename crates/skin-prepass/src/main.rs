@@ -246,7 +246,7 @@ fn run() -> Result<()> {
         "--max-cache-mb",
     )
     .map_err(anyhow::Error::msg)?;
-    let (layout, result, contents, need) = pool.install(|| {
+    let (layout, result, contents, samples, need) = pool.install(|| {
         let layout = UvLayout::analyse(&mesh, 1024);
         params.quantised = precision.unwrap_or_else(|| {
             let safe = skin_prepass::quantisation_safe(&mesh, &layout, params.attenuation);
@@ -288,20 +288,25 @@ fn run() -> Result<()> {
         if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
             bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
         }
-        let mut result = skin_prepass::run(&mesh, &layout, &params, &|n| bar.inc(n));
+        let traced = skin_prepass::pass::trace(&mesh, &layout, &params, &|n| bar.inc(n));
         bar.finish_and_clear();
-        let contents = skin_prepass::cache_contents(&mesh, &layout, &result, &params);
-        // The hits are in `contents` now, as records: only the counters are read from here on.
-        // Freed before the encoding (and the records before the write), they leave the run's
-        // peak memory at the hits' concatenation: on LeePerrySmith at K = 1024 the process's
-        // peak went from 640 to 545 MB.
-        (result.front, result.back) = (Vec::new(), Vec::new());
-        (layout, result, contents, need)
+        // The samples stay in the chunks the pass made them in, as records (each chunk's hits
+        // freed as its records are made), and are encoded from there in point order: no
+        // vector of them all in point order (on LeePerrySmith at K = 1024 the process's peak
+        // went from 557 to 317 MB with the same bytes; it was 640 MB before the hits were
+        // freed early).
+        let (result, samples) = traced.into_samples(&mesh);
+        let contents = skin_prepass::records::cache_tables(&mesh, &layout, &result, &params);
+        (layout, result, contents, samples, need)
     });
-    let bytes = contents.encode().map_err(|e| e.in_file(&args.output))?;
-    // Likewise the records, once encoded, before the write.
-    let (front_samples, back_samples) = (contents.front.len(), contents.back.len());
-    drop(contents);
+    let (front, back) = samples.parts();
+    let bytes = contents
+        .encode_samples(&front, &back)
+        .map_err(|e| e.in_file(&args.output))?;
+    // The records, once encoded, are freed before the write.
+    let (front_samples, back_samples) = (front.len(), back.len());
+    drop((front, back));
+    drop((samples, contents));
     skin_core::atomic::write_atomic(&args.output, &bytes)?;
 
     let c = &result.counters;

@@ -22,6 +22,7 @@
 
 use crate::mass::{front_mass_quadrature, MassMesh, MassRule, MassScratch, MassStats};
 use crate::points::{shading_points, ShadingPoint};
+use crate::records::rest_sample;
 use crate::sampler::{
     self, back_cone, front_samples, AreaProposal, BackHit, Counters, FrontHit, FrontSampler,
     ShadingBasis, Surface,
@@ -30,7 +31,7 @@ use crate::trace::{HitList, Tracer};
 use crate::{FrontNorm, PrepassParams};
 use glam::Vec3;
 use rayon::prelude::*;
-use skin_core::cache::NormRecord;
+use skin_core::cache::{NormRecord, Sample, SampleParts};
 use skin_core::kernel::KernelProfile;
 use skin_core::mesh::Mesh;
 use skin_core::model::{back_scatter_sample, front_scatter_sample};
@@ -98,6 +99,151 @@ pub fn run_points(
     params: &PrepassParams,
     progress: &(dyn Fn(u64) + Sync),
 ) -> PrepassResult {
+    trace_points(mesh, layout, points, params, progress).into_result()
+}
+
+/// [`run`] with the samples left where the pass made them ([`Traced`]).
+pub fn trace(
+    mesh: &Mesh,
+    layout: &UvLayout,
+    params: &PrepassParams,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Traced {
+    let points = shading_points(mesh, layout, params.points);
+    trace_points(mesh, layout, points, params, progress)
+}
+
+/// The points' samples as the pass made them, a chunk of points at a time (in the pass's
+/// spatial order), with everything else of the result (`head`: points, ranges in point order,
+/// normalisation, counters, times; no samples). [`Traced::into_result`] gathers the samples
+/// into point order; [`Traced::into_samples`] makes them cache records chunk by chunk, for the
+/// encoder to read in point order where they are ([`skin_core::cache::SampleParts`]): no
+/// second copy of every sample, the pre-pass's peak memory (module `skin_prepass`,
+/// [`crate::PEAK_BYTES_PER_SAMPLE`]).
+pub struct Traced {
+    head: PrepassResult,
+    chunks: Vec<Chunk>,
+    /// Per point, its place in the pass's order: point `i` is the `at[i] % CHUNK`-th of chunk
+    /// `at[i] / CHUNK`.
+    at: Vec<u32>,
+}
+
+/// One parallel work item's output: its points' samples and ranges in the pass's order.
+struct Chunk {
+    front: Vec<FrontHit>,
+    back: Vec<BackHit>,
+    fr: Vec<(u32, u32)>,
+    br: Vec<(u32, u32)>,
+    norm: Vec<NormRecord>,
+    cnt: Counters,
+    mass_time: std::time::Duration,
+}
+
+/// A point's run of samples in its chunk: the chunk, and (first, count) there.
+fn run_of(at: u32, ranges: impl Fn(usize) -> (u32, u32)) -> (usize, u32, u32) {
+    let (first, count) = ranges(at as usize % CHUNK);
+    (at as usize / CHUNK, first, count)
+}
+
+/// The rest-pose samples as cache records, chunk by chunk, and each point's run of them in
+/// point order ([`Traced::into_samples`]).
+pub struct RestSamples {
+    front: Vec<Vec<Sample>>,
+    back: Vec<Vec<Sample>>,
+    /// Per point: its chunk, and (first, count) there.
+    front_runs: Vec<(usize, u32, u32)>,
+    back_runs: Vec<(usize, u32, u32)>,
+}
+
+impl RestSamples {
+    /// The front and back sets in point order, as runs for the encoder.
+    pub fn parts(&self) -> (SampleParts<'_>, SampleParts<'_>) {
+        fn parts<'a>(store: &'a [Vec<Sample>], runs: &[(usize, u32, u32)]) -> SampleParts<'a> {
+            let slice = |&(c, first, count): &(usize, u32, u32)| {
+                &store[c][first as usize..(first + count) as usize]
+            };
+            SampleParts::new(runs.iter().map(slice).collect())
+        }
+        (
+            parts(&self.front, &self.front_runs),
+            parts(&self.back, &self.back_runs),
+        )
+    }
+}
+
+impl Traced {
+    /// The result with every point's samples gathered into point order.
+    pub fn into_result(self) -> PrepassResult {
+        let Traced {
+            head: mut out,
+            chunks,
+            at,
+        } = self;
+        // Each point's run of samples in its chunk, in point order.
+        fn runs<'a, T>(
+            at: &[u32],
+            chunks: &'a [Chunk],
+            set: impl Fn(&'a Chunk) -> (&'a [(u32, u32)], &'a [T]),
+        ) -> Vec<&'a [T]> {
+            at.iter()
+                .map(|&n| {
+                    let (ranges, samples) = set(&chunks[n as usize / CHUNK]);
+                    let (_, first, count) = run_of(n, |j| ranges[j]);
+                    &samples[first as usize..(first + count) as usize]
+                })
+                .collect()
+        }
+        out.front = concat_parallel(&runs(&at, &chunks, |c| (&c.fr, &c.front)));
+        out.back = concat_parallel(&runs(&at, &chunks, |c| (&c.br, &c.back)));
+        out
+    }
+
+    /// The result without its samples (`front` and `back` empty, the ranges theirs in point
+    /// order), and the samples as cache records ([`crate::records::rest_sample`]), made chunk by
+    /// chunk, each chunk's hits freed as its records are made.
+    pub fn into_samples(self, mesh: &Mesh) -> (PrepassResult, RestSamples) {
+        let Traced { head, chunks, at } = self;
+        let runs = |set: fn(&Chunk) -> &[(u32, u32)]| -> Vec<(usize, u32, u32)> {
+            at.iter()
+                .map(|&n| run_of(n, |j| set(&chunks[n as usize / CHUNK])[j]))
+                .collect()
+        };
+        let (front_runs, back_runs) = (runs(|c| &c.fr), runs(|c| &c.br));
+        let (front, back): (Vec<Vec<Sample>>, Vec<Vec<Sample>>) = chunks
+            .into_par_iter()
+            .map(|c| {
+                let front: Vec<Sample> = c
+                    .front
+                    .iter()
+                    .map(|h| rest_sample(mesh, h.tri, h.bary, h.pdf_area))
+                    .collect();
+                drop(c.front);
+                let back = c
+                    .back
+                    .iter()
+                    .map(|h| rest_sample(mesh, h.tri, h.bary, h.pdf_area))
+                    .collect();
+                (front, back)
+            })
+            .unzip();
+        let samples = RestSamples {
+            front,
+            back,
+            front_runs,
+            back_runs,
+        };
+        (head, samples)
+    }
+}
+
+/// The pass itself ([`trace`]).
+fn trace_points(
+    mesh: &Mesh,
+    layout: &UvLayout,
+    points: Vec<ShadingPoint>,
+    params: &PrepassParams,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Traced {
     let t0 = Instant::now();
     let tracer = Tracer::new(mesh);
     let bvh_seconds = t0.elapsed().as_secs_f64();
@@ -120,15 +266,6 @@ pub fn run_points(
         mass: mass_mesh.as_ref(),
     };
 
-    struct Chunk {
-        front: Vec<FrontHit>,
-        back: Vec<BackHit>,
-        fr: Vec<(u32, u32)>,
-        br: Vec<(u32, u32)>,
-        norm: Vec<NormRecord>,
-        cnt: Counters,
-        mass_time: std::time::Duration,
-    }
     let t1 = Instant::now();
     let (order, leader) = spatial_order(&points);
     let chunks: Vec<Chunk> = order
@@ -335,8 +472,8 @@ pub fn run_points(
     out.front_ranges.reserve_exact(out.points.len());
     out.back_ranges.reserve_exact(out.points.len());
     // Back into the points' own order: point `order[n]` is the `n % CHUNK`-th of chunk
-    // `n / CHUNK`. The ranges are running sums (cheap, serial); the samples, some hundred
-    // megabytes at K = 1024, are copied in parallel (serially they were the pass's tail).
+    // `n / CHUNK`. The ranges are running sums (cheap, serial); the samples stay in their
+    // chunks ([`Traced`]).
     let mut at = vec![0u32; out.points.len()];
     for (n, &i) in order.iter().enumerate() {
         at[i as usize] = n as u32;
@@ -353,26 +490,14 @@ pub fn run_points(
             out.norm.push(*r);
         }
     }
-    // Each point's run of samples in its chunk, in point order.
-    fn runs<'a, T>(
-        at: &[u32],
-        chunks: &'a [Chunk],
-        set: impl Fn(&'a Chunk) -> (&'a [(u32, u32)], &'a [T]),
-    ) -> Vec<&'a [T]> {
-        at.iter()
-            .map(|&n| {
-                let (ranges, samples) = set(&chunks[n as usize / CHUNK]);
-                let (first, count) = ranges[n as usize % CHUNK];
-                &samples[first as usize..(first + count) as usize]
-            })
-            .collect()
-    }
-    out.front = concat_parallel(&runs(&at, &chunks, |c| (&c.fr, &c.front)));
-    out.back = concat_parallel(&runs(&at, &chunks, |c| (&c.br, &c.back)));
     for c in &chunks {
         out.counters.add(&c.cnt);
     }
-    out
+    Traced {
+        head: out,
+        chunks,
+        at,
+    }
 }
 
 /// `parts` concatenated in order, in parallel: the output zeroed by parallel tasks (where its
@@ -530,4 +655,67 @@ pub fn rest_back(
         sum += back_scatter_sample(sp.p, x, e(x, mesh.shading_normal(t, h.bary)), s);
     }
     sum / m as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::records::{cache_contents, cache_tables};
+
+    /// The cache encoded from the samples where the pass made them ([`Traced::into_samples`],
+    /// as `skin-prepass` writes it) is byte for byte the cache encoded from the result gathered
+    /// into point order ([`Traced::into_result`], `cache_contents`): on the bust, vertex points
+    /// and texels, quantised and full, with the ratio estimator's records, on one thread and on
+    /// three (chunks done in another order). Mutations that fail it: a point's run taken from
+    /// another chunk, or the back runs taken from the front ranges.
+    #[test]
+    fn the_cache_from_the_chunks_is_the_cache_from_point_order() {
+        let mesh = skin_fixtures::shapes::bust();
+        let layout = UvLayout::analyse(&mesh, 256);
+        let scene = skin_core::scene::Scene::default();
+        for (points, quantised) in [
+            (crate::PointsKind::Vertices, true),
+            (crate::PointsKind::Texels(48), false),
+        ] {
+            let mut params = PrepassParams::from_scene(&scene);
+            (params.points, params.quantised) = (points, quantised);
+            (params.front_probes, params.back_rays) = (48, 8);
+            let mut caches = Vec::new();
+            for threads in [1, 3] {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                let (classic, lean) = pool.install(|| {
+                    let result = trace(&mesh, &layout, &params, &|_| {}).into_result();
+                    let classic = cache_contents(&mesh, &layout, &result, &params)
+                        .encode()
+                        .unwrap();
+                    let (head, samples) =
+                        trace(&mesh, &layout, &params, &|_| {}).into_samples(&mesh);
+                    assert!(head.front.is_empty() && head.back.is_empty());
+                    assert_eq!(head.norm.len(), head.points.len());
+                    let (front, back) = samples.parts();
+                    assert_eq!(
+                        (front.len(), back.len()),
+                        (result.front.len(), result.back.len())
+                    );
+                    let lean = cache_tables(&mesh, &layout, &head, &params)
+                        .encode_samples(&front, &back)
+                        .unwrap();
+                    (classic, lean)
+                });
+                assert!(
+                    classic == lean,
+                    "{points:?}, {threads} threads: the bytes differ"
+                );
+                caches.push(lean);
+            }
+            assert!(
+                caches[0] == caches[1],
+                "{points:?}: the thread count changed the cache"
+            );
+            assert!(caches[0].len() > 100_000);
+        }
+    }
 }

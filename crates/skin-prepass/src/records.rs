@@ -77,34 +77,51 @@ pub fn chart_records(layout: &UvLayout) -> Vec<ChartRecord> {
         .collect()
 }
 
-/// Turn rest-pose hits into cache contents: each front hit's rest triangle, barycentrics and
-/// `pdf_uv = pdf_area * dA/dUV`, each back hit's the same with its ray's density.
+/// A rest-pose hit as a cache record: its rest triangle, barycentrics and
+/// `pdf_uv = pdf_area * dA/dUV` (a back hit's `pdf_area` is its ray's density carried onto the
+/// surface).
+#[inline]
+pub fn rest_sample(mesh: &Mesh, tri: u32, bary: Vec3, pdf_area: f32) -> Sample {
+    Sample {
+        tri,
+        b1: bary.y,
+        b2: bary.z,
+        pdf_uv: pdf_area * area_per_uv(mesh, tri as usize),
+    }
+}
+
+/// Turn rest-pose hits into cache contents: each hit as [`rest_sample`] makes it, and the
+/// tables of [`cache_tables`].
 pub fn cache_contents(
     mesh: &Mesh,
     layout: &UvLayout,
     result: &PrepassResult,
     params: &PrepassParams,
 ) -> CacheContents {
-    let front: Vec<Sample> = result
+    let mut contents = cache_tables(mesh, layout, result, params);
+    contents.front = result
         .front
         .par_iter()
-        .map(|h| Sample {
-            tri: h.tri,
-            b1: h.bary.y,
-            b2: h.bary.z,
-            pdf_uv: h.pdf_area * area_per_uv(mesh, h.tri as usize),
-        })
+        .map(|h| rest_sample(mesh, h.tri, h.bary, h.pdf_area))
         .collect();
-    let back: Vec<Sample> = result
+    contents.back = result
         .back
         .par_iter()
-        .map(|h| Sample {
-            tri: h.tri,
-            b1: h.bary.y,
-            b2: h.bary.z,
-            pdf_uv: h.pdf_area * area_per_uv(mesh, h.tri as usize),
-        })
+        .map(|h| rest_sample(mesh, h.tri, h.bary, h.pdf_area))
         .collect();
+    contents
+}
+
+/// The cache contents but the samples (`front` and `back` left empty, for
+/// [`CacheContents::encode_samples`] to take from where the pass made them,
+/// [`crate::pass::Traced::into_samples`]): the points with their ranges (`result`'s own),
+/// charts, rest uvs and corner points, the normalisation, and the header's settings.
+pub fn cache_tables(
+    mesh: &Mesh,
+    layout: &UvLayout,
+    result: &PrepassResult,
+    params: &PrepassParams,
+) -> CacheContents {
     let point_records: Vec<PointRecord> = result
         .points
         .iter()
@@ -171,8 +188,8 @@ pub fn cache_contents(
         tri_chart: layout.tri_chart.clone(),
         rest_uv,
         rest_points,
-        front,
-        back,
+        front: Vec::new(),
+        back: Vec::new(),
         norm: result.norm.clone(),
         norm_front_probes: params.norm_front_probes(),
         norm_back_rays: params.norm_back_rays(),

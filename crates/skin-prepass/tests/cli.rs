@@ -297,7 +297,7 @@ fn lee_perry_smith_runs_and_keeps_its_front_samples() {
         st["bytes_per_sample"]
     );
     // The peak memory the pre-pass warns by (`peak_memory_estimate`, every probe kept) bounds
-    // the run's, and not loosely: measured 314 MB against 355 MB at the defaults.
+    // the run's, and not loosely: measured 187 MB against 217 MB at the defaults.
     let (estimate, peak) = (
         st["peak_memory_estimate"].as_f64().unwrap(),
         st["peak_resident_bytes"].as_f64(),

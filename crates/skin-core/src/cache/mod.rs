@@ -23,7 +23,7 @@ pub mod encode;
 pub mod file;
 pub mod view;
 
-pub use encode::CacheContents;
+pub use encode::{CacheContents, SampleParts};
 pub use file::{AlignedBuf, Cache};
 pub use view::{CacheView, Samples};
 

@@ -178,6 +178,71 @@ fn parallel_encoding_is_the_serial_definition() {
     }
 }
 
+/// A sample set encoded from runs ([`SampleParts`], as the pre-pass hands its chunks' samples
+/// over) gives the bytes of the same set encoded from one vector: 100 003 front and 30 001 back
+/// samples cut into runs of lengths 0 to 40 000 (empty runs among them, at the start, the end
+/// and where a run ends on an encoder task's boundary), quantised and full. And a bad density
+/// in a run is named as in the vector. Mutations that fail it: a run entered one sample late,
+/// or each run's last sample dropped.
+#[test]
+fn encoding_from_runs_is_encoding_the_vector() {
+    let make = |n: usize, salt: usize| -> Vec<Sample> {
+        (0..n)
+            .map(|i| {
+                let t = ((i + salt) * 7919 % 1000) as f32 / 1000.0;
+                Sample {
+                    tri: (i % 5) as u32,
+                    b1: t * 0.6,
+                    b2: (1.0 - t) * 0.4,
+                    pdf_uv: 0.02 * (1.0 + (i + salt) as f32 * 0.37).powf(1.3),
+                }
+            })
+            .collect()
+    };
+    fn cut<'a>(v: &'a [Sample], lens: &[usize]) -> Vec<&'a [Sample]> {
+        let mut runs: Vec<&[Sample]> = vec![&v[..0]];
+        let (mut at, mut k) = (0, 0);
+        while at < v.len() {
+            let n = lens[k % lens.len()].min(v.len() - at);
+            runs.push(&v[at..at + n]);
+            at += n;
+            k += 1;
+        }
+        runs.push(&v[v.len()..]);
+        runs
+    }
+    for q in [false, true] {
+        let mut c = contents(q);
+        let (front, back) = (make(100_003, 0), make(30_001, 17));
+        c.point_records[0].front_count = front.len() as u32;
+        c.point_records[0].back_count = back.len() as u32;
+        (c.front, c.back) = (front.clone(), back.clone());
+        let want = c.encode().unwrap();
+        (c.front, c.back) = (Vec::new(), Vec::new());
+        let lens = [1, 0, 16_383, 1, 16_384, 0, 7, 40_000, 3];
+        let (fr, br) = (cut(&front, &lens), cut(&back, &[0, 5, 16_384, 2]));
+        assert!(fr.len() > 8 && br.len() > 4);
+        let got = c
+            .encode_samples(&SampleParts::new(fr), &SampleParts::new(br))
+            .unwrap();
+        assert!(got == want, "quantised {q}: the bytes differ");
+        // A bad density, named by the runs as by the vector.
+        let mut bad = front.clone();
+        bad[50_000].pdf_uv = f32::NAN;
+        (c.front, c.back) = (bad.clone(), back.clone());
+        let want = c.encode().unwrap_err().to_string();
+        (c.front, c.back) = (Vec::new(), Vec::new());
+        let got = c
+            .encode_samples(
+                &SampleParts::new(cut(&bad, &lens)),
+                &SampleParts::one(&back),
+            )
+            .unwrap_err()
+            .to_string();
+        assert_eq!(got, want);
+    }
+}
+
 /// The frame's per-code table of inverse densities is the per-sample decode bit for bit, for
 /// every sample of a quantised set whose 100 003 densities span a 60x range (so most codes
 /// occur), and there is no table for a full-precision set.
