@@ -53,3 +53,53 @@ impl Limits {
         }
     }
 }
+
+/// The memory available now (Linux `MemAvailable`, in bytes), for warnings and choices that a
+/// run's size may not fit; `None` where `/proc` does not tell.
+pub fn memory_available() -> Option<u64> {
+    proc_kb_field(
+        &std::fs::read_to_string("/proc/meminfo").ok()?,
+        "MemAvailable",
+    )
+}
+
+/// This process's peak resident memory so far (Linux `VmHWM`, in bytes); `None` where `/proc`
+/// does not tell.
+pub fn peak_resident() -> Option<u64> {
+    proc_kb_field(&std::fs::read_to_string("/proc/self/status").ok()?, "VmHWM")
+}
+
+/// The value of field `name` (`MemAvailable`, `VmHWM`) of a Linux `/proc/meminfo` or
+/// `/proc/self/status` text, in bytes; `None` where it is missing or not in kB.
+pub fn proc_kb_field(text: &str, name: &str) -> Option<u64> {
+    let line = text.lines().find(|l| {
+        l.strip_prefix(name)
+            .is_some_and(|rest| rest.starts_with(':'))
+    })?;
+    let mut words = line[name.len() + 1..].split_whitespace();
+    let kb: u64 = words.next()?.parse().ok()?;
+    (words.next() == Some("kB") && words.next().is_none()).then(|| kb.saturating_mul(1024))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `/proc` fields are read by name, whole, in kB: `MemAvailable` is not `MemAvailableX`, a
+    /// field missing, unparsable or in another unit is none. Mutations that fail it: matching the
+    /// name as a prefix, or reading the value as bytes.
+    #[test]
+    fn proc_fields_are_read_by_name_in_kilobytes() {
+        let meminfo = "MemTotal:       24576000 kB\nMemFree:         1000 kB\nMemAvailableX:  5 kB\nMemAvailable:   20000000 kB\nVmHWM:\t  308 kB\nOdd: 12 MB\nBad: x kB\n";
+        assert_eq!(
+            proc_kb_field(meminfo, "MemAvailable"),
+            Some(20_000_000 * 1024)
+        );
+        assert_eq!(proc_kb_field(meminfo, "VmHWM"), Some(308 * 1024));
+        assert_eq!(proc_kb_field(meminfo, "MemFree"), Some(1000 * 1024));
+        assert_eq!(proc_kb_field(meminfo, "Odd"), None);
+        assert_eq!(proc_kb_field(meminfo, "Bad"), None);
+        assert_eq!(proc_kb_field(meminfo, "SwapFree"), None);
+        assert_eq!(proc_kb_field("", "MemAvailable"), None);
+    }
+}

@@ -235,14 +235,25 @@ fn run() -> Result<()> {
         Some(l) => l.iter().map(|&f| Some(f)).collect(),
         None => vec![None],
     };
+    let samples = (view.front_len() + view.back_len()) as u64;
+    let available = skin_core::limits::memory_available();
+    let pack_samples = skin_frame::packed::pack_for_sequence(list.len(), samples, available);
+    if list.len() > 1 && !pack_samples {
+        eprintln!(
+            "skin-frame: note: packing the cache's {samples} samples for the sequence would take {:.1} GB, more than half the {:.1} GB of memory available: decoding each point's samples as the scatter reaches them instead, every frame (the same images, a slower scatter)",
+            samples as f64 * std::mem::size_of::<skin_frame::packed::HotSample>() as f64 / 1e9,
+            available.unwrap_or(0) as f64 / 1e9
+        );
+    }
     let settings = FrameSettings {
         irradiance,
         spp: args.spp,
         shadow_res: args.shadow_res,
         ratio_estimator: !args.no_ratio,
         limits,
-        // A single frame (a farm task's one frame) decodes its samples as it goes.
-        pack_samples: list.len() > 1,
+        // A single frame (a farm task's one frame) decodes its samples as it goes; so does a
+        // sequence whose packed records would not fit (`packed::pack_for_sequence`).
+        pack_samples,
         ..FrameSettings::default()
     };
     let mut renderer = Renderer::new(view, &args.cache, scene, settings)?;

@@ -21,6 +21,18 @@ use skin_core::cache::view::Bary;
 use skin_core::cache::{CacheView, PointRecord, Samples};
 use skin_core::mesh::Mesh;
 
+/// Whether a sequence of `frames` frames should pack its `samples` ([`PackedSamples::new`], a
+/// [`HotSample`] each) given the memory `available` now: more than one frame, and the records
+/// within half of it (the rest is for the mapped cache, the resolution, the images and the
+/// other jobs of a render node). Otherwise each point's samples are decoded as the scatter
+/// reaches them ([`PackedSamples::lazy`]), every frame: the same images bit for bit, a slower
+/// scatter, and no 32 bytes a sample (a texels:1024 cache of a head at the defaults holds some
+/// 550 M samples, 17.6 GB packed). Where the memory available is unknown, a sequence packs.
+pub fn pack_for_sequence(frames: usize, samples: u64, available: Option<u64>) -> bool {
+    let bytes = samples.saturating_mul(std::mem::size_of::<HotSample>() as u64);
+    frames > 1 && available.is_none_or(|a| bytes <= a / 2)
+}
+
 /// One resolved sample as the hot loop reads it.
 #[derive(Debug, Clone, Copy, PartialEq, bytemuck::Zeroable)]
 #[repr(C, align(32))]
@@ -448,4 +460,26 @@ fn pack_quantised(
         }
     }
     tris.len()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One frame never packs; a sequence packs while its records fit in half the memory
+    /// available, and when that is unknown. Mutations that fail it: the whole memory as the
+    /// budget, or 16 bytes a record.
+    #[test]
+    fn a_sequence_packs_what_fits_in_half_the_memory() {
+        let gb = 1u64 << 30;
+        assert!(!pack_for_sequence(1, 1000, Some(64 * gb)));
+        assert!(!pack_for_sequence(0, 1000, None));
+        assert!(pack_for_sequence(2, 1000, None));
+        // 32 bytes a sample: 2^28 samples are 8 GiB.
+        let n = 1u64 << 28;
+        assert!(pack_for_sequence(24, n, Some(16 * gb)));
+        assert!(!pack_for_sequence(24, n, Some(16 * gb - 2)));
+        assert!(!pack_for_sequence(24, n, Some(12 * gb)));
+        assert!(!pack_for_sequence(24, u64::MAX, Some(u64::MAX)));
+    }
 }

@@ -87,18 +87,6 @@ pub fn peak_memory_estimate(points: u64, per_point: u64, triangles: u64) -> u64 
         .saturating_add(PEAK_BYTES_BASE)
 }
 
-/// The value of field `name` (`MemAvailable`, `VmHWM`) of a Linux `/proc/meminfo` or
-/// `/proc/self/status` text, in bytes; `None` where it is missing or not in kB.
-pub fn proc_kb_field(text: &str, name: &str) -> Option<u64> {
-    let line = text.lines().find(|l| {
-        l.strip_prefix(name)
-            .is_some_and(|rest| rest.starts_with(':'))
-    })?;
-    let mut words = line[name.len() + 1..].split_whitespace();
-    let kb: u64 = words.next()?.parse().ok()?;
-    (words.next() == Some("kB") && words.next().is_none()).then(|| kb.saturating_mul(1024))
-}
-
 /// How the ratio estimator gets each point's front mass `m` ([`pass`]): not at all, from F times
 /// K probes continuing the point's sequence, or by quadrature over the triangles in its ball
 /// ([`mass`]).
@@ -267,24 +255,6 @@ impl PrepassParams {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// `/proc` fields are read by name, whole, in kB: `MemAvailable` is not `MemAvailableX`, a
-    /// field missing, unparsable or in another unit is none. Mutations that fail it: matching the
-    /// name as a prefix, or reading the value as bytes.
-    #[test]
-    fn proc_fields_are_read_by_name_in_kilobytes() {
-        let meminfo = "MemTotal:       24576000 kB\nMemFree:         1000 kB\nMemAvailableX:  5 kB\nMemAvailable:   20000000 kB\nVmHWM:\t  308 kB\nOdd: 12 MB\nBad: x kB\n";
-        assert_eq!(
-            proc_kb_field(meminfo, "MemAvailable"),
-            Some(20_000_000 * 1024)
-        );
-        assert_eq!(proc_kb_field(meminfo, "VmHWM"), Some(308 * 1024));
-        assert_eq!(proc_kb_field(meminfo, "MemFree"), Some(1000 * 1024));
-        assert_eq!(proc_kb_field(meminfo, "Odd"), None);
-        assert_eq!(proc_kb_field(meminfo, "Bad"), None);
-        assert_eq!(proc_kb_field(meminfo, "SwapFree"), None);
-        assert_eq!(proc_kb_field("", "MemAvailable"), None);
-    }
 
     /// The estimate grows with every term and saturates rather than wrapping.
     #[test]

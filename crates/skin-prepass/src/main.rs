@@ -266,9 +266,7 @@ fn run() -> Result<()> {
             per_point,
             mesh.triangles.len() as u64,
         );
-        let available = std::fs::read_to_string("/proc/meminfo")
-            .ok()
-            .and_then(|t| skin_prepass::proc_kb_field(&t, "MemAvailable"));
+        let available = skin_core::limits::memory_available();
         if let Some(available) = available.filter(|&a| need > a) {
             eprintln!(
                 "skin-prepass: warning: this run may need up to {:.1} GB of memory ({points} points x {per_point} samples, at most {} bytes a sample while the cache is assembled), more than the {:.1} GB available now; if it is killed, lower --front/--back or the N of --points texels:N, or run it where more memory is free",
@@ -421,9 +419,7 @@ fn run() -> Result<()> {
             front_record_bytes: front_record,
             bytes_per_sample,
             peak_memory_estimate: need,
-            peak_resident_bytes: std::fs::read_to_string("/proc/self/status")
-                .ok()
-                .and_then(|t| skin_prepass::proc_kb_field(&t, "VmHWM")),
+            peak_resident_bytes: skin_core::limits::peak_resident(),
             charts: st.charts,
             overlapping_charts: st.overlapping_charts,
             flipped_charts: st.flipped_charts,
