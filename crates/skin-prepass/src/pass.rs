@@ -87,8 +87,7 @@ pub fn run(
     params: &PrepassParams,
     progress: &(dyn Fn(u64) + Sync),
 ) -> PrepassResult {
-    let points = shading_points(mesh, layout, params.points);
-    run_points(mesh, layout, points, params, progress)
+    trace(mesh, layout, params, progress).into_result()
 }
 
 /// Trace the samples of the given shading points (`params.points` is not consulted).
