@@ -593,6 +593,7 @@ impl<'a> Renderer<'a> {
             resolved_now,
             timings: t,
             samples_per_s: samples as f64 / (t.scatter / 1e3).max(1e-9),
+            peak_resident_bytes: skin_core::limits::peak_resident(),
             computed,
             warnings: self.warnings.clone(),
         };

@@ -48,6 +48,9 @@ pub struct FrameReport {
     pub resolved_now: bool,
     pub timings: Timings,
     pub samples_per_s: f64,
+    /// The process's peak resident memory up to this frame's evaluation, in bytes (Linux
+    /// `VmHWM`; none where `/proc` does not tell): what a farm task of this shot needs.
+    pub peak_resident_bytes: Option<u64>,
     /// What was evaluated: front, back, shadow maps, specular, image, ...
     pub computed: Vec<String>,
     pub warnings: Vec<String>,

@@ -371,6 +371,21 @@ fn lee_perry_smith_renders_clean_from_its_own_cache() {
     .unwrap();
     assert_eq!(st["unresolved_samples"].as_u64(), Some(0));
     assert_eq!(st["unresolved_points"].as_u64(), Some(0));
+    // The frame's peak memory as its stats report it: the mapped cache, which the single
+    // frame reads whole (its checksums), and a few frame-sized buffers (the two shadow maps
+    // alone are 32 MB). Measured: 139 MB for the 54 MB cache.
+    let cache_bytes = std::fs::metadata(&cache).unwrap().len() as f64;
+    if let Some(peak) = st["peak_resident_bytes"].as_f64() {
+        println!(
+            "peak resident {:.0} MB for a {:.0} MB cache",
+            peak / 1e6,
+            cache_bytes / 1e6
+        );
+        assert!(
+            peak >= cache_bytes && peak <= 2.0 * cache_bytes + 150e6,
+            "peak {peak}, cache {cache_bytes}"
+        );
+    }
     let (w, h, i) = read_exr(&img);
     assert_eq!((w, h), (512, 512));
     assert!(i.iter().all(|p| p.is_finite()));
