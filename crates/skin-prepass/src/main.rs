@@ -112,8 +112,9 @@ struct Stats {
     cache_bytes: usize,
     front_record_bytes: usize,
     bytes_per_sample: f64,
-    /// The peak memory the run was allowed for ([`skin_prepass::peak_memory_estimate`]) and
-    /// the peak resident memory it had (`VmHWM`; none where /proc does not tell), in bytes.
+    /// The bound of the run's peak memory that the warning compares with the memory available
+    /// ([`skin_prepass::peak_memory_estimate`]), and the peak resident memory it had (`VmHWM`;
+    /// none where /proc does not tell), in bytes.
     peak_memory_estimate: u64,
     peak_resident_bytes: Option<u64>,
     charts: u32,
@@ -260,7 +261,7 @@ fn run() -> Result<()> {
             safe
         });
         let points = skin_prepass::shading_points(&mesh, &layout, params.points).len() as u64;
-        // Warned before the tracing: the peak comes after it, when the samples are gathered.
+        // Warned before the tracing: the peak comes after it, when the samples are encoded.
         let need = skin_prepass::peak_memory_estimate(
             points,
             per_point,
