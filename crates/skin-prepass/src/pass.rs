@@ -138,10 +138,12 @@ struct Chunk {
     mass_time: std::time::Duration,
 }
 
-/// A point's run of samples in its chunk: the chunk, and (first, count) there.
-fn run_of(at: u32, ranges: impl Fn(usize) -> (u32, u32)) -> (usize, u32, u32) {
-    let (first, count) = ranges(at as usize % CHUNK);
-    (at as usize / CHUNK, first, count)
+/// The point at place `at` of the pass's order: its chunk, and its run of samples there,
+/// (first, count) in the ranges `set` picks (`fr` or `br`).
+fn run_of(chunks: &[Chunk], at: u32, set: impl Fn(&Chunk) -> &[(u32, u32)]) -> (usize, u32, u32) {
+    let c = at as usize / CHUNK;
+    let (first, count) = set(&chunks[c])[at as usize % CHUNK];
+    (c, first, count)
 }
 
 /// The rest-pose samples as cache records, chunk by chunk, and each point's run of them in
@@ -182,18 +184,18 @@ impl Traced {
         fn runs<'a, T>(
             at: &[u32],
             chunks: &'a [Chunk],
-            set: impl Fn(&'a Chunk) -> (&'a [(u32, u32)], &'a [T]),
+            ranges: fn(&Chunk) -> &[(u32, u32)],
+            samples: fn(&Chunk) -> &[T],
         ) -> Vec<&'a [T]> {
             at.iter()
                 .map(|&n| {
-                    let (ranges, samples) = set(&chunks[n as usize / CHUNK]);
-                    let (_, first, count) = run_of(n, |j| ranges[j]);
-                    &samples[first as usize..(first + count) as usize]
+                    let (c, first, count) = run_of(chunks, n, ranges);
+                    &samples(&chunks[c])[first as usize..(first + count) as usize]
                 })
                 .collect()
         }
-        out.front = concat_parallel(&runs(&at, &chunks, |c| (&c.fr, &c.front)));
-        out.back = concat_parallel(&runs(&at, &chunks, |c| (&c.br, &c.back)));
+        out.front = concat_parallel(&runs(&at, &chunks, |c| &c.fr, |c| &c.front));
+        out.back = concat_parallel(&runs(&at, &chunks, |c| &c.br, |c| &c.back));
         out
     }
 
@@ -203,9 +205,7 @@ impl Traced {
     pub fn into_samples(self, mesh: &Mesh) -> (PrepassResult, RestSamples) {
         let Traced { head, chunks, at } = self;
         let runs = |set: fn(&Chunk) -> &[(u32, u32)]| -> Vec<(usize, u32, u32)> {
-            at.iter()
-                .map(|&n| run_of(n, |j| set(&chunks[n as usize / CHUNK])[j]))
-                .collect()
+            at.iter().map(|&n| run_of(&chunks, n, set)).collect()
         };
         let (front_runs, back_runs) = (runs(|c| &c.fr), runs(|c| &c.br));
         let (front, back): (Vec<Vec<Sample>>, Vec<Vec<Sample>>) = chunks
