@@ -19,8 +19,12 @@ use skin_frame::{FrameSettings, Renderer};
 use std::path::Path;
 
 /// A grid of `nu` x `nv` cells over the unit UV square, interior vertices jittered by up to
-/// 0.3 of a cell (so the triangulation stays valid), each cell split along a random diagonal, and
-/// heights random: a random mesh with a random (single-chart) UV layout.
+/// 0.15 of a cell along each axis, each cell split along a random diagonal, and heights random:
+/// a random mesh with a random (single-chart) UV layout. The jitter keeps every uv triangle the
+/// right way round, so that no two overlap: a corner lies 0.71 of a cell from its opposite
+/// side, and a corner and that side's two ends move by at most 0.21 each. Until 2026-12-24 it
+/// was 0.3 of a cell, which can fold a triangle over its neighbours (a fresh clone's run found
+/// one, area -8e-5, whose uv also lay in two others: the index's answer was one of them).
 fn grid_mesh(nu: usize, nv: usize, jitter: &[(f32, f32, f32)], diag: &[bool]) -> Mesh {
     let mut pos = Vec::new();
     let mut uvs = Vec::new();
@@ -30,7 +34,7 @@ fn grid_mesh(nu: usize, nv: usize, jitter: &[(f32, f32, f32)], diag: &[bool]) ->
             let (ju, jv, h) = jitter[k % jitter.len()];
             let interior = i > 0 && i < nu && j > 0 && j < nv;
             let (du, dv) = if interior {
-                (ju * 0.3 / nu as f32, jv * 0.3 / nv as f32)
+                (ju * 0.15 / nu as f32, jv * 0.15 / nv as f32)
             } else {
                 (0.0, 0.0)
             };
